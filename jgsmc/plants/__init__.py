@@ -1,0 +1,32 @@
+"""Plant models: the paper's closed-form two-link arm and a general n-link arm."""
+
+from jgsmc.plants import planar, two_link
+from jgsmc.plants.base import Plant
+from jgsmc.plants.params import ArmParams, add_payload, paper_arm
+
+
+def _two_link_bias(p, q, dq):
+    return two_link.coriolis(p, q, dq) @ dq + two_link.gravity(p, q)
+
+
+TWO_LINK = Plant(
+    name="two_link",
+    mass_matrix=two_link.mass_matrix,
+    coriolis=two_link.coriolis,
+    gravity=two_link.gravity,
+    bias=_two_link_bias,
+    potential_energy=two_link.potential_energy,
+)
+
+PLANAR = Plant(
+    name="planar",
+    mass_matrix=planar.mass_matrix,
+    coriolis=planar.coriolis,
+    gravity=planar.gravity,
+    bias=planar.bias,
+    potential_energy=planar.potential_energy,
+)
+
+PLANTS = {TWO_LINK.name: TWO_LINK, PLANAR.name: PLANAR}
+
+__all__ = ["ArmParams", "PLANAR", "PLANTS", "Plant", "TWO_LINK", "add_payload", "paper_arm"]

@@ -1,0 +1,34 @@
+"""The plant interface: a record of pure functions of (params, q, dq).
+
+A ``Plant`` is static (hashable; pass it as a static argument to ``jit``);
+its parameters are the ``ArmParams`` pytree that travels as data. This is the
+model/state split of MJX and Pinocchio: the same ``Plant`` serves the
+controller's nominal model and the scenario's true arm, which differ only in
+the parameters they are called with.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+from jax import Array
+
+from jgsmc.plants.params import ArmParams
+
+
+class Plant(NamedTuple):
+    """Rigid-body model of an arm, D(q) q'' + V(q, q') q' + G(q) = tau (Eq. 1).
+
+    mass_matrix(p, q) -> (n, n)       D, symmetric positive definite
+    coriolis(p, q, dq) -> (n, n)      V, with dD/dt - 2V skew-symmetric
+    gravity(p, q) -> (n,)             G = dP/dq
+    bias(p, q, dq) -> (n,)            V dq + G (a plant may compute it faster)
+    potential_energy(p, q) -> ()      P
+    """
+
+    name: str
+    mass_matrix: Callable[[ArmParams, Array], Array]
+    coriolis: Callable[[ArmParams, Array, Array], Array]
+    gravity: Callable[[ArmParams, Array], Array]
+    bias: Callable[[ArmParams, Array, Array], Array]
+    potential_energy: Callable[[ArmParams, Array], Array]
