@@ -9,7 +9,8 @@ the parameters they are called with.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 from jax import Array
 

@@ -1,0 +1,92 @@
+"""The generalized sliding mode controller, Eqs. 10-18.
+
+u = u~ + u^ (Eq. 17): the ideal controller on the nominal model plus a
+continuous sliding-mode term on the generalized surface sigma = de + l e
+(Eq. 12) of the auxiliary error e = Theta - Theta_a (Eq. 10, with the sign of
+Eq. 22: real minus ideal, reading note 9).
+
+The auxiliary ideal arm is evaluated at the real state (Eqs. 14, 22, reading
+note 8): eps'' = q''_real - q''_nominal(q, dq, u~). The controller integrates
+it as its own state (q_a, dq_a) with dq_a' = q''_nominal(q, dq, u~), from
+q_a(0) = q(0), dq_a(0) = dq(0) so that eps(0) = deps(0) = 0; it needs no
+acceleration measurement.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jax import Array
+
+from jgsmc.controllers.base import ControlOutput
+from jgsmc.controllers.ideal import IdealGains, tracking_torque
+from jgsmc.controllers.smoothing import SMOOTHING
+from jgsmc.plants import TWO_LINK, Plant
+
+
+class GSMCGains(NamedTuple):
+    """gamma, kappa: the ideal controller's (n,) gains (Eq. 6, reading note 6);
+    l: sliding-surface gain (n,) (Eq. 12); rho: per-joint switching gain (n,)
+    (Eq. 18, a matrix diag{...} in the paper, note 11); zeta: boundary width ()."""
+
+    gamma: Array
+    kappa: Array
+    l: Array  # noqa: E741 - the paper's symbol
+    rho: Array
+    zeta: Array
+
+
+class GSMCState(NamedTuple):
+    """Position and velocity of the auxiliary ideal arm, (n,) each."""
+
+    q_a: Array
+    dq_a: Array
+
+
+@dataclass(frozen=True)
+class GSMC:
+    """smoothing: 'linear' (Eq. 18 as printed), 'sat' (boundary layer on
+    ||sigma||) or 'tanh'. Inside ||sigma|| <= zeta, 'linear' and 'sat' agree."""
+
+    plant: Plant = TWO_LINK
+    smoothing: str = "sat"
+
+    def __post_init__(self):
+        if self.smoothing not in SMOOTHING:
+            raise ValueError(
+                f"smoothing: unknown {self.smoothing!r}; use one of {sorted(SMOOTHING)}"
+            )
+
+    def init(self, gains, nominal, t0, q0, dq0) -> GSMCState:
+        return GSMCState(q_a=q0, dq_a=dq0)
+
+    def switching(self, gains: GSMCGains, sigma: Array) -> Array:
+        """u^ = -rho smooth(sigma / zeta), Eq. 18."""
+        return -gains.rho * SMOOTHING[self.smoothing](sigma, gains.zeta)
+
+    def output(self, gains: GSMCGains, state: GSMCState, t, q, dq, ref, nominal):
+        ideal = IdealGains(gamma=gains.gamma, kappa=gains.kappa)
+        u_ideal, ddq_nominal, _ = tracking_torque(self.plant, ideal, nominal, q, dq, ref)
+        eps, deps = q - state.q_a, dq - state.dq_a
+        sigma = deps + gains.l * eps
+        tau = u_ideal + self.switching(gains, sigma)
+        return ControlOutput(tau=tau, dstate=GSMCState(state.dq_a, ddq_nominal), surface=sigma)
+
+    def diagnostics(self, gains, state, out, dq, ddq_true, d_true):
+        """(||sigma|| <= zeta, Eq. 16's margin) at one instant.
+
+        Delta q'' (Eq. 14) = eps'' - D^-1 u^ (Eq. 22). The margin is
+        lambda_min(D^-1) min(rho) - (||Delta q''|| + max(l) ||deps||): Eq. 16
+        holds while it is >= 0 (rho and l diagonal, so the scalar bound uses
+        their extreme entries).
+        """
+        sigma = out.surface
+        inside = jnp.sqrt(jnp.sum(sigma**2)) <= gains.zeta
+        u_hat = self.switching(gains, sigma)
+        delta_ddq = ddq_true - out.dstate.dq_a - jnp.linalg.solve(d_true, u_hat)
+        lam_min = 1.0 / jnp.max(jnp.linalg.eigvalsh(d_true))
+        deps = dq - state.dq_a
+        need = jnp.linalg.norm(delta_ddq) + jnp.max(gains.l) * jnp.linalg.norm(deps)
+        return inside, lam_min * jnp.min(gains.rho) - need

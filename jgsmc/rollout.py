@@ -1,0 +1,231 @@
+"""The closed-loop vector field and the jitted fixed-step RK4 rollout (``lax.scan``).
+
+``rollout`` is pure: plant and controller are static (hashable) structure;
+gains and scenario are pytrees of arrays. So ``jax.vmap`` over a batched
+scenario is a Monte-Carlo study and ``jax.grad`` with respect to gains is
+tuning, through the same function.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from jgsmc.controllers.base import ControlOutput
+from jgsmc.integrators import STEPPERS
+from jgsmc.metrics import (
+    Integrals,
+    Metrics,
+    StepStats,
+    init_stats,
+    integrands,
+    summarize,
+    update_stats,
+    zero_integrals,
+)  # fmt: skip
+from jgsmc.plants.base import Plant
+from jgsmc.scenario import Scenario, external_torque, modulate_masses, static_true_params
+
+
+class SimState(NamedTuple):
+    """What RK4 integrates: the arm, the controller's own state, the metric integrals."""
+
+    q: Array
+    dq: Array
+    ctrl: Any
+    cost: Integrals
+
+
+class StepAux(NamedTuple):
+    """Values at a step's start, for statistics and the saved trajectory."""
+
+    q_ref: Array
+    e: Array
+    tau: Array
+    surface: Array
+    inside: Array
+    margin: Array
+
+
+class Trajectory(NamedTuple):
+    """Decimated trajectory, leading axis = saved time points (t from 0 to T)."""
+
+    t: Array
+    q: Array
+    dq: Array
+    q_ref: Array
+    e: Array
+    tau: Array
+    surface: Array
+
+
+class Result(NamedTuple):
+    """traj: ``Trajectory`` or None (save_every=None); metrics: ``Metrics``;
+    final: the ``SimState`` at T; diverged: bool (); diverged_time: first time
+    the state was non-finite or beyond the blow-up bound (NaN if never)."""
+
+    traj: Trajectory | None
+    metrics: Metrics
+    final: SimState
+    diverged: Array
+    diverged_time: Array
+
+
+def _vector_field(plant, controller, gains, scn, p_static, t_window, noise, held, t, x):
+    """d/dt of ``SimState`` (Eq. 1 for the true arm, the controller's own state,
+    the metric integrands). ``held`` replaces the control for a sampled-and-held
+    (digital) controller; ``noise`` is added to what the controller measures."""
+    ref = scn.reference(t)
+    if held is None:
+        q_m, dq_m = x.q + noise[0], x.dq + noise[1]
+        out = controller.output(gains, x.ctrl, t, q_m, dq_m, ref, scn.nominal)
+    else:
+        out = held
+    tau = jnp.clip(out.tau, -scn.tau_max, scn.tau_max)
+    p = modulate_masses(p_static, scn.uncertainty, t)
+    d = plant.mass_matrix(p, x.q)
+    rhs = tau - plant.bias(p, x.q, x.dq) - external_torque(scn, t, x.dq)
+    sol = jnp.linalg.solve(d, jnp.stack([rhs, tau], axis=-1))
+    ddq, d_inv_tau = sol[:, 0], sol[:, 1]
+    e = x.q - ref.q
+    dx = SimState(x.dq, ddq, out.dstate, integrands(t, e, tau, d_inv_tau, t_window))
+    diag = getattr(controller, "diagnostics", None)
+    if diag is None:
+        inside, margin = jnp.zeros((), bool), jnp.full((), jnp.nan, e.dtype)
+    else:
+        inside, margin = diag(gains, x.ctrl, out, x.dq, ddq, d)
+    return dx, (out, StepAux(ref.q, e, tau, out.surface, inside, margin))
+
+
+def _is_bad(x: SimState, blowup) -> Array:
+    big = jnp.maximum(jnp.max(jnp.abs(x.q)), jnp.max(jnp.abs(x.dq)))
+    return ~(big <= blowup)  # also True for NaN
+
+
+def _measurement_noise(scn: Scenario, k, n, dtype):
+    key = jax.random.fold_in(jax.random.wrap_key_data(scn.key), k)
+    z = jax.random.normal(key, (2, n), dtype)
+    return z[0] * scn.uncertainty.noise_q, z[1] * scn.uncertainty.noise_dq
+
+
+@partial(
+    jax.jit,
+    static_argnames=(
+        "plant", "controller", "steps", "save_every", "hold", "measurement_noise",
+        "remat", "method",
+    ),
+)  # fmt: skip
+def rollout(
+    plant: Plant,
+    controller,
+    gains,
+    scenario: Scenario,
+    *,
+    dt,
+    steps: int,
+    save_every: int | None = 1,
+    hold: bool = False,
+    t_window=0.0,
+    measurement_noise: bool = False,
+    remat: bool = False,
+    method: str = "rk4",
+    blowup=1e6,
+) -> Result:
+    """Simulate the closed loop for ``steps`` fixed steps of size ``dt``.
+
+    plant: the true arm's model (static); controller: a law from
+    ``jgsmc.controllers`` (static; it carries its own nominal model);
+    gains: that law's gains pytree; scenario: a ``Scenario`` pytree.
+    save_every: keep every k-th step in ``Result.traj`` (must divide steps),
+    or None to keep no trajectory. hold: evaluate the control once per step
+    and hold it (digital control) instead of at every RK4 stage. t_window:
+    start of the window for the ``*_window`` metrics. remat: wrap each step
+    in ``jax.checkpoint`` (reverse-mode memory independent of stage
+    intermediates). method: 'rk4' or 'euler'.
+    """
+    if save_every is not None and (save_every < 1 or steps % save_every):
+        raise ValueError(f"save_every: {save_every} must be >= 1 and divide steps={steps}")
+    dtype = jnp.result_type(scenario.q0)
+    n = scenario.q0.shape[-1]
+    dt = jnp.asarray(dt, dtype)
+    p_static = static_true_params(scenario)
+    stepper = STEPPERS[method]
+    zero_noise = (jnp.zeros(n, dtype), jnp.zeros(n, dtype))
+    field = partial(_vector_field, plant, controller, gains, scenario, p_static, t_window)
+
+    def step(carry, k):
+        x, stats = carry
+        t = k * dt
+        noise = _measurement_noise(scenario, k, n, dtype) if measurement_noise else zero_noise
+        held = field(noise, None, t, x)[1][0] if hold else None
+        x_new, (_, aux) = stepper(partial(field, noise, held), t, x, dt)
+        stats = update_stats(stats, k, t, t_window, aux.e, aux.tau, aux.inside, aux.margin,
+                             _is_bad(x_new, blowup))  # fmt: skip
+        return (x_new, stats), (t, x.q, x.dq, aux)
+
+    if remat:
+        step = jax.checkpoint(step)
+    ctrl0 = controller.init(gains, scenario.nominal, 0.0, scenario.q0, scenario.dq0)
+    x0 = SimState(scenario.q0, scenario.dq0, ctrl0, zero_integrals(n, dtype))
+    carry0 = (x0, init_stats(n, dtype))
+    (x_final, stats), traj = _scan_steps(step, carry0, steps, save_every)
+
+    # The end point: one more field evaluation, for the trajectory and the stats.
+    t_end = steps * dt
+    _, (_, aux_end) = field(zero_noise, None, t_end, x_final)
+    stats = stats._replace(
+        max_e=jnp.maximum(stats.max_e, jnp.abs(aux_end.e)),
+        max_e_window=jnp.maximum(stats.max_e_window, jnp.abs(aux_end.e)),
+    )
+    metrics = summarize(
+        x_final.cost, stats, aux_end.e, t_end, t_window, steps,
+        has_surface=hasattr(controller, "diagnostics"),
+    )  # fmt: skip
+    if traj is not None:
+        traj = _to_trajectory(traj, t_end, x_final, aux_end)
+    diverged_time = jnp.where(stats.bad_step >= 0, (stats.bad_step + 1) * dt, jnp.nan)
+    return Result(traj, metrics, x_final, metrics.diverged, diverged_time)
+
+
+def _scan_steps(step, carry0, steps, save_every):
+    """Run ``steps`` steps; keep the step-start values of every ``save_every``-th."""
+    ks = jnp.arange(steps, dtype=jnp.int32)
+    if save_every is None:
+        carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry0, ks)
+        return carry, None
+    if save_every == 1:
+        return jax.lax.scan(step, carry0, ks)
+
+    def block(carry, ks_block):
+        def inner(c, k):
+            new_carry, saved = step(c[0], k)
+            first = k == ks_block[0]
+            kept = jax.tree.map(lambda a, b: jnp.where(first, a, b), saved, c[1])
+            return (new_carry, kept), None
+
+        shapes = jax.eval_shape(lambda: step(carry, ks_block[0])[1])
+        template = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+        (carry, kept), _ = jax.lax.scan(inner, (carry, template), ks_block)
+        return carry, kept
+
+    return jax.lax.scan(block, carry0, ks.reshape(-1, save_every))
+
+
+def _to_trajectory(traj, t_end, x_final: SimState, aux_end: StepAux) -> Trajectory:
+    t, q, dq, aux = traj
+
+    def cat(a, b):
+        return jnp.concatenate([a, b[None]], axis=0)
+
+    return Trajectory(
+        t=cat(t, t_end), q=cat(q, x_final.q), dq=cat(dq, x_final.dq),
+        q_ref=cat(aux.q_ref, aux_end.q_ref), e=cat(aux.e, aux_end.e),
+        tau=cat(aux.tau, aux_end.tau), surface=cat(aux.surface, aux_end.surface),
+    )  # fmt: skip
+
+
+__all__ = ["Result", "SimState", "StepStats", "Trajectory", "Metrics", "ControlOutput", "rollout"]
