@@ -45,7 +45,8 @@ def paper_robust_gains() -> RobustGains:
 
 
 def default_pd_gains() -> PDGains:
-    """Critically damped error dynamics, natural frequency 10 rad/s (ideal with gamma = kappa = 5 is PD with kp = 25, kd = 10)."""
+    """Critically damped error dynamics at 10 rad/s. (The ideal law with
+    gamma = kappa = 5 is exactly this law with kp = 25, kd = 10.)"""
     return PDGains(kp=jnp.full(2, 100.0), kd=jnp.full(2, 20.0))
 
 
