@@ -1,0 +1,665 @@
+"""TOML run configurations: read, validate, fill in defaults, build the kernels' inputs.
+
+``load_config`` is pure Python (no JAX array is built, no JAX flag flipped) and
+raises ``ConfigError`` naming the dotted field for every bad input. The
+``build_*`` functions turn a validated ``Config`` into the pytrees the rollout
+takes. ``Config.raw`` is the resolved document (defaults filled in); written
+back with ``to_toml`` it loads to the same ``Config``. The format is described
+in docs/api-contract.md and shown, commented, in configs/paper.toml.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from jgsmc.controllers import LAWS
+from jgsmc.controllers.smc import FORMS
+from jgsmc.controllers.smoothing import SMOOTHING
+from jgsmc.errors import ConfigError
+from jgsmc.plants import PLANTS
+
+PRECISIONS = ("float64", "float32")
+CONTROL_MODES = ("continuous", "held")
+SECTIONS = ("precision", "simulation", "plant", "scenario", "controller")
+PASS_THROUGH = ("montecarlo", "tuning")  # owned by their commands, not validated here
+_HERE = Path(__file__).resolve().parent
+
+
+# ---------------------------------------------------------------------------
+# Result types
+
+
+class SimulationSpec(NamedTuple):
+    """dt [s]; horizon [s]; steps = horizon / dt; save_every [steps]; hold: the
+    control is sampled once per step and held (``rollout(hold=True)``);
+    t_window [s]: start of the post-transient window of the *_window metrics."""
+
+    dt: float
+    horizon: float
+    steps: int
+    save_every: int
+    hold: bool
+    t_window: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """A validated run configuration. ``raw`` holds every value, defaults filled in."""
+
+    path: Path | None
+    raw: dict
+    precision: str
+    simulation: SimulationSpec
+    sections: dict
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.raw["plant"]["mass"])
+
+
+class ControllerSpec(NamedTuple):
+    """One ``[[controller]]`` built: its label, law key, controller object and gains pytree."""
+
+    label: str
+    law: str
+    controller: Any
+    gains: Any
+
+
+# ---------------------------------------------------------------------------
+# Field schemas: per joint or scalar, default (None: required), allowed range
+
+
+class Field(NamedTuple):
+    per_joint: bool
+    default: float | None = None
+    bound: str = ""  # a key of _BOUNDS; "" allows any finite number
+    finite: bool = True
+
+
+_BOUNDS = {
+    "": lambda x: True,
+    "> 0": lambda x: x > 0,
+    ">= 0": lambda x: x >= 0,
+    "> -1": lambda x: x > -1,
+    "in (-1, 1)": lambda x: -1 < x < 1,
+}
+
+_PLANT = {
+    "mass": Field(True, None, "> 0"),
+    "length": Field(True, None, "> 0"),
+    "com": Field(True, None, ">= 0"),  # default: half the length (filled in by _plant)
+    "inertia": Field(True, None, "> 0"),
+    "gravity": Field(False, 9.81, ">= 0"),
+}
+
+_REFERENCES = {
+    # Theta_d = offset + amplitude sin(frequency t + phase) (jgsmc.reference.Sinusoid)
+    "sinusoid": {
+        "amplitude": Field(True),
+        "frequency": Field(True, 1.0),
+        "phase": Field(True, 0.0),
+        "offset": Field(True, 0.0),
+    },
+    # rest-to-rest minimum-jerk move (jgsmc.reference.Quintic)
+    "quintic": {
+        "start": Field(True),
+        "goal": Field(True),
+        "t_start": Field(False, 0.0, ">= 0"),
+        "duration": Field(False, None, "> 0"),
+    },
+}
+
+# Every field of jgsmc.scenario.Uncertainty; the defaults are no_uncertainty(n).
+_UNCERTAINTY = {
+    "mass_offset": Field(True, 0.0, "> -1"),
+    "length_offset": Field(True, 0.0, "> -1"),
+    "com_offset": Field(True, 0.0, "> -1"),
+    "inertia_offset": Field(True, 0.0, "> -1"),
+    "payload": Field(False, 0.0, ">= 0"),
+    "mod_amp": Field(True, 0.0, "in (-1, 1)"),
+    "mod_freq": Field(True, 0.0),
+    "mod_phase": Field(True, 0.0),
+    "dist_amp": Field(True, 0.0),
+    "dist_freq": Field(True, 0.0),
+    "dist_phase": Field(True, 0.0),
+    "viscous": Field(True, 0.0, ">= 0"),
+    "coulomb": Field(True, 0.0, ">= 0"),
+    "coulomb_vel": Field(False, 0.01, "> 0"),
+    "noise_q": Field(True, 0.0, ">= 0"),
+    "noise_dq": Field(True, 0.0, ">= 0"),
+}
+
+_SCENARIO = {
+    "q0": Field(True),
+    "dq0": Field(True, 0.0),
+    "tau_max": Field(True, math.inf, "> 0", finite=False),
+}
+
+_VEC = Field(True, None, "> 0")
+_SCALAR = Field(False, None, "> 0")
+# Shapes of each law's gains (the NamedTuples in jgsmc.controllers). All > 0,
+# except kappa: 0 is the paper's Eq. 7 exactly (reading note 6).
+GAIN_FIELDS = {
+    "gsmc": {"gamma": _VEC, "kappa": Field(True, None, ">= 0"), "l": _VEC, "rho": _VEC,
+             "zeta": _SCALAR},
+    "ideal": {"gamma": _VEC, "kappa": Field(True, None, ">= 0")},
+    "smc": {"C": _VEC, "K": _VEC, "eta": _SCALAR, "phi": _SCALAR},
+    "robust": {"Gamma": _VEC, "Kp": _VEC, "Kd": _VEC, "sigma": _SCALAR, "v": _SCALAR},
+    "ctc_pd": {"kp": _VEC, "kd": _VEC},
+}  # fmt: skip
+# Discrete choices a controller class may take (its dataclass fields of these names).
+_OPTIONS = {"smoothing": (tuple(SMOOTHING), "sat"), "form": (FORMS, "textbook")}
+
+
+# ---------------------------------------------------------------------------
+# Loading
+
+
+def builtin_config_path(name: str = "paper.toml") -> Path:
+    """A shipped config: inside the installed package (``jgsmc/configs``, mapped
+    from the repository's ``configs/`` by pyproject), else the repository's."""
+    for folder in (_HERE / "configs", _HERE.parent / "configs"):
+        if (folder / name).is_file():
+            return folder / name
+    return _HERE.parent / "configs" / name
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """Read and validate a TOML config; None reads the built-in paper.toml."""
+    path = builtin_config_path() if path is None else Path(path)
+    try:
+        with open(path, "rb") as f:
+            doc = tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(str(path), "no such file", "check the path") from None
+    except OSError as e:
+        raise ConfigError(str(path), f"cannot be read ({e.strerror})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(str(path), f"is not valid TOML: {_one_line(e)}") from None
+    return config_from_dict(doc, path)
+
+
+def config_from_dict(doc: dict, path: str | Path | None = None) -> Config:
+    """Validate a parsed TOML document (the dict ``tomllib`` returns)."""
+    _check_keys(doc, SECTIONS + PASS_THROUGH, "", "top-level")
+    precision = _choice(doc.get("precision", "float64"), "precision", PRECISIONS)
+    sim_raw, sim = _simulation(_table(doc, "simulation", required=False), "simulation")
+    plant = _plant(_table(doc, "plant"), "plant")
+    n = len(plant["mass"])
+    raw = {
+        "precision": precision,
+        "simulation": sim_raw,
+        "plant": plant,
+        "scenario": _scenario(_table(doc, "scenario"), "scenario", n),
+        "controller": _controllers(doc.get("controller"), n),
+    }
+    sections = {k: doc[k] for k in PASS_THROUGH if k in doc}
+    raw.update(sections)
+    return Config(path and Path(path), raw, precision, sim, sections)
+
+
+def resolved_toml(cfg: Config) -> str:
+    """``cfg.raw`` as TOML, to be saved beside a run (``config.resolved.toml``)."""
+    header = f"# Resolved from {cfg.path or 'a dict'} by jgsmc; every default filled in.\n"
+    return header + to_toml(cfg.raw)
+
+
+def _one_line(err: Exception) -> str:
+    return " ".join(str(err).split())
+
+
+# ---------------------------------------------------------------------------
+# Sections
+
+
+def _simulation(t: dict, where: str) -> tuple[dict, SimulationSpec]:
+    _check_keys(t, ("dt", "horizon", "save_every", "control", "t_window"), where)
+    dt = _number(t.get("dt", 0.001), f"{where}.dt", Field(False, bound="> 0"))
+    horizon = _number(t.get("horizon", 10.0), f"{where}.horizon", Field(False, bound="> 0"))
+    ratio = horizon / dt
+    steps = round(ratio)
+    if steps < 1 or abs(ratio - steps) > 1e-9 * steps:
+        raise ConfigError(
+            f"{where}.horizon",
+            f"{horizon} s is not a whole number of dt = {dt} s steps ({ratio:.6g})",
+            "make horizon a multiple of dt",
+        )
+    save_every = _integer(t.get("save_every", 10), f"{where}.save_every", minimum=1)
+    if steps % save_every:
+        raise ConfigError(
+            f"{where}.save_every",
+            f"{save_every} does not divide the {steps} steps",
+            f"use a divisor of {steps}, e.g. {_divisor_near(steps, 10)}",
+        )
+    control = _choice(t.get("control", "continuous"), f"{where}.control", CONTROL_MODES)
+    t_window = _number(
+        t.get("t_window", horizon / 2), f"{where}.t_window", Field(False, bound=">= 0")
+    )
+    if t_window >= horizon:
+        raise ConfigError(
+            f"{where}.t_window",
+            f"{t_window} s is not before the horizon {horizon} s",
+            "choose 0 <= t_window < horizon",
+        )
+    raw = {
+        "dt": dt,
+        "horizon": horizon,
+        "save_every": save_every,
+        "control": control,
+        "t_window": t_window,
+    }
+    return raw, SimulationSpec(dt, horizon, steps, save_every, control == "held", t_window)
+
+
+def _divisor_near(steps: int, target: int) -> int:
+    return min((d for d in range(1, steps + 1) if steps % d == 0), key=lambda d: abs(d - target))
+
+
+def _plant(t: dict, where: str) -> dict:
+    _check_keys(t, ("model",) + tuple(_PLANT), where)
+    model = _choice(t.get("model", "two_link"), f"{where}.model", tuple(PLANTS))
+    if "mass" not in t:
+        raise ConfigError(f"{where}.mass", "is required", "add mass = [m1, m2, ...] (kg)")
+    n = len(_list(t["mass"], f"{where}.mass"))
+    if model == "two_link" and n != 2:
+        raise ConfigError(
+            f"{where}.mass",
+            f"has {n} entries but model 'two_link' has 2 links",
+            "give 2 masses or use model = 'planar'",
+        )
+    if n < 1:
+        raise ConfigError(f"{where}.mass", "is empty", "give one mass per link")
+    t = {k: v for k, v in t.items() if k != "model"}
+    if "com" not in t and "length" in t:
+        # Centres of mass at mid-link, the paper's convention (Eq. 30's 1/4 m l^2 terms).
+        t["com"] = [0.5 * x for x in _vector(t["length"], f"{where}.length", n, _PLANT["length"])]
+    return {"model": model, **_fields(t, _PLANT, where, n)}
+
+
+def _scenario(t: dict, where: str, n: int) -> dict:
+    _check_keys(t, tuple(_SCENARIO) + ("seed", "reference", "uncertainty"), where)
+    out = _fields({k: v for k, v in t.items() if k in _SCENARIO}, _SCENARIO, where, n)
+    out["seed"] = _integer(t.get("seed", 0), f"{where}.seed", minimum=0)
+    out["reference"] = _reference(_table(t, "reference", where), f"{where}.reference", n)
+    unc = _table(t, "uncertainty", where, required=False)
+    out["uncertainty"] = _fields(unc, _UNCERTAINTY, f"{where}.uncertainty", n)
+    return out
+
+
+def _reference(t: dict, where: str, n: int) -> dict:
+    if "kind" not in t:
+        raise ConfigError(f"{where}.kind", "is required", f"add kind = one of {list(_REFERENCES)}")
+    kind = _choice(t["kind"], f"{where}.kind", tuple(_REFERENCES))
+    fields = _REFERENCES[kind]
+    _check_keys(t, ("kind",) + tuple(fields), where, f"kind '{kind}'")
+    return {"kind": kind, **_fields({k: v for k, v in t.items() if k != "kind"}, fields, where, n)}
+
+
+def _controllers(items, n: int) -> list[dict]:
+    if items is None:
+        raise ConfigError(
+            "controller", "no [[controller]] table", "add at least one [[controller]]"
+        )
+    if not isinstance(items, list) or not all(isinstance(c, dict) for c in items):
+        raise ConfigError(
+            "controller",
+            f"is {_type_name(items)}, expected an array of tables",
+            "write each controller as a [[controller]] table",
+        )
+    if not items:
+        raise ConfigError("controller", "is empty", "add at least one [[controller]]")
+    out, seen = [], {}
+    for i, item in enumerate(items):
+        c = controller_table(item, f"controller[{i}]", n)
+        if c["name"] in seen:
+            raise ConfigError(
+                f"controller[{i}].name",
+                f"'{c['name']}' is already the name of controller[{seen[c['name']]}]",
+                "give each controller its own name",
+            )
+        seen[c["name"]] = i
+        out.append(c)
+    return out
+
+
+def controller_table(t: dict, where: str, n: int) -> dict:
+    """Validate one ``[[controller]]`` table; returns it resolved (defaults filled in)."""
+    if "law" not in t:
+        raise ConfigError(f"{where}.law", "is required", f"add law = one of {sorted(LAWS)}")
+    law = _choice(t["law"], f"{where}.law", tuple(LAWS))
+    options = _law_options(law)
+    _check_keys(t, ("name", "law", "gains") + tuple(options), where, f"law '{law}'")
+    name = t.get("name", law)
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError(
+            f"{where}.name",
+            f"is {_type_name(name)}, expected a non-empty string",
+            'add name = "..." (the label in tables and plots)',
+        )
+    out = {"name": name, "law": law}
+    for key in options:
+        choices, default = _OPTIONS[key]
+        out[key] = _choice(t.get(key, default), f"{where}.{key}", choices)
+    fields = gain_fields(law, n)
+    gains = _table(t, "gains", where, required=bool(fields))
+    out["gains"] = _fields(gains, fields, f"{where}.gains", n, what="gain")
+    return out
+
+
+def _law_options(law: str) -> list[str]:
+    cls = LAWS[law][0]
+    return [f.name for f in dataclasses.fields(cls) if f.name in _OPTIONS]
+
+
+def gain_fields(law: str, n: int) -> dict[str, Field]:
+    """The gains a law takes. A law added to LAWS without an entry in GAIN_FIELDS
+    takes positive per-joint gains (tests/test_config.py flags the missing entry)."""
+    if law in GAIN_FIELDS:
+        return GAIN_FIELDS[law]
+    return {name: _VEC for name in LAWS[law][1]._fields}
+
+
+# ---------------------------------------------------------------------------
+# Values
+
+
+def _fields(t: dict, fields: dict[str, Field], where: str, n: int, what: str = "") -> dict:
+    """Check a table against its schema; returns every field, defaults filled in."""
+    _check_keys(t, tuple(fields), where)
+    out = {}
+    for key, f in fields.items():
+        path = _join(where, key)
+        if key not in t and f.default is None:
+            example = f"[{', '.join(['...'] * n)}]" if f.per_joint else "..."
+            raise ConfigError(
+                path, f"required {what or 'value'} is missing", f"add {key} = {example}"
+            )
+        value = t.get(key, f.default)
+        out[key] = _vector(value, path, n, f) if f.per_joint else _number(value, path, f)
+    return out
+
+
+def _number(v, field: str, f: Field) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ConfigError(field, f"is {_type_name(v)}, expected a number", "write e.g. 1.0")
+    x = float(v)
+    if math.isnan(x) or (f.finite and math.isinf(x)):
+        raise ConfigError(field, f"is {x}, expected a finite number", "write a finite value")
+    if not _BOUNDS[f.bound](x):
+        raise ConfigError(field, f"is {x}, must be {f.bound}", f"choose a value {f.bound}")
+    return x
+
+
+def _vector(v, field: str, n: int, f: Field) -> list[float]:
+    """A per-joint list of n numbers; a single number applies to every joint."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return [_number(v, field, f)] * n
+    items = _list(v, field)
+    if len(items) != n:
+        raise ConfigError(
+            field,
+            f"has {len(items)} entries, expected {n} (one per joint)",
+            f"give {n} values or a single number for all joints",
+        )
+    out = []
+    for j, x in enumerate(items):
+        try:
+            out.append(_number(x, field, f))
+        except ConfigError as e:
+            raise ConfigError(field, f"entry {j} {e.problem}", e.fix) from None
+    return out
+
+
+def _list(v, field: str) -> list:
+    if not isinstance(v, list):
+        raise ConfigError(field, f"is {_type_name(v)}, expected an array", "write e.g. [1.0, 2.0]")
+    return v
+
+
+def _integer(v, field: str, minimum: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ConfigError(field, f"is {_type_name(v)}, expected an integer", "write e.g. 10")
+    if v < minimum:
+        raise ConfigError(field, f"is {v}, must be >= {minimum}", f"choose an integer >= {minimum}")
+    return v
+
+
+def _choice(v, field: str, choices: Iterable[str]) -> str:
+    choices = tuple(choices)
+    if not isinstance(v, str):
+        raise ConfigError(field, f"is {_type_name(v)}, expected a string", f"use one of {choices}")
+    if v not in choices:
+        raise ConfigError(
+            field, f"unknown '{v}'{_did_you_mean(v, choices)}", f"use one of {', '.join(choices)}"
+        )
+    return v
+
+
+def _table(doc: dict, key: str, where: str = "", required: bool = True) -> dict:
+    path = _join(where, key)
+    if key not in doc:
+        if required:
+            raise ConfigError(path, "section is missing", f"add a [{path}] table")
+        return {}
+    if not isinstance(doc[key], dict):
+        raise ConfigError(
+            path, f"is {_type_name(doc[key])}, expected a table", f"write it as a [{path}] table"
+        )
+    return doc[key]
+
+
+def _check_keys(t: dict, allowed: Iterable[str], where: str, context: str = "") -> None:
+    allowed = tuple(allowed)
+    for key in t:
+        if key not in allowed:
+            scope = f" for {context}" if context else ""
+            raise ConfigError(
+                _join(where, key),
+                f"unknown key{scope}{_did_you_mean(key, allowed)}",
+                f"allowed keys: {', '.join(allowed)}",
+            )
+
+
+def _did_you_mean(word: str, choices: tuple[str, ...]) -> str:
+    close = difflib.get_close_matches(word, choices, n=1)
+    if not close:
+        close = [c for c in choices if c.lower() == word.lower()]
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def _join(where: str, key: str) -> str:
+    return f"{where}.{key}" if where else key
+
+
+def _type_name(v) -> str:
+    names = {bool: "a boolean", str: "a string", int: "an integer", float: "a float",
+             list: "an array", dict: "a table", type(None): "missing"}  # fmt: skip
+    return names.get(type(v), f"a {type(v).__name__}")
+
+
+# ---------------------------------------------------------------------------
+# Building the kernels' inputs (JAX arrays from here on)
+
+
+def apply_precision(cfg: Config) -> None:
+    """Set JAX's x64 mode from ``cfg.precision``; the CLI's job, never done at import."""
+    import jax
+
+    jax.config.update("jax_enable_x64", cfg.precision == "float64")
+
+
+def _dtype(cfg: Config):
+    import jax
+    import jax.numpy as jnp
+
+    if cfg.precision == "float32":
+        return jnp.float32
+    if not jax.config.read("jax_enable_x64"):
+        raise ConfigError(
+            "precision",
+            "is float64 but JAX's x64 mode is off",
+            "call jgsmc.config.apply_precision(cfg) first or use 'float32'",
+        )
+    return jnp.float64
+
+
+def build_plant(cfg: Config):
+    """The ``Plant`` record of ``plant.model`` (the true arm's and the nominal model)."""
+    return PLANTS[cfg.raw["plant"]["model"]]
+
+
+def build_scenario(cfg: Config):
+    """The ``Scenario`` pytree: nominal arm, uncertainty, reference, initial state."""
+    import jax
+
+    from jgsmc.plants import ArmParams
+    from jgsmc.reference import Quintic, Sinusoid
+    from jgsmc.scenario import Scenario, Uncertainty
+
+    arr = _array_maker(cfg)
+    plant, scn = cfg.raw["plant"], cfg.raw["scenario"]
+    ref = dict(scn["reference"])
+    kind = ref.pop("kind")
+    reference = (Sinusoid if kind == "sinusoid" else Quintic)(**{k: arr(v) for k, v in ref.items()})
+    return Scenario(
+        nominal=ArmParams(**{k: arr(plant[k]) for k in ArmParams._fields}),
+        uncertainty=Uncertainty(**{k: arr(v) for k, v in scn["uncertainty"].items()}),
+        reference=reference,
+        q0=arr(scn["q0"]),
+        dq0=arr(scn["dq0"]),
+        tau_max=arr(scn["tau_max"]),
+        key=jax.random.key_data(jax.random.key(scn["seed"])),
+    )
+
+
+def build_controllers(cfg: Config) -> list[ControllerSpec]:
+    """One ``ControllerSpec`` per ``[[controller]]``, in file order."""
+    plant, arr = build_plant(cfg), _array_maker(cfg)
+    specs = []
+    for c in cfg.raw["controller"]:
+        cls, gains_cls = LAWS[c["law"]]
+        names = {f.name for f in dataclasses.fields(cls)}
+        kwargs = {k: c[k] for k in _OPTIONS if k in names}
+        if "plant" in names:
+            kwargs["plant"] = plant  # the controller's nominal model has the plant's form
+        gains = gains_cls(**{k: arr(v) for k, v in c["gains"].items()})
+        specs.append(ControllerSpec(c["name"], c["law"], cls(**kwargs), gains))
+    return specs
+
+
+def uses_measurement_noise(cfg: Config) -> bool:
+    """Whether ``rollout`` needs ``measurement_noise=True`` (any noise_q, noise_dq > 0)."""
+    u = cfg.raw["scenario"]["uncertainty"]
+    return any(x > 0 for x in u["noise_q"] + u["noise_dq"])
+
+
+def _array_maker(cfg: Config):
+    import jax.numpy as jnp
+
+    dtype = _dtype(cfg)
+    return lambda v: jnp.asarray(v, dtype=dtype)
+
+
+# ---------------------------------------------------------------------------
+# Writing configs back: gains and [[controller]] tables, and a small TOML writer
+
+
+def gains_to_dict(gains) -> dict:
+    """A gains NamedTuple as plain numbers: scalars stay scalars, arrays become lists."""
+    import numpy as np
+
+    out = {}
+    for k, v in gains._asdict().items():
+        a = np.asarray(v, dtype=float)
+        out[k] = float(a) if a.ndim == 0 else [float(x) for x in a.ravel()]
+    return out
+
+
+def controller_to_dict(spec: ControllerSpec) -> dict:
+    """The ``[[controller]]`` table of a spec (the inverse of ``controller_table``)."""
+    out = {"name": spec.label, "law": spec.law}
+    for key in _law_options(spec.law):
+        out[key] = getattr(spec.controller, key)
+    out["gains"] = gains_to_dict(spec.gains)
+    return out
+
+
+def controllers_to_toml(specs: Iterable[ControllerSpec]) -> str:
+    """``[[controller]]`` tables that ``load_config`` accepts as they are (tuned gains)."""
+    return to_toml({"controller": [controller_to_dict(s) for s in specs]})
+
+
+def to_toml(doc: dict) -> str:
+    """Serialise a dict of TOML types (what ``tomllib`` returns) to TOML text.
+
+    Tables become ``[a.b]`` sections, lists of tables ``[[a]]``; tables inside
+    an array-of-tables element are written inline (``gains = { ... }``).
+    """
+    lines: list[str] = []
+    _emit(doc, [], lines, inline_tables=False)
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _emit(t: dict, path: list[str], lines: list[str], inline_tables: bool) -> None:
+    def is_aot(v):
+        return isinstance(v, list) and v and all(isinstance(x, dict) for x in v)
+
+    nested = {k: v for k, v in t.items() if (isinstance(v, dict) and not inline_tables)}
+    aots = {k: v for k, v in t.items() if is_aot(v) and k not in nested}
+    for k, v in t.items():
+        if k not in nested and k not in aots:
+            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+    for k, v in nested.items():
+        sub = path + [_toml_key(k)]
+        lines += ["", f"[{'.'.join(sub)}]"]
+        _emit(v, sub, lines, inline_tables=False)
+    for k, items in aots.items():
+        sub = path + [_toml_key(k)]
+        for item in items:
+            lines += ["", f"[[{'.'.join(sub)}]]"]
+            _emit(item, sub, lines, inline_tables=True)
+
+
+def _toml_key(k: str) -> str:
+    bare = k and all(c.isascii() and (c.isalnum() or c in "_-") for c in k)
+    return k if bare else _toml_string(k)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        return ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+    if isinstance(v, str):
+        return _toml_string(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        items = ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items())
+        return "{ " + items + " }" if items else "{}"
+    if hasattr(v, "isoformat"):  # TOML dates and times, as tomllib returns them
+        return v.isoformat()
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+
+def _toml_string(s: str) -> str:
+    out = []
+    for ch in s:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
