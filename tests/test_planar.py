@@ -152,10 +152,10 @@ def test_vmap_and_jit_over_parameter_batch():
         "forward_kinematics": (planar.forward_kinematics, (qb,)),
     }
     for name, (fn, args) in fns.items():
-        batched = jax.vmap(fn)(pb, *args)
-        jitted = jax.jit(jax.vmap(fn))(pb, *args)
-        for b in range(batch):
-            single = fn(arms[b], *(a[b] for a in args))
-            close(batched[b], single, 1e-12)
-            close(jitted[b], single, 1e-12)
+        batched = jax.jit(jax.vmap(fn))(pb, *args)
         assert batched.shape[0] == batch, name
+        single = jax.jit(fn)
+        for b in range(batch):
+            close(batched[b], single(arms[b], *(a[b] for a in args)), 1e-12)
+        # Eager (op-by-op) agrees with compiled; one sample, as eager dispatch is slow.
+        close(fn(arms[0], *(a[0] for a in args)), batched[0], 1e-12)

@@ -6,6 +6,7 @@ from jgsmc.controllers.base import ControlOutput
 from jgsmc.controllers.ctc import ComputedTorquePD, PDGains
 from jgsmc.controllers.gsmc import GSMC, GSMCGains, GSMCState
 from jgsmc.controllers.ideal import Ideal, IdealGains, udwadia_kalaba_force
+from jgsmc.controllers.passive import NoGains, Passive
 from jgsmc.controllers.robust import Robust, RobustGains
 from jgsmc.controllers.smc import SMC, SMCGains
 
@@ -57,11 +58,12 @@ LAWS = {
     "smc": (SMC, SMCGains),
     "robust": (Robust, RobustGains),
     "ctc_pd": (ComputedTorquePD, PDGains),
+    "passive": (Passive, NoGains),
 }
 
 __all__ = [
     "GSMC", "LAWS", "SMC", "ComputedTorquePD", "ControlOutput", "GSMCGains", "GSMCState",
-    "Ideal", "IdealGains", "PDGains", "Robust", "RobustGains", "SMCGains",
+    "Ideal", "IdealGains", "NoGains", "PDGains", "Passive", "Robust", "RobustGains", "SMCGains",
     "default_pd_gains", "paper_gsmc_gains", "paper_ideal_gains", "paper_robust_gains",
     "paper_smc_gains", "udwadia_kalaba_force",
 ]  # fmt: skip

@@ -1,0 +1,23 @@
+"""Zero torque: the arm moves freely (energy checks, free-response studies)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from jgsmc.controllers.base import ControlOutput
+
+
+class NoGains(NamedTuple):
+    """A law without gains."""
+
+
+@dataclass(frozen=True)
+class Passive:
+    def init(self, gains, nominal, t0, q0, dq0):
+        return ()
+
+    def output(self, gains, state, t, q, dq, ref, nominal) -> ControlOutput:
+        return ControlOutput(tau=jnp.zeros_like(q), dstate=(), surface=jnp.zeros_like(q))

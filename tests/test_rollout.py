@@ -1,0 +1,185 @@
+"""The RK4 rollout: convergence order, agreement with scipy, energy, jit/vmap/grad."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.flatten_util import ravel_pytree
+from scipy.integrate import solve_ivp
+
+import jgsmc as J
+from jgsmc import dynamics
+from jgsmc.controllers import Passive
+from jgsmc.rollout import SimState, _vector_field
+from jgsmc.scenario import no_uncertainty, static_true_params
+
+GSMC_TANH = J.GSMC(smoothing="tanh")
+
+
+def q_final(dt, steps, method="rk4", scn=None):
+    scn = J.paper_scenario() if scn is None else scn
+    r = J.rollout(J.TWO_LINK, GSMC_TANH, J.paper_gsmc_gains(), scn, dt=dt, steps=steps,
+                  save_every=None, method=method)  # fmt: skip
+    return np.asarray(r.final.q)
+
+
+def test_rk4_global_error_is_fourth_order():
+    # Paper closed loop over 1 s; coarser steps than 1/400 s are pre-asymptotic
+    # (the sliding term is stiff: rho / zeta over D22 ~ 170 1/s).
+    ref = q_final(1 / 12800, 12800)
+    errs = [np.max(np.abs(q_final(1 / n, n) - ref)) for n in (400, 800, 1600)]
+    ratios = [errs[0] / errs[1], errs[1] / errs[2]]
+    assert all(14.0 < r < 18.5 for r in ratios), (errs, ratios)
+
+
+def test_euler_is_first_order():
+    ref = q_final(1 / 3200, 3200)
+    errs = [np.max(np.abs(q_final(1 / n, n, "euler") - ref)) for n in (400, 800)]
+    assert 1.7 < errs[0] / errs[1] < 2.3
+
+
+def _scipy_reference(scn, controller, gains, t_end):
+    x0 = SimState(scn.q0, scn.dq0, controller.init(gains, scn.nominal, 0.0, scn.q0, scn.dq0),
+                  J.metrics.zero_integrals(2, jnp.float64))  # fmt: skip
+    flat0, unravel = ravel_pytree(x0)
+    zero = (jnp.zeros(2), jnp.zeros(2))
+    p_static = static_true_params(scn)
+
+    @jax.jit
+    def f(t, y):
+        dx, _ = _vector_field(J.TWO_LINK, controller, gains, scn, p_static, 0.0, zero, None,
+                              t, unravel(y))  # fmt: skip
+        return ravel_pytree(dx)[0]
+
+    sol = solve_ivp(lambda t, y: np.asarray(f(t, y)), (0, t_end), np.asarray(flat0),
+                    method="DOP853", rtol=1e-11, atol=1e-12, dense_output=True)  # fmt: skip
+    return sol, unravel
+
+
+def test_agrees_with_scipy_dop853_on_closed_loop():
+    scn, gains, t_end = J.paper_scenario(), J.paper_gsmc_gains(), 2.0
+    sol, unravel = _scipy_reference(scn, J.GSMC(), gains, t_end)
+    r = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=2000, save_every=10)
+    q_ref = np.stack([np.asarray(unravel(jnp.asarray(sol.sol(t))).q) for t in np.asarray(r.traj.t)])
+    assert np.max(np.abs(q_ref - np.asarray(r.traj.q))) < 1e-7
+    # The metric integrals ride in the same state and agree too.
+    ise_ref = np.asarray(unravel(jnp.asarray(sol.y[:, -1])).cost.ise)
+    assert np.max(np.abs(ise_ref - np.asarray(r.final.cost.ise))) < 1e-9
+
+
+def test_energy_conserved_without_input():
+    scn = J.paper_scenario()._replace(uncertainty=no_uncertainty(2), q0=jnp.array([0.3, 0.5]))
+    r = J.rollout(J.TWO_LINK, Passive(), (), scn, dt=1e-3, steps=10_000, save_every=10)
+    p = scn.nominal
+    energy = jax.vmap(lambda q, dq: dynamics.total_energy(J.TWO_LINK, p, q, dq))(r.traj.q, r.traj.dq)
+    scale = float(jnp.max(jnp.abs(energy)))
+    drift = float(jnp.max(jnp.abs(energy - energy[0]))) / scale
+    assert drift < 1e-8
+    assert float(jnp.max(jnp.abs(r.traj.dq))) > 1.0  # it really moved
+
+
+def test_save_every_decimates_the_same_trajectory():
+    kw = dict(dt=1e-3, steps=400)
+    gains, scn = J.paper_gsmc_gains(), J.paper_scenario()
+    full = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, save_every=1, **kw)
+    dec = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, save_every=20, **kw)
+    none = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, save_every=None, **kw)
+    assert full.traj.t.shape == (401,) and dec.traj.t.shape == (21,) and none.traj is None
+    for a, b in zip(jax.tree.leaves(full.traj), jax.tree.leaves(dec.traj), strict=True):
+        assert np.max(np.abs(np.asarray(a)[::20] - np.asarray(b))) < 1e-15
+    assert float(jnp.max(jnp.abs(full.final.q - none.final.q))) == 0.0
+    assert abs(float(dec.traj.t[-1]) - 0.4) < 1e-15
+
+
+def test_save_every_must_divide_steps():
+    with pytest.raises(ValueError, match="save_every"):
+        J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(),
+                  dt=1e-3, steps=100, save_every=7)  # fmt: skip
+
+
+def test_metrics_integrals_match_trajectory_quadrature():
+    r = J.rollout(J.TWO_LINK, J.SMC(), J.paper_smc_gains(), J.paper_scenario(), dt=1e-3,
+                  steps=2000, save_every=1, t_window=1.0)  # fmt: skip
+    e, tau, t = np.asarray(r.traj.e), np.asarray(r.traj.tau), np.asarray(r.traj.t)
+    deg = 180 / np.pi
+    rms = deg * np.sqrt(np.trapezoid(e**2, t, axis=0) / 2.0)
+    np.testing.assert_allclose(r.metrics.rms, rms, rtol=1e-4)
+    effort = np.trapezoid(np.sum(tau**2, axis=1), t)
+    np.testing.assert_allclose(r.metrics.effort, effort, rtol=1e-3)
+    np.testing.assert_allclose(r.metrics.max, deg * np.max(np.abs(e), axis=0), rtol=1e-12)
+    np.testing.assert_allclose(r.metrics.final, deg * np.abs(e[-1]), rtol=1e-12)
+    tv = np.sum(np.abs(np.diff(tau[:-1], axis=0)), axis=0) / 2.0
+    np.testing.assert_allclose(r.metrics.chattering, tv, rtol=1e-12)
+    w = t >= 1.0
+    np.testing.assert_allclose(r.metrics.max_window, deg * np.max(np.abs(e[w]), axis=0), rtol=1e-12)
+
+
+def test_divergence_is_flagged_not_hidden():
+    # A destabilising gain: negative rho pushes sigma away; the state blows up.
+    gains = J.paper_gsmc_gains()._replace(rho=jnp.array([-5e4, -5e3]))
+    r = J.rollout(J.TWO_LINK, J.GSMC(smoothing="linear"), gains, J.paper_scenario(), dt=1e-3,
+                  steps=3000, save_every=None)  # fmt: skip
+    assert bool(r.diverged) and bool(r.metrics.diverged)
+    assert 0.0 < float(r.diverged_time) < 3.0
+    ok = J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), dt=1e-3,
+                   steps=3000, save_every=None)  # fmt: skip
+    assert not bool(ok.diverged) and np.isnan(float(ok.diverged_time))
+
+
+def _loss(gains, scn, steps=1000):
+    r = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=steps, save_every=None)
+    return jnp.sum(r.final.cost.ise) + 1e-5 * r.final.cost.effort
+
+
+def test_grad_matches_central_differences():
+    scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
+    g = jax.jit(jax.grad(_loss))(gains, scn)
+    loss = jax.jit(_loss)
+    flat, unravel = ravel_pytree(gains)
+    flat_g = ravel_pytree(g)[0]
+    for i in range(flat.shape[0]):
+        h = 1e-4 * max(1.0, abs(float(flat[i])))
+        up, dn = flat.at[i].add(h), flat.at[i].add(-h)
+        fd = (loss(unravel(up), scn) - loss(unravel(dn), scn)) / (2 * h)
+        assert abs(float(flat_g[i] - fd)) <= 1e-6 * max(abs(float(fd)), 1e-8), (i, flat_g[i], fd)
+
+
+def test_remat_gives_the_same_gradient():
+    scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
+
+    def loss(gains, remat):
+        r = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=300, save_every=None,
+                      remat=remat)  # fmt: skip
+        return jnp.sum(r.final.cost.ise)
+
+    g0 = ravel_pytree(jax.grad(loss)(gains, False))[0]
+    g1 = ravel_pytree(jax.grad(loss)(gains, True))[0]
+    assert float(jnp.max(jnp.abs(g0 - g1))) <= 1e-12 * float(jnp.max(jnp.abs(g0)))
+
+
+def test_vmap_over_uncertainty_samples_matches_loop():
+    base = J.paper_scenario()
+    amps = jnp.array([0.0, 0.2, 0.5, 1.0])
+    batch = jax.vmap(lambda a: base._replace(
+        uncertainty=base.uncertainty._replace(dist_amp=jnp.full(2, a))))(amps)  # fmt: skip
+    run = jax.vmap(lambda s: J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), s, dt=1e-3,
+                                       steps=500, save_every=None).metrics.rms)  # fmt: skip
+    rms = np.asarray(run(batch))
+    assert rms.shape == (4, 2) and np.all(np.isfinite(rms))
+    for i, a in enumerate(amps):
+        s = base._replace(uncertainty=base.uncertainty._replace(dist_amp=jnp.full(2, a)))
+        one = J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), s, dt=1e-3, steps=500,
+                        save_every=None).metrics.rms  # fmt: skip
+        np.testing.assert_allclose(rms[i], one, rtol=1e-12)
+    assert np.ptp(rms[:, 1]) > 1e-3  # the samples really differ
+
+
+def test_float32_rollout_runs_and_is_close_to_float64():
+    scn64 = J.paper_scenario()
+    scn32 = jax.tree.map(lambda x: x.astype(jnp.float32) if x.dtype == jnp.float64 else x, scn64)
+    g32 = jax.tree.map(lambda x: x.astype(jnp.float32), J.paper_gsmc_gains())
+    r32 = J.rollout(J.TWO_LINK, J.GSMC(), g32, scn32, dt=1e-3, steps=1000, save_every=None)
+    r64 = J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), scn64, dt=1e-3, steps=1000,
+                    save_every=None)  # fmt: skip
+    assert r32.final.q.dtype == jnp.float32
+    assert float(jnp.max(jnp.abs(r32.final.q - r64.final.q))) < 1e-4
