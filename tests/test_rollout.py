@@ -1,5 +1,7 @@
 """The RK4 rollout: convergence order, agreement with scipy, energy, jit/vmap/grad."""
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -71,7 +73,7 @@ def test_energy_conserved_without_input():
     scn = J.paper_scenario()._replace(uncertainty=no_uncertainty(2), q0=jnp.array([0.3, 0.5]))
     r = J.rollout(J.TWO_LINK, Passive(), (), scn, dt=1e-3, steps=10_000, save_every=10)
     p = scn.nominal
-    energy = jax.vmap(lambda q, dq: dynamics.total_energy(J.TWO_LINK, p, q, dq))(r.traj.q, r.traj.dq)
+    energy = jax.vmap(partial(dynamics.total_energy, J.TWO_LINK, p))(r.traj.q, r.traj.dq)
     scale = float(jnp.max(jnp.abs(energy)))
     drift = float(jnp.max(jnp.abs(energy - energy[0]))) / scale
     assert drift < 1e-8

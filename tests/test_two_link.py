@@ -105,10 +105,10 @@ def test_payload_adds_point_mass_inertia():
 
 
 def test_vmap_over_parameter_samples():
-    ps = jax.tree.map(lambda *xs: jnp.stack(xs), *[random_arm(np.random.default_rng(s)) for s in range(6)])
+    arms = [random_arm(np.random.default_rng(s)) for s in range(6)]
+    ps = jax.tree.map(lambda *xs: jnp.stack(xs), *arms)
     q = jnp.array([0.2, 0.5])
     batched = jax.vmap(lambda p: two_link.mass_matrix(p, q))(ps)
     assert batched.shape == (6, 2, 2)
-    for i in range(6):
-        p_i = jax.tree.map(lambda x: x[i], ps)
+    for i, p_i in enumerate(arms):
         assert np.max(np.abs(batched[i] - two_link.mass_matrix(p_i, q))) == 0.0
