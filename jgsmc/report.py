@@ -1,0 +1,163 @@
+"""Metrics tables of a run: the terminal table, a markdown table, CSV and JSON records.
+
+One ``Row`` per controller, built from its ``Result`` (numpy values, no JAX
+tracing). A diverged controller is never summarised as if it had finished: its
+row says DIVERGED and when, in every format.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from jgsmc.metrics import Metrics
+
+# The table's columns: (Metrics field, terminal header, markdown header, format).
+_PER_JOINT = (
+    ("rms_window", "RMS win", "RMS, t ≥ t_w [deg]", "g"),
+    ("max_window", "max win", "max, t ≥ t_w [deg]", "g"),
+    ("final", "final", "final [deg]", "g"),
+    ("peak_tau", "peak tau", "peak τ [N m]", "g"),
+    ("chattering", "chatter", "chattering [N m/s]", "g"),
+)
+_SCALAR = (
+    ("effort", "effort", "effort ∫‖τ‖² [N² m² s]", "g"),
+    ("sigma_in_zeta", "in zeta", "‖σ‖ ≤ ζ", "f"),
+    ("eq16_held", "eq16", "Eq. 16 held", "f"),
+)
+
+
+class Row(NamedTuple):
+    """One controller's outcome. metrics: ``Metrics`` fields as numpy values;
+    variant: its smoothing or form ('' if the law has none)."""
+
+    name: str
+    law: str
+    variant: str
+    metrics: dict
+    diverged: bool
+    diverged_time: float
+
+
+def make_row(spec, result) -> Row:
+    """A ``Row`` from a ``ControllerSpec`` and its rollout ``Result``."""
+    c = spec.controller
+    variant = getattr(c, "smoothing", None) or getattr(c, "form", None) or ""
+    metrics = {k: np.asarray(v) for k, v in result.metrics._asdict().items()}
+    t_div = float(result.diverged_time)
+    return Row(spec.label, spec.law, variant, metrics, bool(result.diverged), t_div)
+
+
+def _fmt(x: float, kind: str = "g") -> str:
+    if not math.isfinite(x):
+        return "-" if math.isnan(x) else str(x)
+    if kind == "f":
+        return f"{x:.3f}"
+    return f"{x:.0f}" if abs(x) >= 1000 else f"{x:#.4g}".rstrip(".")
+
+
+def _diverged_note(r: Row) -> str:
+    return f"DIVERGED at t = {r.diverged_time:.4g} s"
+
+
+def terminal_table(rows: list[Row], t_window: float) -> str:
+    """An aligned table, one line per controller and joint (scalars on the first)."""
+    head = ["controller", "joint"] + [h for _, h, _, _ in _PER_JOINT + _SCALAR]
+    lines = [head]
+    for r in rows:
+        if r.diverged:
+            lines.append([r.name, _diverged_note(r)])
+            continue
+        n = r.metrics["rms_window"].shape[-1]
+        for j in range(n):
+            cells = [r.name if j == 0 else "", str(j + 1)]
+            cells += [_fmt(float(r.metrics[k][j]), f) for k, _, _, f in _PER_JOINT]
+            cells += [_fmt(float(r.metrics[k]), f) if j == 0 else "" for k, _, _, f in _SCALAR]
+            lines.append(cells)
+    widths = [max(len(line[i]) for line in lines if len(line) > i and len(line) > 2)
+              for i in range(len(head))]  # fmt: skip
+    out = [
+        f"Post-transient window t >= {t_window:g} s; errors in deg, torques in N m, "
+        "effort in N^2 m^2 s, chattering in N m/s."
+    ]
+    for line in lines:
+        if len(line) == 2:  # a diverged controller
+            out.append(f"{line[0]:<{widths[0]}}  {line[1]}")
+        else:
+            left = f"{line[0]:<{widths[0]}}"
+            rest = "  ".join(f"{c:>{w}}" for c, w in zip(line[1:], widths[1:], strict=True))
+            out.append(f"{left}  {rest}".rstrip())
+    return "\n".join(out)
+
+
+def markdown_table(rows: list[Row], t_window: float) -> str:
+    """One row per controller; per-joint cells read 'joint 1 / joint 2 / ...'."""
+    head = ["controller"] + [m.replace("t_w", f"{t_window:g} s") for _, _, m, _ in _PER_JOINT]
+    head += [m for _, _, m, _ in _SCALAR]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        if r.diverged:
+            cells = [r.name, f"**{_diverged_note(r)}**"] + [""] * (len(head) - 2)
+        else:
+            cells = [r.name]
+            cells += [
+                " / ".join(_fmt(float(x), f) for x in r.metrics[k]) for k, _, _, f in _PER_JOINT
+            ]
+            cells += [_fmt(float(r.metrics[k]), f) for k, _, _, f in _SCALAR]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def csv_rows(rows: list[Row]) -> list[dict]:
+    """Flat records: one column per metric and joint (rms_window_j1, ...), full precision."""
+    out = []
+    for r in rows:
+        rec = {"name": r.name, "law": r.law, "variant": r.variant, "diverged": r.diverged,
+               "diverged_time": r.diverged_time}  # fmt: skip
+        for k in Metrics._fields:
+            if k == "diverged":
+                continue
+            v = r.metrics[k]
+            if v.ndim == 0:
+                rec[k] = float(v)
+            else:
+                rec.update({f"{k}_j{j + 1}": float(x) for j, x in enumerate(v)})
+        out.append(rec)
+    return out
+
+
+def to_csv(rows: list[Row]) -> str:
+    records = csv_rows(rows)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(records[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(records)
+    return buf.getvalue()
+
+
+def metrics_document(rows: list[Row], meta: dict) -> dict:
+    """What metrics.json holds: ``meta`` (run settings) and, per controller name,
+    law, variant, diverged, diverged_time and every ``Metrics`` field (lists per joint)."""
+    controllers = {}
+    for r in rows:
+        rec = {"law": r.law, "variant": r.variant, "diverged": r.diverged,
+               "diverged_time": r.diverged_time}  # fmt: skip
+        for k, v in r.metrics.items():
+            if k != "diverged":
+                rec[k] = v.tolist() if v.ndim else v.item()
+        controllers[r.name] = rec
+    return {"meta": meta, "units": UNITS, "controllers": controllers}
+
+
+UNITS = {
+    "rms, rms_window, max, max_window, final": "deg (per joint)",
+    "iae": "deg s", "ise": "deg^2 s", "itae": "deg s^2",
+    "effort": "N^2 m^2 s (int ||tau||^2 dt)", "uk_cost": "int tau^T D^-1 tau dt",
+    "peak_tau": "N m (per joint)", "chattering": "N m / s (total variation of tau per second)",
+    "sigma_in_zeta, eq16_held": "fraction of steps (GSMC only, null otherwise)",
+    "eq16_margin": "smallest margin of Eq. 16 (GSMC only)", "diverged_time": "s (null if none)",
+}  # fmt: skip
