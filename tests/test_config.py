@@ -1,0 +1,319 @@
+"""The config format (docs/api-contract.md): validation names the field, defaults fill
+in, configs round-trip through TOML, and the shipped configs are the paper's."""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jgsmc
+from jgsmc import config as C
+from jgsmc.controllers import LAWS
+from jgsmc.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parent.parent
+
+MINIMAL = """
+[plant]
+mass = [4.8152, 0.7134]
+length = [0.300, 0.268]
+inertia = [7.462, 0.106]
+[scenario]
+q0 = [-0.17453292519943295, 0.3490658503988659]
+[scenario.reference]
+kind = "sinusoid"
+amplitude = [0.17453292519943295, 0.17453292519943295]
+[[controller]]
+law = "gsmc"
+gains = { gamma = 5.0, kappa = [5.0, 5.0], l = [5.0, 10.0], rho = [100.0, 10.0], zeta = 0.5 }
+[[controller]]
+name = "SMC printed"
+law = "smc"
+form = "printed"
+gains = { C = [10.0, 10.0], K = [15.0, 5.0], eta = 50.0, phi = 1.0 }
+"""
+
+
+def base() -> dict:
+    return tomllib.loads(MINIMAL)
+
+
+def error_of(doc: dict) -> ConfigError:
+    with pytest.raises(ConfigError) as info:
+        C.config_from_dict(doc)
+    err = info.value
+    assert "\n" not in str(err), str(err)
+    return err
+
+
+def _set(path: str, value):
+    """A mutation of the base document: set (or, with value DELETE, remove) a dotted key."""
+
+    def apply(doc):
+        *parents, last = path.split(".")
+        t = doc
+        for p in parents:
+            t = t[int(p)] if isinstance(t, list) else t[p]
+        if value is DELETE:
+            del t[last]
+        else:
+            t[last] = value
+        return doc
+
+    return apply
+
+
+DELETE = object()
+
+# (mutation, the field the error must name)
+BAD = {
+    "unknown top-level key": (_set("simulaton", {}), "simulaton"),
+    "unknown simulation key": (_set("simulation", {"dtt": 0.001}), "simulation.dtt"),
+    "unknown gain": (_set("controller.0.gains.rhoo", 1.0), "controller[0].gains.rhoo"),
+    "unknown uncertainty key": (_set("scenario.uncertainty", {"mass_ofset": [0.1, 0.1]}),
+                                "scenario.uncertainty.mass_ofset"),
+    "option of another law": (_set("controller.1.smoothing", "sat"), "controller[1].smoothing"),
+    "dt as string": (_set("simulation", {"dt": "0.001"}), "simulation.dt"),
+    "dt as bool": (_set("simulation", {"dt": True}), "simulation.dt"),
+    "gain as bool": (_set("controller.0.gains.zeta", True), "controller[0].gains.zeta"),
+    "scalar gain as list": (_set("controller.1.gains.eta", [1.0, 2.0]), "controller[1].gains.eta"),
+    "short list": (_set("plant.length", [0.3]), "plant.length"),
+    "long gain list": (_set("controller.0.gains.rho", [1.0, 2.0, 3.0]), "controller[0].gains.rho"),
+    "negative rho entry": (_set("controller.0.gains.rho", [100.0, -1.0]),
+                           "controller[0].gains.rho"),
+    "zero zeta": (_set("controller.0.gains.zeta", 0.0), "controller[0].gains.zeta"),
+    "negative kappa": (_set("controller.0.gains.kappa", [-1.0, 5.0]), "controller[0].gains.kappa"),
+    "zero gain, printed form": (_set("controller.1.gains.eta", 0), "controller[1].gains.eta"),
+    "infinite gain": (_set("controller.1.gains.K", [math.inf, 1.0]), "controller[1].gains.K"),
+    "missing gain": (_set("controller.0.gains.zeta", DELETE), "controller[0].gains.zeta"),
+    "missing gains table": (_set("controller.1.gains", DELETE), "controller[1].gains"),
+    "zero dt": (_set("simulation", {"dt": 0.0}), "simulation.dt"),
+    "negative dt": (_set("simulation", {"dt": -0.001}), "simulation.dt"),
+    "fractional steps": (_set("simulation", {"horizon": 0.5005}), "simulation.horizon"),
+    "save_every not dividing": (_set("simulation", {"horizon": 0.5, "save_every": 7}),
+                                "simulation.save_every"),
+    "save_every zero": (_set("simulation", {"save_every": 0}), "simulation.save_every"),
+    "save_every float": (_set("simulation", {"save_every": 10.0}), "simulation.save_every"),
+    "t_window at horizon": (_set("simulation", {"horizon": 1.0, "t_window": 1.0}),
+                            "simulation.t_window"),
+    "unknown control mode": (_set("simulation", {"control": "sampled"}), "simulation.control"),
+    "unknown law": (_set("controller.0.law", "gsmcc"), "controller[0].law"),
+    "unknown smoothing": (_set("controller.0.smoothing", "sign"), "controller[0].smoothing"),
+    "unknown form": (_set("controller.1.form", "book"), "controller[1].form"),
+    "unknown model": (_set("plant.model", "scara"), "plant.model"),
+    "unknown precision": (_set("precision", "float16"), "precision"),
+    "unknown reference kind": (_set("scenario.reference.kind", "step"), "scenario.reference.kind"),
+    "zero mass": (_set("plant.mass", [0.0, 0.7]), "plant.mass"),
+    "negative length": (_set("plant.length", [0.3, -0.2]), "plant.length"),
+    "zero inertia": (_set("plant.inertia", [7.4, 0.0]), "plant.inertia"),
+    "two_link with 3 links": (_set("plant.mass", [1.0, 1.0, 1.0]), "plant.mass"),
+    "duplicate names": (_set("controller.1.name", "gsmc"), "controller[1].name"),
+    "missing q0": (_set("scenario.q0", DELETE), "scenario.q0"),
+    "missing scenario": (_set("scenario", DELETE), "scenario"),
+    "controller as a table": (_set("controller", {"law": "gsmc"}), "controller"),
+    "no controller": (_set("controller", DELETE), "controller"),
+    "quintic without duration": (_set("scenario.reference", {"kind": "quintic", "start": 0.0,
+                                                             "goal": 1.0}),
+                                 "scenario.reference.duration"),
+    "seed negative": (_set("scenario.seed", -1), "scenario.seed"),
+    "mass modulation >= 1": (_set("scenario.uncertainty", {"mod_amp": 1.0}),
+                             "scenario.uncertainty.mod_amp"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_each_bad_input_names_its_field(case):
+    mutate, field = BAD[case]
+    err = error_of(mutate(base()))
+    assert err.field == field
+    assert str(err).startswith(field + ": ")
+
+
+def test_unknown_key_suggests_the_close_one():
+    assert "did you mean 'simulation'" in str(error_of(_set("simulaton", {})(base())))
+    err = error_of(_set("controller.0.gains.rhoo", 1.0)(base()))
+    assert "did you mean 'rho'" in str(err)
+
+
+def test_kappa_zero_is_allowed():
+    cfg = C.config_from_dict(_set("controller.0.gains.kappa", [0.0, 0.0])(base()))
+    assert cfg.raw["controller"][0]["gains"]["kappa"] == [0.0, 0.0]
+
+
+def test_missing_file_names_the_path(tmp_path):
+    path = tmp_path / "nope.toml"
+    with pytest.raises(ConfigError) as info:
+        C.load_config(path)
+    assert info.value.field == str(path)
+
+
+def test_unparsable_file_names_the_path_and_line(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[simulation]\ndt = = 0.001\n")
+    with pytest.raises(ConfigError) as info:
+        C.load_config(path)
+    assert info.value.field == str(path)
+    assert "line 2" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_defaults_fill_in():
+    raw = C.config_from_dict(base()).raw
+    assert raw["precision"] == "float64"
+    assert raw["simulation"] == {"dt": 0.001, "horizon": 10.0, "save_every": 10,
+                                 "control": "continuous", "t_window": 5.0}  # fmt: skip
+    assert raw["plant"]["model"] == "two_link"
+    assert raw["plant"]["com"] == [0.15, 0.134]
+    assert raw["plant"]["gravity"] == 9.81
+    scn = raw["scenario"]
+    assert scn["dq0"] == [0.0, 0.0] and scn["tau_max"] == [math.inf, math.inf]
+    assert scn["seed"] == 0
+    assert scn["reference"] == {"kind": "sinusoid", "amplitude": [math.pi / 18] * 2,
+                                "frequency": [1.0, 1.0], "phase": [0.0, 0.0],
+                                "offset": [0.0, 0.0]}  # fmt: skip
+    unc = scn["uncertainty"]
+    assert set(unc) == set(jgsmc.Uncertainty._fields)
+    assert unc["coulomb_vel"] == 0.01 and unc["payload"] == 0.0 and unc["mod_amp"] == [0.0, 0.0]
+    gsmc = raw["controller"][0]
+    assert gsmc["name"] == "gsmc" and gsmc["smoothing"] == "sat"
+    assert gsmc["gains"]["gamma"] == [5.0, 5.0]  # a number applies to every joint
+
+
+def test_simulation_spec_counts_steps():
+    doc = base()
+    doc["simulation"] = {"dt": 0.002, "horizon": 0.5, "save_every": 5, "control": "held"}
+    sim = C.config_from_dict(doc).simulation
+    assert sim == C.SimulationSpec(0.002, 0.5, 250, 5, True, 0.25)
+
+
+def test_resolved_config_round_trips():
+    doc = base()
+    doc["montecarlo"] = {"samples": 64, "spread": {"mass": [0.1, 0.2]}, "runs": [{"a": 1}]}
+    cfg = C.config_from_dict(doc)
+    again = C.config_from_dict(tomllib.loads(C.resolved_toml(cfg)))
+    assert again.raw == cfg.raw
+    assert again.sections == {"montecarlo": doc["montecarlo"]}
+
+
+def test_controllers_toml_loads_back_identically():
+    cfg = C.config_from_dict(base())
+    specs = C.build_controllers(cfg)
+    doc = copy.deepcopy(cfg.raw)
+    doc["controller"] = tomllib.loads(C.controllers_to_toml(specs))["controller"]
+    again = C.build_controllers(C.config_from_dict(doc))
+    for a, b in zip(specs, again, strict=True):
+        assert (a.label, a.law, a.controller) == (b.label, b.law, b.controller)
+        assert_trees_equal(a.gains, b.gains)
+
+
+def test_gains_to_dict_keeps_shapes():
+    assert C.gains_to_dict(jgsmc.paper_smc_gains()) == {"C": [10.0, 10.0], "K": [15.0, 5.0],
+                                                        "eta": 50.0, "phi": 1.0}  # fmt: skip
+
+
+def test_schemas_cover_the_kernels():
+    for law, (_, gains_cls) in LAWS.items():
+        if gains_cls._fields:
+            assert law in C.GAIN_FIELDS, f"add law '{law}' to jgsmc.config.GAIN_FIELDS"
+            assert tuple(C.GAIN_FIELDS[law]) == gains_cls._fields
+    assert tuple(C._UNCERTAINTY) == jgsmc.Uncertainty._fields
+    assert tuple(C._PLANT) == jgsmc.ArmParams._fields
+    assert tuple(C._REFERENCES["sinusoid"]) == jgsmc.Sinusoid._fields
+    assert tuple(C._REFERENCES["quintic"]) == jgsmc.Quintic._fields
+
+
+def assert_trees_equal(a, b):
+    assert jax.tree.structure(a) == jax.tree.structure(b)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        assert x.dtype == y.dtype and x.shape == y.shape
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_paper_toml_is_the_papers_scenario_and_gains():
+    cfg = C.load_config(None)
+    assert cfg.path == C.builtin_config_path() and cfg.path.name == "paper.toml"
+    assert_trees_equal(C.build_scenario(cfg), jgsmc.paper_scenario())
+    gsmc, smc, robust = C.build_controllers(cfg)
+    assert gsmc.controller == jgsmc.GSMC(smoothing="sat")
+    assert smc.controller == jgsmc.SMC(form="textbook")
+    assert robust.controller == jgsmc.Robust(form="textbook")
+    assert_trees_equal(gsmc.gains, jgsmc.paper_gsmc_gains())
+    assert_trees_equal(smc.gains, jgsmc.paper_smc_gains())
+    assert_trees_equal(robust.gains, jgsmc.paper_robust_gains())
+    assert cfg.simulation == C.SimulationSpec(0.001, 10.0, 10000, 10, False, 5.0)
+
+
+def test_reproduction_toml_is_paper_toml_plus_variants():
+    paper = C.load_config(ROOT / "configs" / "paper.toml")
+    repro = C.load_config(ROOT / "configs" / "reproduction.toml")
+    for section in ("precision", "simulation", "plant", "scenario"):
+        assert repro.raw[section] == paper.raw[section]
+    assert repro.raw["controller"][:3] == paper.raw["controller"]
+    specs = {s.label: s for s in C.build_controllers(repro)}
+    assert_trees_equal(specs["GSMC kappa=0"].gains, jgsmc.paper_gsmc_gains(kappa=0.0))
+    assert specs["GSMC linear"].controller == jgsmc.GSMC(smoothing="linear")
+    assert specs["SMC printed"].controller == jgsmc.SMC(form="printed")
+    assert specs["Robust printed"].controller == jgsmc.Robust(form="printed")
+    assert_trees_equal(specs["Ideal kappa=0"].gains, jgsmc.paper_ideal_gains(kappa=0.0))
+    assert_trees_equal(specs["Ideal kappa=5"].gains, jgsmc.paper_ideal_gains(kappa=5.0))
+    assert_trees_equal(specs["CTC-PD"].gains, jgsmc.default_pd_gains())
+
+
+def test_quintic_toml_starts_at_rest_on_the_reference():
+    cfg = C.load_config(ROOT / "configs" / "quintic.toml")
+    scn = C.build_scenario(cfg)
+    ref = scn.reference(jnp.asarray(0.0))
+    np.testing.assert_array_equal(ref.q, scn.q0)
+    assert_trees_equal(scn.uncertainty, jgsmc.paper_uncertainty())
+    assert [s.label for s in C.build_controllers(cfg)] == ["GSMC", "SMC", "Robust"]
+
+
+def test_float32_precision_builds_float32():
+    doc = base()
+    doc["precision"] = "float32"
+    cfg = C.config_from_dict(doc)
+    leaves = jax.tree.leaves((C.build_scenario(cfg).nominal, C.build_controllers(cfg)[0].gains))
+    assert {x.dtype for x in leaves} == {jnp.dtype("float32")}
+
+
+def test_float64_without_x64_is_a_config_error():
+    cfg = C.config_from_dict(base())
+    jax.config.update("jax_enable_x64", False)
+    try:
+        with pytest.raises(ConfigError) as info:
+            C.build_scenario(cfg)
+    finally:
+        jax.config.update("jax_enable_x64", True)
+    assert info.value.field == "precision"
+
+
+def test_planar_model_takes_n_links():
+    doc = base()
+    doc["plant"] = {"model": "planar", "mass": [1.0, 1.0, 1.0], "length": [0.3, 0.3, 0.3],
+                    "inertia": [0.01, 0.01, 0.01]}  # fmt: skip
+    doc["scenario"] = {"q0": [0.0, 0.0, 0.0], "reference": {"kind": "sinusoid", "amplitude": 0.1}}
+    doc["controller"] = [{"law": "ctc_pd", "gains": {"kp": 100.0, "kd": 20.0}}]
+    cfg = C.config_from_dict(doc)
+    assert cfg.n_joints == 3
+    assert C.build_plant(cfg) is jgsmc.PLANAR
+    assert C.build_controllers(cfg)[0].gains.kp.shape == (3,)
+
+
+def test_pyproject_lists_every_package():
+    """The package list is explicit (configs/ installs as jgsmc.configs): a new
+    package folder must be added to [tool.setuptools] packages."""
+    setup = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert setup["package-dir"] == {"jgsmc.configs": "configs"}
+    listed = set(setup["packages"]) - {"jgsmc.configs"}
+    found = set()
+    for top in ("jgsmc", "tuning"):
+        for folder in [ROOT / top, *(ROOT / top).rglob("*")]:
+            if folder.is_dir() and folder.name != "__pycache__" and any(folder.glob("*.py")):
+                found.add(".".join(folder.relative_to(ROOT).parts))
+    assert found == listed, "make [tool.setuptools] packages in pyproject.toml match the folders"
