@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
 
 from jgsmc.plots import DPI, controller_colours
 from jgsmc.runs import atomic_write
@@ -73,8 +74,10 @@ def ecdf_figure(columns: dict[str, dict[str, np.ndarray]], title: str) -> Figure
                 positive &= bool(x[0] > 0)
         if positive:
             ax.set_xscale("log")  # metrics of robust laws span decades
+            ax.xaxis.set_minor_formatter(NullFormatter())  # minor labels overlap
         ax.set_xlabel(metric, fontsize=9)
         ax.set_ylabel("fraction of samples <= x", fontsize=9)
+        ax.set_ylim(0, 1.02)
         ax.grid(True, lw=0.4, alpha=0.5)
     for ax in list(axes.flat)[k:]:
         ax.set_visible(False)

@@ -207,9 +207,25 @@ def summarize(cols: dict[str, np.ndarray], params: dict[str, np.ndarray], tolera
     }  # fmt: skip
 
 
+def paired_wins(cols: dict[str, dict], bad: dict[str, np.ndarray], column: str) -> dict:
+    """For controllers run on the same samples: P(a better than b) on ``column``
+    over the samples good for both, for every ordered pair 'a vs b'."""
+    higher = base_name(column) in HIGHER_IS_BETTER
+    out = {}
+    for a in cols:
+        for b in cols:
+            if a == b:
+                continue
+            ok = ~bad[a] & ~bad[b]
+            xa, xb = cols[a][column][ok], cols[b][column][ok]
+            wins = xa > xb if higher else xa < xb
+            out[f"{a} vs {b}"] = float(wins.mean()) if ok.any() else None
+    return out
+
+
 def _float(col, i):
     return None if col is None else float(col[i])
 
 
 __all__ = ["batch_mesh", "batch_sharding", "batch_size", "bad_samples", "evaluate", "exceedance",
-           "metric_columns", "simulate", "statistics", "summarize"]  # fmt: skip
+           "metric_columns", "paired_wins", "simulate", "statistics", "summarize"]  # fmt: skip

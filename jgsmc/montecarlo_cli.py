@@ -1,0 +1,544 @@
+"""``jgsmc montecarlo [CONFIG] [--out DIR] [--resume] [--force]``: a robustness study.
+
+Every configured controller runs on the same sampled scenarios (a paired
+comparison), chunk by chunk. Each finished chunk is one file written with
+``atomic_write``, so Ctrl-C or SIGTERM keeps every finished chunk and
+``--resume`` computes only the missing ones; chunks are deterministic (same
+samples, same padded shape, same program), so a resumed run ends with results
+identical to an uninterrupted one. The run folder:
+
+    manifest.json            what was run (fingerprint checked by --resume)
+    config.resolved.toml     the config, defaults filled in
+    samples.npz              every sampled scenario leaf, one row per sample
+    chunks/*.npz             per controller and chunk: metrics, decimated e and tau
+    metrics.csv              per sample and controller
+    summary.json, summary.md statistics, worst cases, tolerances, bad samples
+    bands.png, ecdf.png      figures
+
+The ``[montecarlo]`` section (all optional; see configs/montecarlo.toml):
+samples, seed, chunk_size, save_every, controllers (labels to run),
+headline (metrics for the ECDFs and tables), tolerance = [{metric, value}],
+measurement_noise (default: on when a noise level can be > 0), distributions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import hashlib
+import io
+import json
+import re
+import shutil
+import signal
+import sys
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from jgsmc.errors import ConfigError
+
+KEYS = ("samples", "seed", "chunk_size", "save_every", "controllers", "headline", "tolerance",
+        "measurement_noise", "distributions")  # fmt: skip
+DEFAULT_HEADLINE = ("max_window", "rms_window", "effort", "peak_tau")
+DEFAULT_TOLERANCE = ({"metric": "max_window", "value": 0.2},)  # deg: the paper's Fig. 10-11 claim
+DEG = 180.0 / np.pi
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("config", nargs="?", metavar="CONFIG",
+                        help="TOML config (default: configs/montecarlo.toml; with --resume, "
+                        "the run folder's config.resolved.toml)")  # fmt: skip
+    parser.add_argument("--out", metavar="DIR", help="run folder (default: runs/montecarlo-<time>)")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="complete the interrupted run in DIR (only missing chunks)",
+    )
+    parser.add_argument("--force", action="store_true", help="replace DIR if it holds results")
+    # Test hook: stop as if interrupted after this many newly computed chunks.
+    parser.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
+
+
+def run(args) -> int:
+    """The command. 0 done; 2 bad input (ConfigError, nothing run); 130 interrupted."""
+    from jgsmc import config as C
+    from jgsmc.runs import default_run_dir
+
+    if args.resume and not args.out:
+        raise ConfigError("--resume", "needs the run folder", "pass --out DIR")
+    out = Path(args.out) if args.out else default_run_dir("montecarlo")
+    cfg = C.load_config(_config_path(args, out))
+    C.apply_precision(cfg)
+    study = load_study(cfg)
+    manifest = prepare_folder(study, out, resume=args.resume, force=args.force)
+    with _sigterm_as_interrupt():
+        try:
+            run_chunks(study, out, manifest, max_chunks=args.max_chunks)
+        except KeyboardInterrupt:
+            again = f"jgsmc montecarlo --out {out} --resume"
+            print(f"jgsmc montecarlo: interrupted; finished chunks are kept in {out}; "
+                  f"complete with: {again}", file=sys.stderr)  # fmt: skip
+            return 130
+    summary = write_report(study, out)
+    print(summary_markdown(summary, study.headline, brief=True))
+    print(f"results in {out}")
+    return 0
+
+
+def _config_path(args, out: Path):
+    from jgsmc.config import builtin_config_path
+
+    if args.config:
+        return args.config
+    saved = out / "config.resolved.toml"
+    if args.resume and saved.is_file():
+        return saved
+    return builtin_config_path("montecarlo.toml")
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM stops the run like Ctrl-C: between chunks, keeping the finished ones."""
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+# ---------------------------------------------------------------------------
+# The study: the [montecarlo] section, validated before anything runs
+
+
+class Study(NamedTuple):
+    cfg: object  # jgsmc.config.Config
+    plant: object
+    controllers: list  # [ControllerSpec]
+    sampler: object  # jgsmc.distributions.Sampler
+    samples: int
+    seed: int
+    chunk_size: int
+    save_every: int
+    headline: tuple[str, ...]
+    tolerances: tuple[tuple[str, float], ...]
+    noise: bool
+
+    @property
+    def chunks(self) -> list[tuple[int, int]]:
+        c = self.chunk_size
+        return [(s, min(s + c, self.samples)) for s in range(0, self.samples, c)]
+
+
+def load_study(cfg) -> Study:
+    """Validate ``cfg.sections['montecarlo']`` and build everything a run needs."""
+    from jgsmc import config as C
+    from jgsmc.distributions import parse_distributions
+
+    t = cfg.sections.get("montecarlo", {})
+    if not isinstance(t, dict):
+        raise ConfigError("montecarlo", "is not a table", "write it as a [montecarlo] table")
+    C._check_keys(t, KEYS, "montecarlo")
+    steps = cfg.simulation.steps
+    save_every = C._integer(t.get("save_every", _divisor(steps, 100)), "montecarlo.save_every", 1)
+    if steps % save_every:
+        fix = f"use a divisor, e.g. {_divisor(steps, 100)}"
+        raise ConfigError("montecarlo.save_every", f"{save_every} does not divide {steps}", fix)
+    sampler = parse_distributions(t.get("distributions", {}), C.build_scenario(cfg))
+    controllers = _select(C.build_controllers(cfg), t.get("controllers"))
+    return Study(
+        cfg=cfg, plant=C.build_plant(cfg), controllers=controllers, sampler=sampler,
+        samples=C._integer(t.get("samples", 1000), "montecarlo.samples", 1),
+        seed=C._integer(t.get("seed", 0), "montecarlo.seed", 0),
+        chunk_size=C._integer(t.get("chunk_size", 500), "montecarlo.chunk_size", 1),
+        save_every=save_every, headline=_headline(t.get("headline", DEFAULT_HEADLINE)),
+        tolerances=_tolerances(t.get("tolerance", DEFAULT_TOLERANCE)),
+        noise=_noise(t, sampler, cfg),
+    )  # fmt: skip
+
+
+def _divisor(steps: int, target: int) -> int:
+    return min((d for d in range(1, steps + 1) if steps % d == 0), key=lambda d: abs(d - target))
+
+
+def _select(specs: list, labels) -> list:
+    if labels is None:
+        return specs
+    known = {s.label: s for s in specs}
+    if not isinstance(labels, list) or not labels:
+        raise ConfigError("montecarlo.controllers", "expected a non-empty array of names",
+                          f"choose from {list(known)}")  # fmt: skip
+    for name in labels:
+        if name not in known:
+            raise ConfigError("montecarlo.controllers", f"no controller named {name!r}",
+                              f"choose from {list(known)}")  # fmt: skip
+    return [known[name] for name in labels]
+
+
+def _metric_names() -> tuple[str, ...]:
+    from jgsmc.metrics import Metrics
+
+    return tuple(f for f in Metrics._fields if f != "diverged")
+
+
+def _metric(name, where: str) -> str:
+    from jgsmc.montecarlo import base_name
+
+    if not isinstance(name, str) or base_name(name) not in _metric_names():
+        names = ", ".join(_metric_names())
+        raise ConfigError(where, f"unknown metric {name!r}", f"use one of {names} (or e.g. rms_j1)")
+    return name
+
+
+def _headline(names) -> tuple[str, ...]:
+    if not isinstance(names, (list, tuple)) or not names:
+        raise ConfigError("montecarlo.headline", "expected a non-empty array of metric names",
+                          'write e.g. headline = ["max_window", "effort"]')  # fmt: skip
+    return tuple(_metric(n, f"montecarlo.headline[{i}]") for i, n in enumerate(names))
+
+
+def _tolerances(items) -> tuple[tuple[str, float], ...]:
+    from jgsmc.config import Field, _check_keys, _number
+
+    if not isinstance(items, (list, tuple)):
+        raise ConfigError("montecarlo.tolerance", "expected an array of tables",
+                          'write tolerance = [{ metric = "max_window", value = 0.2 }]')  # fmt: skip
+    out = []
+    for i, item in enumerate(items):
+        where = f"montecarlo.tolerance[{i}]"
+        if not isinstance(item, dict) or set(item) != {"metric", "value"}:
+            raise ConfigError(where, "expected a table with 'metric' and 'value'",
+                              '{ metric = "max_window", value = 0.2 }')  # fmt: skip
+        _check_keys(item, ("metric", "value"), where)
+        value = _number(item["value"], f"{where}.value", Field(False))
+        out.append((_metric(item["metric"], f"{where}.metric"), value))
+    return tuple(out)
+
+
+def _noise(t: dict, sampler, cfg) -> bool:
+    from jgsmc.config import uses_measurement_noise
+    from jgsmc.distributions import centre, support
+
+    if "measurement_noise" in t:
+        if not isinstance(t["measurement_noise"], bool):
+            raise ConfigError("montecarlo.measurement_noise", "expected true or false", "")
+        return t["measurement_noise"]
+    sampled = any(np.any(support(d, centre(sampler.base, d.field))[1] > 0)
+                  for d in sampler.dists if d.field in ("noise_q", "noise_dq"))  # fmt: skip
+    return sampled or uses_measurement_noise(cfg)
+
+
+# ---------------------------------------------------------------------------
+# The run folder
+
+
+def fingerprint(study: Study) -> str:
+    """What must not change between a run and its --resume: config, versions."""
+    import jax
+
+    from jgsmc import __version__
+
+    doc = {"config": study.cfg.raw, "jgsmc": __version__, "jax": jax.__version__}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def prepare_folder(study: Study, out: Path, *, resume: bool, force: bool) -> dict:
+    """Check (or create) the run folder and its manifest; write config and samples."""
+    from jgsmc.config import resolved_toml
+    from jgsmc.runs import atomic_write, check_target, write_json
+
+    manifest = {"fingerprint": fingerprint(study), "samples": study.samples,
+                "chunk_size": study.chunk_size, "controllers": _labels(study)}  # fmt: skip
+    path = out / "manifest.json"
+    if resume and path.is_file():
+        old = json.loads(path.read_text())
+        if old.get("fingerprint") != manifest["fingerprint"]:
+            raise ConfigError("--resume", f"{out} holds a different study (config or version "
+                              "changed)", "rerun with the same config, or use --force")  # fmt: skip
+        return old
+    if resume and out.is_dir() and any(out.iterdir()):
+        raise ConfigError("--resume", f"{out} is not a montecarlo run folder",
+                          "choose the folder of an interrupted run")  # fmt: skip
+    check_target(out, force)
+    if force and out.is_dir():
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "config.resolved.toml", resolved_toml(study.cfg))
+    write_json(path, manifest)
+    return manifest
+
+
+def _labels(study: Study) -> list[str]:
+    return [s.label for s in study.controllers]
+
+
+def draw_samples(study: Study):
+    """The study's samples as a batched ``Scenario`` of NumPy arrays (seeded)."""
+    import jax
+
+    return jax.device_get(study.sampler.sample(jax.random.key(study.seed), study.samples))
+
+
+def flat_leaves(tree) -> dict[str, np.ndarray]:
+    """A pytree as {'uncertainty.mass_offset': array, ...}."""
+    import jax
+
+    leaves, _ = jax.tree_util.tree_flatten_with_path(tree)
+    return {jax.tree_util.keystr(p, simple=True, separator="."): np.asarray(v) for p, v in leaves}
+
+
+def sampled_params(study: Study, flat: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Only the sampled fields, for the worst and bad samples' listings."""
+    names = {d.field: (d.field if d.field in ("q0", "dq0") else f"uncertainty.{d.field}")
+             for d in study.sampler.dists}  # fmt: skip
+    return {field: flat[key] for field, key in names.items()}
+
+
+def _npz_bytes(arrays: dict) -> bytes:
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def chunk_path(out: Path, k: int, label: str, index: int) -> Path:
+    slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", label)
+    return out / "chunks" / f"c{k}-{slug}-{index:05d}.npz"
+
+
+# ---------------------------------------------------------------------------
+# Running the chunks
+
+
+def run_chunks(study: Study, out: Path, manifest: dict, *, max_chunks=None, on_chunk=None):
+    """Compute every missing chunk file, one (chunk, controller) at a time.
+
+    max_chunks: raise KeyboardInterrupt, as Ctrl-C would, after computing that
+    many; on_chunk(k, index) is called after each chunk written (a test hook)."""
+    from tqdm import tqdm
+
+    from jgsmc.runs import atomic_write, write_json
+
+    scn = draw_samples(study)
+    flat = flat_leaves(scn)
+    digest = hashlib.sha256(b"".join(v.tobytes() for v in flat.values())).hexdigest()
+    if manifest.setdefault("samples_sha256", digest) != digest:
+        raise ConfigError("--resume", "the samples drawn now differ from the saved ones",
+                          "rerun without --resume (with --force)")  # fmt: skip
+    if not (out / "samples.npz").is_file():
+        atomic_write(out / "samples.npz", _npz_bytes(flat))
+        write_json(out / "manifest.json", manifest)
+    todo = [(i, k) for i in range(len(study.chunks)) for k in range(len(study.controllers))]
+    missing = [(i, k) for i, k in todo if not chunk_path(out, k, _labels(study)[k], i).is_file()]
+    bar = tqdm(total=len(todo), initial=len(todo) - len(missing), unit="chunk",
+               desc="montecarlo", file=sys.stderr, disable=None)  # fmt: skip
+    with bar:
+        for count, (i, k) in enumerate(missing):
+            if max_chunks is not None and count >= max_chunks:
+                raise KeyboardInterrupt
+            arrays = compute_chunk(study, study.controllers[k], scn, *study.chunks[i])
+            atomic_write(chunk_path(out, k, study.controllers[k].label, i), _npz_bytes(arrays))
+            bar.update()
+            if on_chunk is not None:
+                on_chunk(k, i)
+
+
+def compute_chunk(study: Study, spec, scn, start: int, stop: int) -> dict[str, np.ndarray]:
+    """One controller on samples [start, stop), padded to the chunk size so every
+    chunk runs the same compiled program; the padding is dropped."""
+    import jax
+
+    from jgsmc.montecarlo import metric_columns, simulate
+
+    size = study.chunk_size if len(study.chunks) > 1 else stop - start
+    idx = np.minimum(np.arange(start, start + size), stop - 1)
+    chunk = jax.tree.map(lambda a: a[idx], scn)
+    sim = study.cfg.simulation
+    res = simulate(study.plant, spec.controller, spec.gains, chunk, dt=sim.dt, steps=sim.steps,
+                   save_every=study.save_every, hold=sim.hold, t_window=sim.t_window,
+                   measurement_noise=study.noise)  # fmt: skip
+    res = _gather(res)
+    m = stop - start
+    arrays = {f"metric.{k}": v[:m] for k, v in metric_columns(res.metrics).items()}
+    arrays["diverged_time"] = np.asarray(res.diverged_time)[:m]
+    arrays["t"] = np.asarray(res.traj.t)[0]
+    # Decimated trajectories for the band figures; float32 halves the disk they take.
+    arrays["e_deg"] = (DEG * np.asarray(res.traj.e)[:m]).astype(np.float32)
+    arrays["tau"] = np.asarray(res.traj.tau)[:m].astype(np.float32)
+    return arrays
+
+
+def _gather(tree):
+    """Host copies; across processes (jax.distributed) every host gets every sample."""
+    import jax
+
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        return multihost_utils.process_allgather(tree, tiled=True)
+    return jax.device_get(tree)
+
+
+# ---------------------------------------------------------------------------
+# Report
+
+
+def collect(study: Study, out: Path) -> dict[str, dict[str, np.ndarray]]:
+    """Per controller: the chunk files concatenated in sample order."""
+    result = {}
+    for k, spec in enumerate(study.controllers):
+        parts = []
+        for i in range(len(study.chunks)):
+            with np.load(chunk_path(out, k, spec.label, i)) as z:
+                parts.append({name: z[name] for name in z.files})
+        joined = {
+            name: np.concatenate([p[name] for p in parts]) for name in parts[0] if name != "t"
+        }
+        joined["t"] = parts[0]["t"]
+        result[spec.label] = joined
+    return result
+
+
+def _columns(arrays: dict) -> dict[str, np.ndarray]:
+    cols = {k.removeprefix("metric."): v for k, v in arrays.items() if k.startswith("metric.")}
+    cols["diverged_time"] = arrays["diverged_time"]
+    return cols
+
+
+def headline_columns(study: Study, cols: dict[str, np.ndarray]) -> list[str]:
+    from jgsmc.montecarlo import base_name
+
+    return [c for h in study.headline for c in cols if c == h or base_name(c) == h]
+
+
+def write_report(study: Study, out: Path) -> dict:
+    """metrics.csv, summary.json, summary.md and the figures, from the chunk files."""
+    from jgsmc import mc_plots
+    from jgsmc import montecarlo as mc
+    from jgsmc.distributions import describe
+    from jgsmc.runs import atomic_write, write_json
+
+    data = collect(study, out)
+    with np.load(out / "samples.npz") as z:
+        params = sampled_params(study, {k: z[k] for k in z.files})
+    cols = {label: _columns(a) for label, a in data.items()}
+    bad = {label: mc.bad_samples(c) for label, c in cols.items()}
+    heads = headline_columns(study, next(iter(cols.values())))
+    summary = {
+        "study": _study_meta(study, [describe(d) for d in study.sampler.dists]),
+        "controllers": {label: mc.summarize(c, params, study.tolerances)
+                        for label, c in cols.items()},
+        "paired": {h: mc.paired_wins(cols, bad, h) for h in heads} if len(cols) > 1 else {},
+    }  # fmt: skip
+    write_json(out / "summary.json", summary)
+    atomic_write(out / "summary.md", summary_markdown(summary, study.headline))
+    atomic_write(out / "metrics.csv", metrics_csv(cols, bad))
+    write_figures(study, out, data, cols, bad, heads, mc_plots)
+    return summary
+
+
+def _study_meta(study: Study, distributions: list[str]) -> dict:
+    import jax
+
+    from jgsmc import __version__
+
+    sim = study.cfg.simulation
+    return {
+        "config": str(study.cfg.path), "samples": study.samples, "seed": study.seed,
+        "chunk_size": study.chunk_size, "precision": study.cfg.precision, "dt": sim.dt,
+        "horizon": sim.horizon, "steps": sim.steps, "t_window": sim.t_window,
+        "hold": sim.hold, "measurement_noise": study.noise, "distributions": distributions,
+        "controllers": _labels(study), "jgsmc": __version__, "jax": jax.__version__,
+        "devices": [str(d) for d in jax.devices()],
+    }  # fmt: skip
+
+
+def write_figures(study, out, data, cols, bad, heads, mc_plots) -> None:
+    t = next(iter(data.values()))["t"]
+    series = {label: {"tracking error [deg]": mc_plots.percentile_bands(a["e_deg"], ~bad[label]),
+                      "torque [N m]": mc_plots.percentile_bands(a["tau"], ~bad[label])}
+              for label, a in data.items()}  # fmt: skip
+    title = f"{study.samples} samples, {study.cfg.path.name if study.cfg.path else ''}"
+    mc_plots.save(mc_plots.bands_figure(t, series, title), out / "bands.png")
+    ecdf = {h: {label: c[h][~bad[label]] for label, c in cols.items()} for h in heads}
+    mc_plots.save(mc_plots.ecdf_figure(ecdf, title), out / "ecdf.png")
+
+
+def metrics_csv(cols: dict[str, dict], bad: dict[str, np.ndarray]) -> str:
+    """One row per (sample, controller): sample, controller, bad, then every metric."""
+    names = list(next(iter(cols.values())))
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["sample", "controller", "bad", *names])
+    for label, c in cols.items():
+        for i in range(bad[label].size):
+            w.writerow([i, label, int(bad[label][i]), *(_cell(c[n][i]) for n in names)])
+    return buf.getvalue()
+
+
+def _cell(x) -> str:
+    if isinstance(x, (bool, np.bool_)):
+        return str(int(x))
+    return repr(float(x))
+
+
+def summary_markdown(summary: dict, headline: tuple[str, ...], brief: bool = False) -> str:
+    """The study's tables: headline statistics, tolerances, paired wins, bad samples."""
+    from jgsmc.montecarlo import base_name
+
+    meta, ctrls = summary["study"], summary["controllers"]
+    lines = [f"# Monte-Carlo study: {meta['samples']} samples, {meta['horizon']} s at "
+             f"dt = {meta['dt']} s, {meta['precision']}", ""]  # fmt: skip
+    if not brief:
+        lines += ["Distributions (around the configured scenario):", ""]
+        lines += [f"- {d}" for d in meta["distributions"]] or ["- none (every sample the same)"]
+        lines += [""]
+    stats = ("mean", "std", "p5", "p50", "p95", "p99", "worst")
+    lines += ["| controller | metric | " + " | ".join(stats) + " | good |",
+              "|---" * (len(stats) + 3) + "|"]  # fmt: skip
+    for label, s in ctrls.items():
+        for col, st in s["metrics"].items():
+            if base_name(col) in headline:
+                cells = " | ".join(_num(st.get(k)) for k in stats)
+                lines.append(f"| {label} | {col} | {cells} | {st['n']} |")
+    lines += ["", "| controller | tolerance | P(beyond), bad as beyond | P(beyond), good only "
+              "| bad |", "|---|---|---|---|---|"]  # fmt: skip
+    for label, s in ctrls.items():
+        for tol in s["tolerances"]:
+            what = f"{tol['metric']} {'>' if tol['direction'] == 'above' else '<'} {tol['value']:g}"
+            lines.append(f"| {label} | {what} | {_num(tol['p_exceed'])} | "
+                         f"{_num(tol['p_exceed_finite'])} | {tol['bad']} |")  # fmt: skip
+    if summary["paired"] and not brief:
+        lines += ["", "Paired comparison, P(first better than second) on the same samples:", ""]
+        lines += ["| metric | pair | P |", "|---|---|---|"]
+        for col, pairs in summary["paired"].items():
+            lines += [f"| {col} | {pair} | {_num(p)} |" for pair, p in pairs.items()]
+    lines += ["", *_bad_lines(ctrls, brief)]
+    return "\n".join(lines) + "\n"
+
+
+def _bad_lines(ctrls: dict, brief: bool) -> list[str]:
+    lines = []
+    for label, s in ctrls.items():
+        lines.append(f"- {label}: {s['bad']} of {s['samples']} samples diverged or non-finite"
+                     + (" (listed in summary.json)" if s["bad"] else ""))  # fmt: skip
+        if not brief:
+            for b in s["bad_samples"][:20]:
+                lines.append(f"  - sample {b['sample']}: diverged at t = {_num(b['diverged_time'])}"
+                             f" s, {json.dumps(b['params'])}")  # fmt: skip
+    return lines
+
+
+def _num(x) -> str:
+    if x is None:
+        return "-"
+    return f"{x:.4g}"
