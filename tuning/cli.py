@@ -1,0 +1,260 @@
+"""``jgsmc tune [CONFIG] [--out DIR] [--resume] [--force]``: tune one controller's gains.
+
+load -> validate -> build -> tune (checkpointed into DIR) -> judge on the test
+set -> write DIR: tuned.toml (the tuned ``[[controller]]``, as ``jgsmc simulate``
+and ``jgsmc montecarlo`` read it), config.tuned.toml (the config with the tuned
+controller added, ready to simulate), gains.json, history.json, report.md,
+loss.png and the before/after figures. The run folder is written file by file
+through ``atomic_write`` so that ``--resume`` can continue an interrupted run.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+from jgsmc.errors import ConfigError
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument(
+        "config",
+        nargs="?",
+        metavar="CONFIG",
+        help="TOML config with a [tuning] section (default: configs/tune.toml)",
+    )
+    parser.add_argument("--out", metavar="DIR", help="run folder (default: runs/tune-<time>)")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the interrupted run in DIR from its last checkpoint",
+    )
+    parser.add_argument("--force", action="store_true", help="replace DIR if it holds results")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args) -> int:
+    from jgsmc import config as C
+    from tuning.problem import build_problem, parse_tuning, solve
+
+    cfg = C.load_config(args.config or C.builtin_config_path("tune.toml"))
+    settings = parse_tuning(cfg)
+    out = _run_folder(args)
+    C.apply_precision(cfg)
+    problem = build_problem(cfg, settings)
+    from jgsmc.runs import atomic_write
+
+    atomic_write(out / "config.resolved.toml", C.resolved_toml(cfg))
+    result = solve(
+        problem,
+        settings,
+        run_dir=out,
+        resume=args.resume,
+        progress=not args.quiet,
+        log=lambda s: print(f"jgsmc: warning: {s}", file=sys.stderr),
+    )
+    write_outputs(out, cfg, settings, problem, result)
+    print(
+        f"tuned {problem.spec.label}: loss {result.best_loss:.6g} ({result.stopped}); "
+        f"results in {out}"
+    )
+    return 0
+
+
+def _run_folder(args) -> Path:
+    """The run folder: --resume needs one with a checkpoint; otherwise it must be new,
+    empty, or replaced with --force (refused before any compute)."""
+    from jgsmc.runs import check_target, default_run_dir
+    from tuning.optimize import CHECKPOINT
+
+    if args.resume:
+        if not args.out:
+            raise ConfigError("--resume", "needs the run folder", "pass --out DIR of the run")
+        out = Path(args.out)
+        if not (out / CHECKPOINT).is_file():
+            raise ConfigError(
+                "--resume", f"{out} holds no {CHECKPOINT}", "start the run without --resume"
+            )
+        return out
+    out = Path(args.out) if args.out else default_run_dir("tune")
+    check_target(out, args.force)
+    if out.is_dir() and args.force:
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def tuned_spec(problem, theta):
+    """The tuned ``ControllerSpec``: the start's law and options, the tuned gains."""
+    import jax
+
+    from tuning.params import constrain
+
+    gains = jax.device_get(constrain(problem.gm, theta))
+    return problem.spec._replace(label=f"{problem.spec.label} tuned", gains=gains)
+
+
+def write_outputs(out: Path, cfg, settings, problem, result) -> None:
+    """Everything but the checkpoint: TOML, JSON, the report and its figures."""
+    from jgsmc import config as C
+    from jgsmc.runs import atomic_write, write_json
+    from tuning import report
+
+    spec = tuned_spec(problem, result.best_theta)
+    fragment = C.controllers_to_toml([spec])
+    atomic_write(out / "tuned.toml", fragment)
+    doc = {k: v for k, v in cfg.raw.items() if k != "tuning"}
+    doc["controller"] = [C.controller_to_dict(problem.spec), C.controller_to_dict(spec)]
+    atomic_write(out / "config.tuned.toml", C.to_toml(doc))
+    gm = problem.gm
+    start, tuned = C.gains_to_dict(problem.spec.gains), C.gains_to_dict(spec.gains)
+    write_json(
+        out / "gains.json",
+        {
+            "start": start,
+            "tuned": tuned,
+            "free": list(gm.free_names),
+            "theta": list(result.best_theta),
+        },
+    )
+    write_json(
+        out / "history.json",
+        {
+            "stopped": result.stopped,
+            "best_loss": result.best_loss,
+            "history": result.history,
+            "tests": result.tests,
+        },
+    )
+    t_window = _report_window(cfg, settings)
+    before, after = _test_metrics(problem, settings, spec, t_window)
+    table = report.before_after_table(before, after, t_window)
+    figures = _figures(out, cfg, problem, spec, result)
+    import numpy as np
+
+    tuned_flat = np.concatenate([np.ravel(v) for v in spec.gains])
+    meta = {
+        "config": cfg.path,
+        "controller": f"{problem.spec.label} ({problem.spec.law})",
+        "horizon": f"{settings.horizon:g} s at dt = {settings.dt:g} s",
+        "loss": _loss_line(settings),
+        "optimizer": _optim_line(settings),
+        "training samples": f"{settings.data.train_batch} "
+        f"({'fresh each step' if settings.data.fresh else 'fixed'}, seed {settings.data.seed})",
+        "test samples": f"{settings.data.test_batch} (seed {settings.data.test_seed})",
+        "best training loss": f"{result.best_loss:.6g}",
+    }
+    md = report.report_markdown(
+        title=f"Tuning {problem.spec.label}",
+        meta=meta,
+        gains=report.gains_table(gm.names, gm.base, tuned_flat, gm.free),
+        table=table,
+        stopped=result.stopped,
+        figures=figures,
+        fragment=fragment,
+    )
+    atomic_write(out / "report.md", md)
+
+
+def _report_window(cfg, settings) -> float:
+    """The report's post-transient window: [simulation].t_window if inside the tuning
+    horizon, else half of it."""
+    t_w = cfg.simulation.t_window
+    return t_w if t_w < settings.horizon else settings.horizon / 2
+
+
+def _test_metrics(problem, settings, spec, t_window):
+    """Per-sample columns on the test set for the start and the tuned gains."""
+    from jgsmc.montecarlo import evaluate
+    from tuning.problem import datasets
+    from tuning.report import columns
+
+    _, test = datasets(problem, settings.data)
+    sim = problem.sim
+    cols = []
+    for gains in (problem.spec.gains, spec.gains):
+        m = evaluate(
+            sim.plant,
+            sim.controller,
+            gains,
+            test,
+            dt=sim.dt,
+            steps=sim.steps,
+            hold=sim.hold,
+            t_window=t_window,
+            measurement_noise=sim.measurement_noise,
+            chunk_size=64,
+        )
+        cols.append(columns(m))
+    return cols
+
+
+def _figures(out: Path, cfg, problem, spec, result) -> list[str]:
+    """loss.png, and before/after on the config's own scenario (the distribution's centre)."""
+    import jax
+
+    from jgsmc import config as C
+    from jgsmc import plots
+    from jgsmc.cli import run_arrays
+    from jgsmc.mc_plots import save
+    from jgsmc.rollout import rollout
+    from tuning.report import loss_figure
+
+    save(loss_figure(result.history, result.tests), out / "loss.png")
+    scenario, s = C.build_scenario(cfg), cfg.simulation
+    runs = []
+    for label, sp in (("before", problem.spec), ("after", spec)):
+        res = rollout(
+            problem.sim.plant,
+            sp.controller,
+            sp.gains,
+            scenario,
+            dt=s.dt,
+            steps=s.steps,
+            save_every=s.save_every,
+            hold=s.hold,
+            t_window=s.t_window,
+            measurement_noise=problem.sim.measurement_noise,
+        )
+        runs.append((sp._replace(label=f"{label}: {sp.label}"), jax.device_get(res)))
+    arrays = run_arrays(runs, s.t_window)
+    names = ["loss.png"]
+    for j in range(arrays["q_ref"].shape[1]):
+        for kind, make in (("error", plots.error_figure), ("torque", plots.torque_figure)):
+            name = f"{kind}_joint{j + 1}.png"
+            save(make(arrays, j), out / name)
+            names.append(name)
+    save(plots.overview_figure(arrays), out / "before_after.png")
+    return names + ["before_after.png"]
+
+
+def _loss_line(settings) -> str:
+    ls = settings.loss
+    track = f"{ls.tracking} after {ls.t_window:g} s" if ls.t_window else ls.tracking
+    extra = [
+        f"{w} x {name}"
+        for name, w in (
+            ("chattering", ls.chattering_weight),
+            ("torque over limit", ls.torque_weight),
+            ("sigma outside zeta", ls.sigma_weight),
+        )
+        if w
+    ]
+    risk = {
+        "mean": "mean",
+        "cvar": f"CVaR at alpha = {ls.alpha}",
+        "smoothmax": f"smooth max at T = {ls.temperature}",
+    }[ls.risk]
+    return " + ".join([track, f"{ls.effort_weight:g} x {ls.effort}"] + extra) + f", {risk}"
+
+
+def _optim_line(settings) -> str:
+    o = settings.optim
+    return (
+        f"{o.optimizer}, lr {o.learning_rate:g} ({o.schedule}), {o.steps} steps, "
+        f"{o.mode}-mode gradients"
+    )
+
+
+__all__ = ["add_arguments", "run", "tuned_spec", "write_outputs"]

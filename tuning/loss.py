@@ -1,0 +1,182 @@
+"""The tuning objective: one number per rollout, then a risk measure over the batch.
+
+Per sample (all from the rollout's running integrals, so no trajectory is kept
+unless the sigma penalty asks for one):
+
+    tracking     'rms': sqrt(mean_j rms_window_j^2) [deg], or
+                 'ise': sum_j int_{t_w}^T e_j^2 dt [deg^2 s]   (t_w: transient window)
+  + lambda *     int ||tau||^2 dt ('effort') or int tau^T D^-1 tau dt ('uk',
+                 the Udwadia-Kalaba cost the ideal law minimises pointwise)
+  + w_chat *     sum_j chattering_j (total variation of tau per second)
+  + w_tau *      sum_j relu(peak |tau_j| - limit)^2
+  + w_sigma *    mean over saved points of relu(||sigma|| - zeta)^2 (GSMC only)
+
+A diverged rollout (non-finite state, or past the blow-up bound) makes its
+sample's loss NaN, so the optimiser sees a non-finite loss and rejects the step
+instead of descending a finite but meaningless number.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from jgsmc.rollout import rollout
+from tuning.params import GainMap, constrain
+
+TRACKING = ("rms", "ise")
+EFFORT = ("effort", "uk")
+RISKS = ("mean", "cvar", "smoothmax")
+
+
+class LossSpec(NamedTuple):
+    """What the loss weighs. effort_weight is lambda; alpha: CVaR's level (the mean
+    of the worst 1 - alpha of the batch); temperature: smooth max's (-> max as it -> 0)."""
+
+    tracking: str = "rms"
+    t_window: float = 0.0
+    effort: str = "effort"
+    effort_weight: float = 0.0
+    chattering_weight: float = 0.0
+    torque_limit: float = math.inf
+    torque_weight: float = 0.0
+    sigma_weight: float = 0.0
+    sigma_every: int = 10
+    risk: str = "mean"
+    alpha: float = 0.9
+    temperature: float = 1.0
+
+
+class SimSpec(NamedTuple):
+    """The rollout's static setup: plant and controller (static), step and count."""
+
+    plant: object
+    controller: object
+    dt: float
+    steps: int
+    hold: bool = False
+    measurement_noise: bool = False
+
+
+class LossAux(NamedTuple):
+    """Per-sample values (B,): loss, tracking term, effort term; diverged count ()."""
+
+    per_sample: Array
+    tracking: Array
+    effort: Array
+    diverged: Array
+
+
+def cvar(x: Array, alpha) -> Array:
+    """Mean of the worst (1 - alpha) fraction of x, with the boundary sample weighted
+    fractionally so the value is continuous in alpha (Rockafellar-Uryasev)."""
+    n = x.shape[0]
+    tail = jnp.maximum((1.0 - alpha) * n, 1e-12)
+    w = jnp.clip(tail - jnp.arange(n), 0.0, 1.0) / tail
+    return jnp.sum(w * jnp.sort(x)[::-1])
+
+
+def smooth_max(x: Array, temperature) -> Array:
+    """T log mean exp(x / T): between the mean (T -> inf) and the max (T -> 0)."""
+    n = x.shape[0]
+    return temperature * (jax.nn.logsumexp(x / temperature) - jnp.log(n))
+
+
+def aggregate(per_sample: Array, spec: LossSpec) -> Array:
+    """The risk measure of ``spec.risk`` over the batch axis."""
+    if spec.risk == "cvar":
+        return cvar(per_sample, spec.alpha)
+    if spec.risk == "smoothmax":
+        return smooth_max(per_sample, spec.temperature)
+    return jnp.mean(per_sample)
+
+
+def tracking_term(metrics, spec: LossSpec, horizon) -> Array:
+    ms = metrics.rms_window**2  # (..., n) mean square after t_window [deg^2]
+    if spec.tracking == "ise":
+        return jnp.sum(ms, axis=-1) * (horizon - spec.t_window)
+    return jnp.sqrt(jnp.mean(ms, axis=-1))
+
+
+def effort_term(metrics, spec: LossSpec) -> Array:
+    return metrics.uk_cost if spec.effort == "uk" else metrics.effort
+
+
+def sigma_penalty(result, gains) -> Array:
+    """Mean of relu(||sigma|| - zeta)^2 over the saved points (GSMC's boundary layer)."""
+    s = result.traj.surface
+    norm = jnp.sqrt(jnp.sum(s**2, axis=-1) + 1e-30)  # the epsilon keeps d/ds finite at 0
+    return jnp.mean(jax.nn.relu(norm - gains.zeta) ** 2, axis=-1)
+
+
+def per_sample_loss(result, gains, spec: LossSpec, horizon, lam) -> tuple[Array, Array, Array]:
+    """(loss, tracking, effort) of each sample of a batched rollout ``Result``."""
+    m = result.metrics
+    track, effort = tracking_term(m, spec, horizon), effort_term(m, spec)
+    loss = track + lam * effort
+    if spec.chattering_weight:
+        loss = loss + spec.chattering_weight * jnp.sum(m.chattering, axis=-1)
+    if spec.torque_weight:
+        over = jax.nn.relu(m.peak_tau - spec.torque_limit)
+        loss = loss + spec.torque_weight * jnp.sum(over**2, axis=-1)
+    if spec.sigma_weight:
+        loss = loss + spec.sigma_weight * sigma_penalty(result, gains)
+    return jnp.where(result.diverged, jnp.nan, loss), track, effort
+
+
+def make_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, *, remat: bool = False):
+    """``loss(theta, scenarios, lam) -> (value, LossAux)``: the batch's risk measure.
+
+    scenarios: a batched ``Scenario`` (leading axis B); lam: the effort weight
+    (an argument, so a Pareto sweep can vmap over it). Pure; jit it yourself.
+    remat: checkpoint each step (reverse-mode memory without stage intermediates).
+    """
+    horizon = sim.dt * sim.steps
+    save_every = spec.sigma_every if spec.sigma_weight else None
+    if save_every is not None and sim.steps % save_every:
+        raise ValueError(f"sigma_every={save_every} must divide steps={sim.steps}")
+
+    def loss(theta, scenarios, lam):
+        gains = constrain(gm, theta)
+
+        def one(scn):
+            return rollout(
+                sim.plant,
+                sim.controller,
+                gains,
+                scn,
+                dt=sim.dt,
+                steps=sim.steps,
+                save_every=save_every,
+                hold=sim.hold,
+                t_window=spec.t_window,
+                measurement_noise=sim.measurement_noise,
+                remat=remat,
+            )
+
+        result = jax.vmap(one)(scenarios)
+        per, track, effort = per_sample_loss(result, gains, spec, horizon, lam)
+        return aggregate(per, spec), LossAux(per, track, effort, jnp.sum(result.diverged))
+
+    return loss
+
+
+__all__ = [
+    "EFFORT",
+    "RISKS",
+    "TRACKING",
+    "LossAux",
+    "LossSpec",
+    "SimSpec",
+    "aggregate",
+    "cvar",
+    "effort_term",
+    "make_loss",
+    "per_sample_loss",
+    "smooth_max",
+    "tracking_term",
+]

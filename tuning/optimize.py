@@ -1,0 +1,374 @@
+"""The gradient-descent loop: optax steps on theta, guarded, checkpointed, resumable.
+
+One step evaluates the loss and its gradient at the proposed point. A finite
+result accepts the point and the optimiser proposes the next one. A
+non-finite loss or gradient (a rollout diverged, or a sample was absurd) is
+reported and the point rejected: the loop goes back to the last accepted
+point and retries the same update at ``backoff`` times the step size. Nothing
+computed from a non-finite gradient is ever applied (``optax.apply_if_finite``
+skips such updates but cannot take back the step that led to a bad point).
+
+The step rule (``advance``) is a pure function of arrays, so the Pareto sweep
+vmaps it over several tunings at once; the Python loop around it (``tune``)
+adds the test set, early stopping, progress and checkpoints. Everything a step
+depends on is in the checkpoint (floats as exact JSON reprs) and the training
+batch of step k depends only on (seed, k), so ``resume`` reproduces an
+uninterrupted run bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax import Array
+
+from jgsmc.errors import ConfigError
+from jgsmc.runs import atomic_write
+from tuning.loss import make_loss
+
+OPTIMIZERS = {
+    "adam": optax.adam,
+    "adamw": optax.adamw,
+    "sgd": optax.sgd,
+    "rmsprop": optax.rmsprop,
+    "adabelief": optax.adabelief,
+}
+SCHEDULES = ("constant", "cosine", "exponential")
+MODES = ("reverse", "forward")
+CHECKPOINT = "checkpoint.json"
+
+
+class OptimSpec(NamedTuple):
+    """The loop's settings. decay: cosine's final fraction of the learning rate, or
+    exponential's factor over all steps; clip_norm: global-norm clipping (inf: off);
+    patience: stop after this many steps without a relative improvement of
+    min_delta in the monitored loss (0: never); backoff: step-size factor per
+    rejection; max_rejects: consecutive rejections before giving up."""
+
+    optimizer: str = "adam"
+    learning_rate: float = 0.05
+    schedule: str = "constant"
+    decay: float = 0.1
+    warmup: int = 0
+    clip_norm: float = math.inf
+    steps: int = 100
+    patience: int = 0
+    min_delta: float = 1e-4
+    backoff: float = 0.5
+    max_rejects: int = 10
+    mode: str = "reverse"
+    batch: int = 16
+    fresh_samples: bool = False
+    checkpoint_every: int = 10
+    test_every: int = 10
+    seed: int = 0
+
+
+class StepState(NamedTuple):
+    """theta: the point to evaluate next; anchor: the last accepted point; update: the
+    optimiser's update from there; scale: step-size factor; opt_state: optax's state."""
+
+    theta: Array
+    anchor: Array
+    update: Array
+    scale: Array
+    opt_state: Any
+
+
+class TuneResult(NamedTuple):
+    best_theta: np.ndarray
+    best_loss: float
+    history: list  # one dict per step
+    tests: list  # one dict per test-set evaluation
+    stopped: str  # why the loop ended
+    state: StepState
+
+
+def make_optimizer(spec: OptimSpec) -> optax.GradientTransformation:
+    """The optax transformation: optional clipping, then the optimiser on a schedule."""
+    lr, n = spec.learning_rate, max(spec.steps - spec.warmup, 1)
+    if spec.schedule == "cosine":
+        sched = optax.cosine_decay_schedule(lr, n, alpha=spec.decay)
+    elif spec.schedule == "exponential":
+        sched = optax.exponential_decay(lr, n, spec.decay)
+    else:
+        sched = optax.constant_schedule(lr)
+    if spec.warmup:
+        sched = optax.join_schedules(
+            [optax.linear_schedule(0.0, lr, spec.warmup), sched], [spec.warmup]
+        )
+    opt = OPTIMIZERS[spec.optimizer](sched)
+    if math.isfinite(spec.clip_norm):
+        opt = optax.chain(optax.clip_by_global_norm(spec.clip_norm), opt)
+    return opt
+
+
+def init_state(opt: optax.GradientTransformation, theta0) -> StepState:
+    theta0 = jnp.asarray(theta0)
+    one = jnp.ones((), theta0.dtype)
+    return StepState(theta0, theta0, jnp.zeros_like(theta0), one, opt.init(theta0))
+
+
+def advance(opt, state: StepState, loss, grad, backoff) -> tuple[StepState, Array]:
+    """One guarded step, given the loss and gradient at ``state.theta``. Pure.
+
+    Returns (next state, accepted). Rejected: the optimiser state is untouched and
+    the next point is anchor + (backoff * scale) * update, the same step shorter.
+    """
+    ok = jnp.isfinite(loss) & jnp.all(jnp.isfinite(grad))
+    update, opt_new = opt.update(jnp.where(ok, grad, 0.0), state.opt_state, state.theta)
+
+    def pick(a, b):
+        return jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)
+
+    anchor = jnp.where(ok, state.theta, state.anchor)
+    update = jnp.where(ok, update, state.update)
+    scale = jnp.where(ok, state.scale, state.scale * backoff)
+    new = StepState(anchor + scale * update, anchor, update, scale, pick(opt_new, state.opt_state))
+    return new, ok
+
+
+def make_gradient(gm, sim, spec, mode: str = "reverse"):
+    """jitted ``(theta, scenarios, lam) -> (loss, grad, LossAux)``.
+
+    reverse: ``jax.value_and_grad`` through the rollout with each step
+    checkpointed (memory: the scan carry per step, not every stage's
+    intermediates); forward: ``jax.jacfwd``, one tangent per free gain (memory
+    independent of the horizon; the cost grows with the number of gains).
+    """
+    if mode not in MODES:
+        raise ConfigError("tuning.optimizer.mode", f"unknown {mode!r}", f"use one of {MODES}")
+    loss = make_loss(gm, sim, spec, remat=mode == "reverse")
+    if mode == "reverse":
+        vg = jax.value_and_grad(loss, has_aux=True)
+
+        def f(theta, scenarios, lam):
+            (value, aux), grad = vg(theta, scenarios, lam)
+            return value, grad, aux
+    else:
+
+        def with_value(theta, scenarios, lam):
+            value, aux = loss(theta, scenarios, lam)
+            return value, (value, aux)
+
+        jf = jax.jacfwd(with_value, has_aux=True)
+
+        def f(theta, scenarios, lam):
+            grad, (value, aux) = jf(theta, scenarios, lam)
+            return value, grad, aux
+
+    return jax.jit(f)
+
+
+def training_batches(sample: Callable, key, batch: int, fresh: bool) -> Callable[[int], Any]:
+    """step -> the training batch: one fixed draw, or a fresh draw per step from
+    fold_in(key, step) (so a resumed run sees the same batches)."""
+    if not fresh:
+        fixed = sample(key, batch)
+        return lambda k: fixed
+    return lambda k: sample(jax.random.fold_in(key, k), batch)
+
+
+class _Loop:
+    """The mutable bookkeeping of ``tune`` (what a checkpoint stores)."""
+
+    def __init__(self, opt, theta0):
+        self.state = init_state(opt, theta0)
+        self.step = 0
+        self.best_theta = np.asarray(theta0, np.float64)
+        self.best_loss = math.inf
+        self.since_best = 0
+        self.rejects = 0
+        self.wall = 0.0
+        self.evals = 0
+        self.history: list = []
+        self.tests: list = []
+        self.stopped = ""
+
+    def to_json(self, spec: OptimSpec) -> str:
+        leaves = [np.asarray(x).tolist() for x in jax.tree.leaves(self.state)]
+        keep = (
+            "step",
+            "best_loss",
+            "since_best",
+            "rejects",
+            "wall",
+            "evals",
+            "history",
+            "tests",
+            "stopped",
+        )
+        doc = {k: getattr(self, k) for k in keep}
+        doc.update(spec=spec._asdict(), state=leaves, best_theta=self.best_theta.tolist())
+        return json.dumps(doc, allow_nan=True)
+
+    def load(self, text: str, spec: OptimSpec, where: Path) -> None:
+        doc = json.loads(text)
+        if doc["spec"] != json.loads(json.dumps(spec._asdict())):
+            raise ConfigError(
+                "--resume",
+                f"{where} was written with other [tuning] settings",
+                "resume with the same config, or start over with --force",
+            )
+        template, treedef = jax.tree.flatten(self.state)
+        leaves = [
+            jnp.asarray(v, dtype=t.dtype) for v, t in zip(doc["state"], template, strict=True)
+        ]
+        self.state = jax.tree.unflatten(treedef, leaves)
+        self.best_theta = np.asarray(doc["best_theta"], np.float64)
+        for k in (
+            "step",
+            "best_loss",
+            "since_best",
+            "rejects",
+            "wall",
+            "evals",
+            "history",
+            "tests",
+            "stopped",
+        ):
+            setattr(self, k, doc[k])
+
+
+def tune(
+    value_and_grad: Callable,
+    evaluate: Callable,
+    theta0,
+    spec: OptimSpec,
+    *,
+    train: Callable[[int], Any],
+    test=None,
+    lam=0.0,
+    run_dir: str | Path | None = None,
+    resume: bool = False,
+    progress: bool = False,
+    log: Callable[[str], None] | None = None,
+    on_step: Callable[[dict], None] | None = None,
+) -> TuneResult:
+    """Minimise the loss from ``theta0`` for ``spec.steps`` steps (or until early stop).
+
+    value_and_grad: from ``make_gradient``; evaluate: jitted ``(theta, scenarios,
+    lam) -> (loss, aux)`` for the test set; train: step -> batch
+    (``training_batches``); test: a held-out batch, evaluated at the start, every
+    ``test_every`` steps and at the end. The best point is the lowest training
+    loss with fixed samples, the lowest test loss with fresh ones (a noisy
+    batch would otherwise pick it). run_dir: where ``checkpoint.json`` goes.
+    """
+    from tqdm.auto import tqdm
+
+    opt = make_optimizer(spec)
+    step_fn = jax.jit(lambda s, loss, g: advance(opt, s, loss, g, spec.backoff))
+    loop = _Loop(opt, theta0)
+    ckpt = Path(run_dir) / CHECKPOINT if run_dir is not None else None
+    if resume and ckpt is not None and ckpt.is_file():
+        loop.load(ckpt.read_text(), spec, ckpt)
+    select_on_test = spec.fresh_samples and test is not None
+    lam = jnp.asarray(lam, jnp.result_type(float))
+    bar = tqdm(total=spec.steps, initial=loop.step, disable=not progress, desc="tune")
+    say = log or bar.write
+    t0 = time.perf_counter() - loop.wall
+    while loop.step < spec.steps and not loop.stopped:
+        k = loop.step
+        theta = loop.state.theta
+        value, grad, aux = value_and_grad(theta, train(k), lam)
+        value, grad_norm = float(value), float(jnp.linalg.norm(grad))
+        loop.state, ok = step_fn(loop.state, value, grad)
+        ok = bool(ok)
+        loop.evals += 1
+        rec = {
+            "step": k,
+            "loss": value,
+            "grad_norm": grad_norm,
+            "accepted": ok,
+            "scale": float(loop.state.scale),
+            "evals": loop.evals,
+        }
+        if ok:
+            loop.rejects = 0
+            if not select_on_test:
+                _note_best(loop, theta, value, spec)
+        else:
+            loop.rejects += 1
+            say(
+                f"step {k}: non-finite loss {value:.4g} or gradient (|g| {grad_norm:.4g}; "
+                f"{int(aux.diverged)} rollouts diverged): rejected, step size x{spec.backoff} "
+                f"-> {rec['scale']:.3g}"
+            )
+            if loop.rejects > spec.max_rejects:
+                loop.stopped = f"{loop.rejects} non-finite steps in a row"
+        if test is not None and ok and (k % spec.test_every == 0):
+            t_value = _test(loop, evaluate, theta, test, lam, k)
+            if select_on_test:
+                _note_best(loop, theta, t_value, spec, steps=spec.test_every)
+        loop.step = k + 1
+        loop.wall = time.perf_counter() - t0
+        rec["wall"] = loop.wall
+        loop.history.append(rec)
+        if spec.patience and loop.since_best >= spec.patience and not loop.stopped:
+            loop.stopped = f"no improvement for {loop.since_best} steps"
+        bar.update(1)
+        bar.set_postfix(loss=f"{value:.4g}", best=f"{loop.best_loss:.4g}")
+        if on_step is not None:
+            on_step(rec)
+        if ckpt is not None and (loop.step % spec.checkpoint_every == 0):
+            atomic_write(ckpt, loop.to_json(spec))
+    bar.close()
+    loop.stopped = loop.stopped or f"{spec.steps} steps"
+    if test is not None and (not loop.tests or loop.tests[-1].get("final") is not True):
+        _test(loop, evaluate, loop.best_theta, test, lam, loop.step, final=True)
+    if ckpt is not None:
+        atomic_write(ckpt, loop.to_json(spec))
+    return TuneResult(
+        loop.best_theta, loop.best_loss, loop.history, loop.tests, loop.stopped, loop.state
+    )
+
+
+def _note_best(loop: _Loop, theta, value: float, spec: OptimSpec, steps: int = 1) -> None:
+    first = not math.isfinite(loop.best_loss)
+    if first or value < loop.best_loss - spec.min_delta * abs(loop.best_loss):
+        loop.since_best = 0
+    else:
+        loop.since_best += steps
+    if value < loop.best_loss:
+        loop.best_loss, loop.best_theta = value, np.asarray(theta, np.float64)
+
+
+def _test(loop: _Loop, evaluate, theta, test, lam, k: int, final: bool = False) -> float:
+    value, aux = evaluate(jnp.asarray(theta), test, lam)
+    rec = {
+        "step": k,
+        "loss": float(value),
+        "tracking": float(jnp.mean(aux.tracking)),
+        "effort": float(jnp.mean(aux.effort)),
+        "wall": loop.wall,
+        "evals": loop.evals,
+        "final": final,
+    }
+    loop.tests.append(rec)
+    return rec["loss"]
+
+
+__all__ = [
+    "CHECKPOINT",
+    "MODES",
+    "OPTIMIZERS",
+    "SCHEDULES",
+    "OptimSpec",
+    "StepState",
+    "TuneResult",
+    "advance",
+    "init_state",
+    "make_gradient",
+    "make_optimizer",
+    "training_batches",
+    "tune",
+]

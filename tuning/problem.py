@@ -1,0 +1,372 @@
+"""The ``[tuning]`` section of a config: validated, then built into a tuning problem.
+
+``parse_tuning`` is pure Python (no JAX arrays) and raises ``ConfigError`` naming
+the dotted field; ``build_problem`` turns it, with the config's plant, scenario
+and ``[[controller]]`` tables, into what the optimisers take. The keys, their
+defaults and meanings are shown, commented, in configs/tune.toml.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+from jgsmc.config import Field, _check_keys, _choice, _integer, _number, _table
+from jgsmc.errors import ConfigError
+from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec, SimSpec
+from tuning.optimize import MODES, OPTIMIZERS, SCHEDULES, OptimSpec
+from tuning.params import TRANSFORMS
+
+_POS, _NONNEG = Field(False, bound="> 0"), Field(False, bound=">= 0")
+_ANY_POS = Field(False, bound="> 0", finite=False)  # may be inf
+
+
+class DataSpec(NamedTuple):
+    """train_batch: samples per step; test_batch: held-out samples; seeds of each draw."""
+
+    train_batch: int = 16
+    test_batch: int = 256
+    fresh: bool = False
+    seed: int = 0
+    test_seed: int = 1
+
+
+class BaselineSpec(NamedTuple):
+    """CMA-ES's initial step size and population (0: cma's default); random search's
+    spread and population; all in theta units (log-gains for the 'log' map)."""
+
+    sigma0: float = 0.5
+    popsize: int = 0
+    random_scale: float = 1.0
+    random_popsize: int = 16
+
+
+class ParetoSpec(NamedTuple):
+    """lambdas: effort weights swept; controllers: [[controller]] names; mode: how."""
+
+    lambdas: tuple = (0.0, 1e-4, 1e-3, 1e-2)
+    controllers: tuple = ()
+    mode: str = "vmap"
+    steps: int = 0  # 0: the optimizer's steps
+
+
+class TuningSettings(NamedTuple):
+    controller: str
+    dt: float
+    horizon: float
+    steps: int
+    transform: str
+    frozen: tuple
+    bounds: dict
+    loss: LossSpec
+    optim: OptimSpec
+    data: DataSpec
+    distributions: dict
+    baselines: BaselineSpec
+    pareto: ParetoSpec
+
+
+class Problem(NamedTuple):
+    """One controller's tuning problem: spec (``ControllerSpec``, the start), its
+    ``GainMap``, the rollout setup, and the sampler of uncertain scenarios."""
+
+    spec: Any
+    gm: Any
+    sim: SimSpec
+    sampler: Any
+
+
+def parse_tuning(cfg) -> TuningSettings:
+    """Read ``cfg.sections['tuning']`` (defaults filled in)."""
+    if "tuning" not in cfg.sections:
+        raise ConfigError(
+            "tuning", "section is missing", "add a [tuning] table (see configs/tune.toml)"
+        )
+    t = _table(cfg.sections, "tuning")
+    keys = (
+        "controller",
+        "dt",
+        "horizon",
+        "transform",
+        "frozen",
+        "bounds",
+        "loss",
+        "optimizer",
+        "data",
+        "distributions",
+        "baselines",
+        "pareto",
+    )
+    _check_keys(t, keys, "tuning")
+    names = [c["name"] for c in cfg.raw["controller"]]
+    label = _choice(t.get("controller", names[0]), "tuning.controller", names)
+    dt = _number(t.get("dt", cfg.simulation.dt), "tuning.dt", _POS)
+    horizon = _number(t.get("horizon", cfg.simulation.horizon), "tuning.horizon", _POS)
+    steps = round(horizon / dt)
+    if steps < 1 or abs(horizon / dt - steps) > 1e-9 * steps:
+        raise ConfigError(
+            "tuning.horizon",
+            f"{horizon} s is not a whole number of dt = {dt} s",
+            "make horizon a multiple of dt",
+        )
+    frozen = t.get("frozen", [])
+    if not isinstance(frozen, list) or not all(isinstance(x, str) for x in frozen):
+        raise ConfigError(
+            "tuning.frozen",
+            f"is {frozen!r}, expected a list of gain names",
+            'write e.g. frozen = ["kappa", "rho[1]"]',
+        )
+    dists = t.get("distributions", cfg.sections.get("montecarlo", {}).get("distributions"))
+    if not dists:
+        raise ConfigError(
+            "tuning.distributions",
+            "is missing: nothing to sample the scenarios from",
+            "add a [tuning.distributions] table (see configs/tune.toml)",
+        )
+    settings = TuningSettings(
+        controller=label,
+        dt=dt,
+        horizon=horizon,
+        steps=steps,
+        transform=_choice(t.get("transform", "log"), "tuning.transform", TRANSFORMS),
+        frozen=tuple(frozen),
+        bounds=_table(t, "bounds", "tuning", required=False),
+        loss=_loss(_table(t, "loss", "tuning", required=False), horizon),
+        optim=_optim(_table(t, "optimizer", "tuning", required=False)),
+        data=_data(_table(t, "data", "tuning", required=False)),
+        distributions=dists,
+        baselines=_baselines(_table(t, "baselines", "tuning", required=False)),
+        pareto=_pareto(_table(t, "pareto", "tuning", required=False), names),
+    )
+    optim = settings.optim._replace(
+        batch=settings.data.train_batch, seed=settings.data.seed, fresh_samples=settings.data.fresh
+    )
+    return settings._replace(optim=optim)
+
+
+def _read(t: dict, defaults: dict, where: str, kinds: dict) -> dict:
+    """Every key of ``defaults`` from ``t``; kinds: key -> Field | choices | int | bool."""
+    _check_keys(t, tuple(defaults), where)
+    out = {}
+    for key, default in defaults.items():
+        v, path, kind = t.get(key, default), f"{where}.{key}", kinds.get(key)
+        if isinstance(kind, Field):
+            out[key] = _number(v, path, kind)
+        elif isinstance(kind, tuple):
+            out[key] = _choice(v, path, kind)
+        elif kind is int:
+            out[key] = _integer(v, path, minimum=0)
+        elif kind is bool:
+            if not isinstance(v, bool):
+                raise ConfigError(path, f"is {v!r}, expected true or false", "write true or false")
+            out[key] = v
+        else:
+            out[key] = v
+    return out
+
+
+def _loss(t: dict, horizon: float) -> LossSpec:
+    kinds = {
+        "tracking": TRACKING,
+        "effort": EFFORT,
+        "risk": RISKS,
+        "t_window": _NONNEG,
+        "effort_weight": _NONNEG,
+        "chattering_weight": _NONNEG,
+        "torque_limit": _ANY_POS,
+        "torque_weight": _NONNEG,
+        "sigma_weight": _NONNEG,
+        "sigma_every": int,
+        "alpha": Field(False, bound=">= 0"),
+        "temperature": _POS,
+    }
+    spec = LossSpec(**_read(t, LossSpec()._asdict(), "tuning.loss", kinds))
+    if spec.t_window >= horizon:
+        raise ConfigError(
+            "tuning.loss.t_window",
+            f"{spec.t_window} s is not before the horizon {horizon} s",
+            "choose 0 <= t_window < horizon",
+        )
+    if not spec.alpha < 1:
+        raise ConfigError(
+            "tuning.loss.alpha",
+            f"is {spec.alpha}, CVaR needs 0 <= alpha < 1",
+            "e.g. alpha = 0.9 (the worst 10 %)",
+        )
+    if spec.sigma_every < 1:
+        raise ConfigError("tuning.loss.sigma_every", "must be >= 1", "e.g. sigma_every = 10")
+    return spec
+
+
+def _optim(t: dict) -> OptimSpec:
+    t = dict(t)
+    if "name" in t:
+        t["optimizer"] = t.pop("name")
+    kinds = {
+        "optimizer": tuple(OPTIMIZERS),
+        "schedule": SCHEDULES,
+        "mode": MODES,
+        "learning_rate": _POS,
+        "decay": _POS,
+        "clip_norm": _ANY_POS,
+        "min_delta": _NONNEG,
+        "backoff": Field(False, bound="> 0"),
+        "warmup": int,
+        "steps": int,
+        "patience": int,
+        "max_rejects": int,
+        "checkpoint_every": int,
+        "test_every": int,
+    }
+    defaults = OptimSpec()._asdict()
+    for key in ("batch", "fresh_samples", "seed"):  # set from [tuning.data]
+        del defaults[key]
+    spec = OptimSpec(**_read(t, defaults, "tuning.optimizer", kinds))
+    for key in ("steps", "checkpoint_every", "test_every"):
+        if getattr(spec, key) < 1:
+            raise ConfigError(f"tuning.optimizer.{key}", "must be >= 1", f"set {key} = 1 or more")
+    if not spec.backoff < 1:
+        raise ConfigError(
+            "tuning.optimizer.backoff",
+            f"is {spec.backoff}, must be in (0, 1)",
+            "e.g. backoff = 0.5",
+        )
+    return spec
+
+
+def _data(t: dict) -> DataSpec:
+    spec = DataSpec(
+        **_read(
+            t,
+            DataSpec()._asdict(),
+            "tuning.data",
+            {"train_batch": int, "test_batch": int, "fresh": bool, "seed": int, "test_seed": int},
+        )
+    )
+    for key in ("train_batch", "test_batch"):
+        if getattr(spec, key) < 1:
+            raise ConfigError(f"tuning.data.{key}", "must be >= 1", f"set {key} = 1 or more")
+    if spec.seed == spec.test_seed:
+        raise ConfigError(
+            "tuning.data.test_seed",
+            "equals seed: the test set would be the training set",
+            "give the test set its own seed",
+        )
+    return spec
+
+
+def _baselines(t: dict) -> BaselineSpec:
+    kinds = {"sigma0": _POS, "popsize": int, "random_scale": _POS, "random_popsize": int}
+    return BaselineSpec(**_read(t, BaselineSpec()._asdict(), "tuning.baselines", kinds))
+
+
+def _pareto(t: dict, names: list[str]) -> ParetoSpec:
+    values = _read(
+        t, ParetoSpec()._asdict(), "tuning.pareto", {"mode": ("vmap", "sequential"), "steps": int}
+    )
+    lams = values["lambdas"]
+    if not isinstance(lams, (list, tuple)) or not lams:
+        raise ConfigError(
+            "tuning.pareto.lambdas",
+            "expected a non-empty list of weights",
+            "write e.g. lambdas = [0.0, 1e-4, 1e-3]",
+        )
+    values["lambdas"] = tuple(_number(x, "tuning.pareto.lambdas", _NONNEG) for x in lams)
+    ctrls = values["controllers"] or names
+    values["controllers"] = tuple(_choice(c, "tuning.pareto.controllers", names) for c in ctrls)
+    return ParetoSpec(**values)
+
+
+def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Problem:
+    """The problem for ``label`` (default: ``settings.controller``); JAX from here on."""
+    from jgsmc import config as C
+    from jgsmc.distributions import parse_distributions
+    from tuning.params import gain_map
+
+    label = label or settings.controller
+    spec = next(s for s in C.build_controllers(cfg) if s.label == label)
+    gm = gain_map(
+        spec.gains,
+        frozen=settings.frozen if label == settings.controller else (),
+        bounds=_bounds_for(settings, spec),
+        transform=settings.transform,
+    )
+    sampler = parse_distributions(
+        settings.distributions, C.build_scenario(cfg), "tuning.distributions"
+    )
+    noisy = C.uses_measurement_noise(cfg) or any(
+        d.field in ("noise_q", "noise_dq") for d in sampler.dists
+    )
+    sim = SimSpec(
+        C.build_plant(cfg), spec.controller, settings.dt, settings.steps, cfg.simulation.hold, noisy
+    )
+    if settings.loss.sigma_weight and "zeta" not in spec.gains._fields:
+        raise ConfigError(
+            "tuning.loss.sigma_weight",
+            f"{label} has no boundary layer zeta",
+            "set sigma_weight = 0 for laws other than gsmc",
+        )
+    return Problem(spec, gm, sim, sampler)
+
+
+def _bounds_for(settings: TuningSettings, spec) -> dict:
+    """The [tuning.bounds] entries that name this law's gains (others are for other laws)."""
+    fields = set(spec.gains._fields)
+    return {k: v for k, v in settings.bounds.items() if k.split("[")[0] in fields}
+
+
+def datasets(problem: Problem, data: DataSpec):
+    """(train, test): step -> training batch (fixed or fresh per ``data.fresh``), and
+    the held-out test batch, drawn from their own seeds."""
+    import jax
+
+    from tuning.optimize import training_batches
+
+    sample = jax.jit(problem.sampler.sample, static_argnums=1)
+    train = training_batches(sample, jax.random.key(data.seed), data.train_batch, data.fresh)
+    return train, sample(jax.random.key(data.test_seed), data.test_batch)
+
+
+def objective(problem: Problem, loss: LossSpec, mode: str = "reverse"):
+    """(value_and_grad, evaluate): the jitted gradient of ``mode`` and the forward loss."""
+    import jax
+
+    from tuning.loss import make_loss
+    from tuning.optimize import make_gradient
+
+    vg = make_gradient(problem.gm, problem.sim, loss, mode)
+    return vg, jax.jit(make_loss(problem.gm, problem.sim, loss))
+
+
+def solve(problem: Problem, settings: TuningSettings, *, lam=None, **options):
+    """Tune ``problem`` as ``settings`` say (effort weight ``lam``, default the
+    config's); options go to ``tuning.optimize.tune`` (run_dir, resume, progress...)."""
+    from tuning.optimize import tune
+    from tuning.params import unconstrain
+
+    vg, evaluate = objective(problem, settings.loss, settings.optim.mode)
+    train, test = datasets(problem, settings.data)
+    lam = settings.loss.effort_weight if lam is None else lam
+    return tune(
+        vg,
+        evaluate,
+        unconstrain(problem.gm),
+        settings.optim,
+        train=train,
+        test=test,
+        lam=lam,
+        **options,
+    )
+
+
+__all__ = [
+    "BaselineSpec",
+    "DataSpec",
+    "ParetoSpec",
+    "Problem",
+    "TuningSettings",
+    "build_problem",
+    "datasets",
+    "objective",
+    "parse_tuning",
+    "solve",
+]
