@@ -23,6 +23,7 @@ leaves the others' draws unchanged.
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -197,46 +198,50 @@ def _fix(d: FieldDist, bound: str) -> str:
 
 
 def sample(sampler: Sampler, key, n: int) -> Scenario:
-    """``n`` scenarios, every leaf with a leading axis of size n (pure; jit with n static).
+    """``n`` scenarios, every leaf with a leading axis of size n (pure; jits with n static).
 
     key: a typed PRNG key or raw uint32 key data. Each sample also gets its own
     measurement-noise key (``Scenario.key``), split from ``key``.
     """
     key = key if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else jax.random.wrap_key_data(key)
-    base = sampler.base
+    kinds = tuple((d.field, d.kind, d.relative) for d in sampler.dists)
+    numbers = tuple((d.low, d.high, d.mean, d.std, d.value) for d in sampler.dists)
+    return _sample(sampler.base, kinds, numbers, key, n)
+
+
+@partial(jax.jit, static_argnames=("kinds", "n"))
+def _sample(base: Scenario, kinds, numbers, key, n: int) -> Scenario:
+    # One compiled program instead of a few dozen eagerly dispatched ones.
     batched = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), base)
     dtype = jnp.result_type(base.q0)
     values = {}
-    for d in sampler.dists:
-        sub = jax.random.fold_in(key, FIELDS.index(d.field))
-        values[d.field] = _draw(d, sub, centre(base, d.field), n, dtype)
+    for (field, kind, relative), (low, high, mean, std, value) in zip(kinds, numbers, strict=True):
+        sub = jax.random.fold_in(key, FIELDS.index(field))
+        owner = base if field in ("q0", "dq0") else base.uncertainty
+        c = jnp.asarray(getattr(owner, field), dtype)
+        x = _draw(kind, sub, (n,) + c.shape, dtype, low, high, mean, std, value)
+        values[field] = x if kind == "fixed" else (c * (1 + x) if relative else c + x)
     noise = jax.random.split(jax.random.fold_in(key, len(FIELDS)), n)
     drawn = {k: v for k, v in values.items() if k in Uncertainty._fields}
-    unc = batched.uncertainty._replace(**drawn)
     return batched._replace(
-        uncertainty=unc,
+        uncertainty=batched.uncertainty._replace(**drawn),
         q0=values.get("q0", batched.q0),
         dq0=values.get("dq0", batched.dq0),
         key=jax.random.key_data(noise),
     )
 
 
-def _draw(d: FieldDist, key, c: np.ndarray, n: int, dtype) -> Array:
-    """n draws of the field's value, shape (n,) + c.shape."""
-    shape = (n,) + c.shape
-    if d.kind == "fixed":
-        return jnp.broadcast_to(jnp.asarray(d.value, dtype), shape)
-    if d.kind == "uniform":
-        x = jax.random.uniform(key, shape, dtype, d.low, d.high)
-    elif d.kind == "normal":
-        x = d.mean + d.std * jax.random.normal(key, shape, dtype)
-    else:
-        scale = np.where(d.std > 0, d.std, 1.0)
-        z = jax.random.truncated_normal(key, (d.low - d.mean) / scale, (d.high - d.mean) / scale,
-                                        shape, dtype)  # fmt: skip
-        x = jnp.where(d.std > 0, d.mean + d.std * z, np.clip(d.mean, d.low, d.high))
-    x = x.astype(dtype)
-    return c * (1 + x) if d.relative else c + x
+def _draw(kind: str, key, shape, dtype, low, high, mean, std, value) -> Array:
+    """Draws of the deviation from the centre (of the value itself for 'fixed')."""
+    if kind == "fixed":
+        return jnp.broadcast_to(jnp.asarray(value, dtype), shape)
+    if kind == "uniform":
+        return jax.random.uniform(key, shape, dtype, low, high)
+    if kind == "normal":
+        return mean + std * jax.random.normal(key, shape, dtype)
+    scale = jnp.where(std > 0, std, 1.0)
+    z = jax.random.truncated_normal(key, (low - mean) / scale, (high - mean) / scale, shape, dtype)
+    return jnp.where(std > 0, mean + std * z, jnp.clip(mean, low, high)).astype(dtype)
 
 
 def describe(d: FieldDist) -> str:
