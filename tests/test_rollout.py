@@ -20,8 +20,16 @@ GSMC_TANH = J.GSMC(smoothing="tanh")
 
 def q_final(dt, steps, method="rk4", scn=None):
     scn = J.paper_scenario() if scn is None else scn
-    r = J.rollout(J.TWO_LINK, GSMC_TANH, J.paper_gsmc_gains(), scn, dt=dt, steps=steps,
-                  save_every=None, method=method)  # fmt: skip
+    r = J.rollout(
+        J.TWO_LINK,
+        GSMC_TANH,
+        J.paper_gsmc_gains(),
+        scn,
+        dt=dt,
+        steps=steps,
+        save_every=None,
+        method=method,
+    )
     return np.asarray(r.final.q)
 
 
@@ -41,20 +49,32 @@ def test_euler_is_first_order():
 
 
 def _scipy_reference(scn, controller, gains, t_end):
-    x0 = SimState(scn.q0, scn.dq0, controller.init(gains, scn.nominal, 0.0, scn.q0, scn.dq0),
-                  J.metrics.zero_integrals(2, jnp.float64))  # fmt: skip
+    x0 = SimState(
+        scn.q0,
+        scn.dq0,
+        controller.init(gains, scn.nominal, 0.0, scn.q0, scn.dq0),
+        J.metrics.zero_integrals(2, jnp.float64),
+    )
     flat0, unravel = ravel_pytree(x0)
     zero = (jnp.zeros(2), jnp.zeros(2))
     p_static = static_true_params(scn)
 
     @jax.jit
     def f(t, y):
-        dx, _ = _vector_field(J.TWO_LINK, controller, gains, scn, p_static, 0.0, zero, None,
-                              t, unravel(y))  # fmt: skip
+        dx, _ = _vector_field(
+            J.TWO_LINK, controller, gains, scn, p_static, 0.0, zero, None, t, unravel(y)
+        )
         return ravel_pytree(dx)[0]
 
-    sol = solve_ivp(lambda t, y: np.asarray(f(t, y)), (0, t_end), np.asarray(flat0),
-                    method="DOP853", rtol=1e-11, atol=1e-12, dense_output=True)  # fmt: skip
+    sol = solve_ivp(
+        lambda t, y: np.asarray(f(t, y)),
+        (0, t_end),
+        np.asarray(flat0),
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-12,
+        dense_output=True,
+    )
     return sol, unravel
 
 
@@ -95,13 +115,28 @@ def test_save_every_decimates_the_same_trajectory():
 
 def test_save_every_must_divide_steps():
     with pytest.raises(ValueError, match="save_every"):
-        J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(),
-                  dt=1e-3, steps=100, save_every=7)  # fmt: skip
+        J.rollout(
+            J.TWO_LINK,
+            J.GSMC(),
+            J.paper_gsmc_gains(),
+            J.paper_scenario(),
+            dt=1e-3,
+            steps=100,
+            save_every=7,
+        )
 
 
 def test_metrics_integrals_match_trajectory_quadrature():
-    r = J.rollout(J.TWO_LINK, J.SMC(), J.paper_smc_gains(), J.paper_scenario(), dt=1e-3,
-                  steps=2000, save_every=1, t_window=1.0)  # fmt: skip
+    r = J.rollout(
+        J.TWO_LINK,
+        J.SMC(),
+        J.paper_smc_gains(),
+        J.paper_scenario(),
+        dt=1e-3,
+        steps=2000,
+        save_every=1,
+        t_window=1.0,
+    )
     e, tau, t = np.asarray(r.traj.e), np.asarray(r.traj.tau), np.asarray(r.traj.t)
     deg = 180 / np.pi
     rms = deg * np.sqrt(np.trapezoid(e**2, t, axis=0) / 2.0)
@@ -119,12 +154,26 @@ def test_metrics_integrals_match_trajectory_quadrature():
 def test_divergence_is_flagged_not_hidden():
     # A destabilising gain: negative rho pushes sigma away; the state blows up.
     gains = J.paper_gsmc_gains()._replace(rho=jnp.array([-5e4, -5e3]))
-    r = J.rollout(J.TWO_LINK, J.GSMC(smoothing="linear"), gains, J.paper_scenario(), dt=1e-3,
-                  steps=3000, save_every=None)  # fmt: skip
+    r = J.rollout(
+        J.TWO_LINK,
+        J.GSMC(smoothing="linear"),
+        gains,
+        J.paper_scenario(),
+        dt=1e-3,
+        steps=3000,
+        save_every=None,
+    )
     assert bool(r.diverged) and bool(r.metrics.diverged)
     assert 0.0 < float(r.diverged_time) < 3.0
-    ok = J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), dt=1e-3,
-                   steps=3000, save_every=None)  # fmt: skip
+    ok = J.rollout(
+        J.TWO_LINK,
+        J.GSMC(),
+        J.paper_gsmc_gains(),
+        J.paper_scenario(),
+        dt=1e-3,
+        steps=3000,
+        save_every=None,
+    )
     assert not bool(ok.diverged) and np.isnan(float(ok.diverged_time))
 
 
@@ -150,8 +199,9 @@ def test_remat_gives_the_same_gradient():
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
 
     def loss(gains, remat):
-        r = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=300, save_every=None,
-                      remat=remat)  # fmt: skip
+        r = J.rollout(
+            J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=300, save_every=None, remat=remat
+        )
         return jnp.sum(r.final.cost.ise)
 
     g0 = ravel_pytree(jax.grad(loss)(gains, False))[0]
@@ -162,16 +212,23 @@ def test_remat_gives_the_same_gradient():
 def test_vmap_over_uncertainty_samples_matches_loop():
     base = J.paper_scenario()
     amps = jnp.array([0.0, 0.2, 0.5, 1.0])
-    batch = jax.vmap(lambda a: base._replace(
-        uncertainty=base.uncertainty._replace(dist_amp=jnp.full(2, a))))(amps)  # fmt: skip
-    run = jax.vmap(lambda s: J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), s, dt=1e-3,
-                                       steps=500, save_every=None).metrics.rms)  # fmt: skip
+    batch = jax.vmap(
+        lambda a: base._replace(uncertainty=base.uncertainty._replace(dist_amp=jnp.full(2, a)))
+    )(amps)
+    run = jax.vmap(
+        lambda s: (
+            J.rollout(
+                J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), s, dt=1e-3, steps=500, save_every=None
+            ).metrics.rms
+        )
+    )
     rms = np.asarray(run(batch))
     assert rms.shape == (4, 2) and np.all(np.isfinite(rms))
     for i, a in enumerate(amps):
         s = base._replace(uncertainty=base.uncertainty._replace(dist_amp=jnp.full(2, a)))
-        one = J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), s, dt=1e-3, steps=500,
-                        save_every=None).metrics.rms  # fmt: skip
+        one = J.rollout(
+            J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), s, dt=1e-3, steps=500, save_every=None
+        ).metrics.rms
         np.testing.assert_allclose(rms[i], one, rtol=1e-12)
     assert np.ptp(rms[:, 1]) > 1e-3  # the samples really differ
 
@@ -181,7 +238,65 @@ def test_float32_rollout_runs_and_is_close_to_float64():
     scn32 = jax.tree.map(lambda x: x.astype(jnp.float32) if x.dtype == jnp.float64 else x, scn64)
     g32 = jax.tree.map(lambda x: x.astype(jnp.float32), J.paper_gsmc_gains())
     r32 = J.rollout(J.TWO_LINK, J.GSMC(), g32, scn32, dt=1e-3, steps=1000, save_every=None)
-    r64 = J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), scn64, dt=1e-3, steps=1000,
-                    save_every=None)  # fmt: skip
+    r64 = J.rollout(
+        J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), scn64, dt=1e-3, steps=1000, save_every=None
+    )
     assert r32.final.q.dtype == jnp.float32
     assert float(jnp.max(jnp.abs(r32.final.q - r64.final.q))) < 1e-4
+
+
+def test_planar_plant_reproduces_the_closed_form_rollout():
+    kw = dict(dt=1e-3, steps=500, save_every=None)
+    a = J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), **kw)
+    b = J.rollout(J.PLANAR, J.GSMC(plant=J.PLANAR), J.paper_gsmc_gains(), J.paper_scenario(), **kw)
+    assert float(jnp.max(jnp.abs(a.final.q - b.final.q))) < 1e-12
+
+
+def test_three_link_arm_tracks_with_gsmc():
+    n = 3
+    arm = J.ArmParams(
+        mass=jnp.array([3.0, 2.0, 1.0]),
+        length=jnp.array([0.4, 0.3, 0.2]),
+        com=jnp.array([0.2, 0.15, 0.1]),
+        inertia=jnp.array([0.05, 0.02, 0.01]),
+        gravity=jnp.asarray(9.81),
+    )
+    unc = no_uncertainty(n)._replace(
+        mod_amp=jnp.full(n, 0.1),
+        mod_freq=jnp.full(n, jnp.pi),
+        dist_amp=jnp.full(n, 0.2),
+        dist_freq=jnp.full(n, 5.0),
+    )
+    ref = J.Quintic(
+        start=jnp.zeros(n),
+        goal=jnp.array([0.5, -0.3, 0.2]),
+        t_start=jnp.asarray(0.5),
+        duration=jnp.asarray(2.0),
+    )
+    scn = J.paper_scenario()._replace(
+        nominal=arm,
+        uncertainty=unc,
+        reference=ref,
+        q0=jnp.zeros(n),
+        dq0=jnp.zeros(n),
+        tau_max=jnp.full(n, jnp.inf),
+    )
+    gains = J.GSMCGains(
+        gamma=jnp.full(n, 5.0),
+        kappa=jnp.full(n, 5.0),
+        l=jnp.full(n, 5.0),
+        rho=jnp.full(n, 10.0),
+        zeta=jnp.asarray(0.5),
+    )
+    r = J.rollout(
+        J.PLANAR,
+        J.GSMC(plant=J.PLANAR),
+        gains,
+        scn,
+        dt=1e-3,
+        steps=4000,
+        save_every=None,
+        t_window=3.0,
+    )
+    assert not bool(r.diverged)
+    assert float(jnp.max(r.metrics.max_window)) < 0.5  # degrees, after the move

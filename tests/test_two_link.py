@@ -16,10 +16,12 @@ STATES = [(RNG.uniform(-np.pi, np.pi, 2), RNG.normal(0, 2, 2)) for _ in range(25
 def random_arm(rng) -> ArmParams:
     length = rng.uniform(0.2, 1.0, 2)
     return ArmParams(
-        mass=jnp.asarray(rng.uniform(0.5, 5, 2)), length=jnp.asarray(length),
+        mass=jnp.asarray(rng.uniform(0.5, 5, 2)),
+        length=jnp.asarray(length),
         com=jnp.asarray(length * rng.uniform(0.2, 0.8, 2)),
-        inertia=jnp.asarray(rng.uniform(0.01, 1, 2)), gravity=jnp.asarray(9.81),
-    )  # fmt: skip
+        inertia=jnp.asarray(rng.uniform(0.01, 1, 2)),
+        gravity=jnp.asarray(9.81),
+    )
 
 
 ARMS = [paper_arm(), random_arm(np.random.default_rng(7))]
@@ -87,10 +89,12 @@ def test_payload_adds_point_mass_inertia():
 
     def tip(q):
         l1, l2 = p.length
-        return jnp.array([
-            l1 * jnp.cos(q[0]) + l2 * jnp.cos(q[0] + q[1]),
-            l1 * jnp.sin(q[0]) + l2 * jnp.sin(q[0] + q[1]),
-        ])  # fmt: skip
+        return jnp.array(
+            [
+                l1 * jnp.cos(q[0]) + l2 * jnp.cos(q[0] + q[1]),
+                l1 * jnp.sin(q[0]) + l2 * jnp.sin(q[0] + q[1]),
+            ]
+        )
 
     jac = jax.jacfwd(tip)(q)
     d_expected = two_link.mass_matrix(p, q) + mp * jac.T @ jac
