@@ -152,7 +152,7 @@ def write_run(folder: Path, cfg, runs, rows) -> None:
             **sim._asdict()}  # fmt: skip
     write_json(folder / "metrics.json", report.metrics_document(rows, meta))
     atomic_write(folder / "metrics.csv", report.to_csv(rows))
-    atomic_write(folder / "metrics.md", report.markdown_table(rows, sim.t_window))
+    atomic_write(folder / "metrics.md", report.markdown_report(rows, sim.t_window))
     atomic_write(folder / "config.resolved.toml", C.resolved_toml(cfg))
     arrays = run_arrays(runs, sim.t_window)
     np.savez(folder / "trajectories.npz", **arrays)

@@ -24,6 +24,11 @@ _PER_JOINT = (
     ("peak_tau", "peak tau", "peak τ [N m]", "g"),
     ("chattering", "chatter", "chattering [N m/s]", "g"),
 )
+_TRANSIENT = (
+    ("rms", "RMS", "RMS, whole run [deg]", "g"),
+    ("iae", "IAE", "IAE ∫|e| [deg s]", "g"),
+    ("itae", "ITAE", "ITAE ∫t|e| [deg s²]", "g"),
+)
 _SCALAR = (
     ("effort", "effort", "effort ∫‖τ‖² [N² m² s]", "g"),
     ("sigma_in_zeta", "in zeta", "‖σ‖ ≤ ζ", "f"),
@@ -94,10 +99,13 @@ def terminal_table(rows: list[Row], t_window: float) -> str:
     return "\n".join(out)
 
 
-def markdown_table(rows: list[Row], t_window: float) -> str:
-    """One row per controller; per-joint cells read 'joint 1 / joint 2 / ...'."""
-    head = ["controller"] + [m.replace("t_w", f"{t_window:g} s") for _, _, m, _ in _PER_JOINT]
-    head += [m for _, _, m, _ in _SCALAR]
+def markdown_table(rows: list[Row], t_window: float, kind: str = "steady") -> str:
+    """One row per controller; per-joint cells read 'joint 1 / joint 2 / ...'.
+    kind 'steady': the post-transient columns of the terminal table; 'transient':
+    whole-run RMS, IAE and ITAE, which weigh the transient from e(0)."""
+    per_joint, scalar = (_PER_JOINT, _SCALAR) if kind == "steady" else (_TRANSIENT, ())
+    head = ["controller"] + [m.replace("t_w", f"{t_window:g} s") for _, _, m, _ in per_joint]
+    head += [m for _, _, m, _ in scalar]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         if r.diverged:
@@ -105,11 +113,19 @@ def markdown_table(rows: list[Row], t_window: float) -> str:
         else:
             cells = [r.name]
             cells += [
-                " / ".join(_fmt(float(x), f) for x in r.metrics[k]) for k, _, _, f in _PER_JOINT
+                " / ".join(_fmt(float(x), f) for x in r.metrics[k]) for k, _, _, f in per_joint
             ]
-            cells += [_fmt(float(r.metrics[k]), f) for k, _, _, f in _SCALAR]
+            cells += [_fmt(float(r.metrics[k]), f) for k, _, _, f in scalar]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def markdown_report(rows: list[Row], t_window: float) -> str:
+    """metrics.md: both markdown tables under headings."""
+    return (f"## After the transient (t >= {t_window:g} s)\n\n"
+            + markdown_table(rows, t_window, "steady")
+            + "\n## Whole run, transient included\n\n"
+            + markdown_table(rows, t_window, "transient"))  # fmt: skip
 
 
 def csv_rows(rows: list[Row]) -> list[dict]:

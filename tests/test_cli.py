@@ -212,7 +212,8 @@ def test_diverged_controller_is_reported_not_summarised(tmp_path, capsys):
     assert "DIVERGED" in captured.err
     rec = json.loads((out / "metrics.json").read_text())["controllers"]["unstable"]
     assert rec["diverged"] is True and 0 < rec["diverged_time"] <= 0.05
-    assert "DIVERGED" in (out / "metrics.md").read_text()
+    md = (out / "metrics.md").read_text()
+    assert md.count("| unstable | **DIVERGED at t = ") == 2  # both tables
 
 
 def test_module_runs_as_a_subprocess(run, tmp_path):
@@ -227,3 +228,13 @@ def test_module_runs_as_a_subprocess(run, tmp_path):
     want = json.loads((run[1] / "metrics.json").read_text())["controllers"]["GSMC"]
     assert math.isclose(got["effort"], want["effort"], rel_tol=1e-12)
     assert got["rms_window"] == pytest.approx(want["rms_window"], rel=1e-12)
+
+
+def test_figures_redraw_from_a_run_for_chosen_controllers(run, tmp_path):
+    from jgsmc import plots
+
+    _, out = run
+    assert plots.main([str(out), "--only", "SMC", "--out", str(tmp_path)]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        f for f in FILES if f.endswith(".png")
+    )
