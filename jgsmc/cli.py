@@ -22,6 +22,7 @@ PLUGINS = {
     "montecarlo": ("jgsmc.montecarlo_cli", "Monte-Carlo robustness study over sampled scenarios"),
     "tune": ("tuning.cli", "tune controller gains by gradient descent through the rollout"),
 }
+DESCRIPTION = "Simulate, stress-test and tune sliding-mode controllers of robot manipulators."
 TRAJECTORY_FIELDS = ("q", "dq", "e", "tau", "surface")
 
 
@@ -46,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     """The parser; a plugin's arguments are added only when argv names its command."""
-    parser = argparse.ArgumentParser(prog="jgsmc", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="jgsmc", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"jgsmc {__version__}")
     parser.set_defaults(run=None)
     sub = parser.add_subparsers(title="commands", metavar="COMMAND")
