@@ -198,11 +198,8 @@ def _loss(t: dict, horizon: float) -> LossSpec:
 
 
 def _optim(t: dict) -> OptimSpec:
-    t = dict(t)
-    if "name" in t:
-        t["optimizer"] = t.pop("name")
     kinds = {
-        "optimizer": tuple(OPTIMIZERS),
+        "name": tuple(OPTIMIZERS),
         "schedule": SCHEDULES,
         "mode": MODES,
         "learning_rate": _POS,
@@ -217,10 +214,13 @@ def _optim(t: dict) -> OptimSpec:
         "checkpoint_every": int,
         "test_every": int,
     }
+    # The TOML says name = "adam"; batch, fresh_samples, seed come from [tuning.data].
     defaults = OptimSpec()._asdict()
-    for key in ("batch", "fresh_samples", "seed"):  # set from [tuning.data]
+    defaults["name"] = defaults.pop("optimizer")
+    for key in ("batch", "fresh_samples", "seed"):
         del defaults[key]
-    spec = OptimSpec(**_read(t, defaults, "tuning.optimizer", kinds))
+    values = _read(t, defaults, "tuning.optimizer", kinds)
+    spec = OptimSpec(optimizer=values.pop("name"), **values)
     for key in ("steps", "checkpoint_every", "test_every"):
         if getattr(spec, key) < 1:
             raise ConfigError(f"tuning.optimizer.{key}", "must be >= 1", f"set {key} = 1 or more")

@@ -1,0 +1,357 @@
+"""Gain tuning: the parameter map, gradients against finite differences, the guarded
+optimiser (NaN rejection, resume), the baselines, the Pareto sweep and ``jgsmc tune``.
+
+Short horizons (0.2 s) and batches of 2-3 keep it fast; the cost is compilation,
+so the jitted functions are built once per module and shared.
+"""
+
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+import jgsmc as J
+from jgsmc import config as C
+from jgsmc.cli import main as jgsmc_main
+from jgsmc.distributions import parse_distributions
+from jgsmc.errors import ConfigError
+from tuning import baselines
+from tuning.loss import LossSpec, SimSpec, cvar, make_loss, smooth_max
+from tuning.optimize import (
+    OptimSpec,
+    advance,
+    init_state,
+    make_gradient,
+    make_optimizer,
+    training_batches,
+    tune,
+)
+from tuning.params import constrain, gain_map, unconstrain
+from tuning.pareto import sweep_sequential, sweep_vmap
+
+ROOT = Path(__file__).resolve().parents[1]
+DT, STEPS = 0.004, 50  # 0.2 s
+SAMPLER = parse_distributions(
+    {
+        "mass_offset": {"dist": "uniform", "low": -0.2, "high": 0.2},
+        "dist_phase": {"dist": "uniform", "low": -3.0, "high": 3.0},
+    },
+    J.paper_scenario(),
+)
+SAMPLE = jax.jit(SAMPLER.sample, static_argnums=1)
+
+
+def batch(seed, n=2):
+    return SAMPLE(jax.random.key(seed), n)
+
+
+# ---------------------------------------------------------------------------
+# Parameter map
+
+
+LAW_GAINS = [
+    J.paper_gsmc_gains(),
+    J.paper_smc_gains(),
+    J.paper_robust_gains(),
+    J.default_pd_gains(),
+]
+
+
+@pytest.mark.parametrize("transform", ["log", "softplus"])
+@pytest.mark.parametrize("gains", LAW_GAINS, ids=lambda g: type(g).__name__)
+def test_constrain_inverts_unconstrain_for_every_law(gains, transform):
+    names = gains._fields
+    bounds = {names[0]: (0.5, 200.0), f"{names[-1]}": (0.01, 100.0)}
+    gm = gain_map(gains, bounds=bounds, transform=transform, frozen=[names[1]])
+    back = constrain(gm, unconstrain(gm))
+    for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(gains), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=0)
+    frozen = getattr(back, names[1])
+    np.testing.assert_array_equal(frozen, getattr(gains, names[1]))  # bitwise
+    assert gm.size == len(gm.names) - np.size(getattr(gains, names[1]))
+
+
+def test_constrained_gains_respect_bounds_for_any_theta():
+    gm = gain_map(J.paper_gsmc_gains(), bounds={"zeta": (0.1, 2.0), "rho[1]": (1.0, 50.0)})
+    for theta in (np.full(gm.size, -40.0), np.full(gm.size, 40.0)):
+        g = constrain(gm, theta)
+        assert 0.1 <= float(g.zeta) <= 2.0 and 1.0 <= float(g.rho[1]) <= 50.0
+        assert np.all(np.asarray(g.l) >= 0) and np.all(np.isfinite(np.asarray(g.rho)))
+
+
+def test_frozen_entries_unchanged_after_an_optimiser_step():
+    start = J.paper_gsmc_gains()
+    gm = gain_map(start, frozen=["kappa", "rho[1]"])
+    assert "rho[0]" in gm.free_names and "rho[1]" not in gm.free_names
+
+    def f(theta):
+        g = constrain(gm, theta)
+        return sum(jnp.sum(x**2) for x in g)  # every gain, frozen ones included
+
+    opt = optax.adam(0.3)
+    theta = jnp.asarray(unconstrain(gm))
+    upd, _ = opt.update(jax.jit(jax.grad(f))(theta), opt.init(theta), theta)
+    after = constrain(gm, optax.apply_updates(theta, upd))
+    np.testing.assert_array_equal(after.kappa, start.kappa)
+    assert float(after.rho[1]) == float(start.rho[1])
+    assert float(after.rho[0]) != float(start.rho[0])
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"frozen": ["nope"]}, "tuning.frozen"),
+        ({"bounds": {"rho": (200.0, 300.0)}}, "tuning.bounds.rho[0]"),
+        ({"bounds": {"zeta": (1.0, 0.5)}}, "tuning.bounds.zeta"),
+        ({"transform": "exp"}, "tuning.transform"),
+    ],
+)
+def test_bad_parameter_settings_name_their_field(kwargs, field):
+    with pytest.raises(ConfigError) as err:
+        gain_map(J.paper_gsmc_gains(), **kwargs)
+    assert err.value.field == field
+
+
+# ---------------------------------------------------------------------------
+# Risk measures
+
+
+def test_cvar_and_smooth_max_bracket_mean_and_max():
+    x = jnp.array([1.0, 2.0, 3.0, 10.0])
+    assert float(cvar(x, 0.75)) == pytest.approx(10.0)  # the worst quarter
+    assert float(cvar(x, 0.5)) == pytest.approx(6.5)
+    assert float(cvar(x, 0.0)) == pytest.approx(4.0)  # the mean
+    assert float(cvar(x, 0.625)) == pytest.approx((10.0 + 0.5 * 3.0) / 1.5)  # fractional sample
+    assert 4.0 < float(smooth_max(x, 1.0)) < 10.0
+    assert float(smooth_max(x, 1e-3)) == pytest.approx(10.0 - 1e-3 * math.log(4), abs=1e-6)
+    assert float(smooth_max(x, 1e4)) == pytest.approx(4.0, rel=1e-3)
+
+
+# ---------------------------------------------------------------------------
+# Gradients against central finite differences (GSMC, float64)
+
+
+@pytest.fixture(scope="module")
+def gsmc_problem():
+    gm = gain_map(J.paper_gsmc_gains(), bounds={"zeta": (0.05, 5.0)})
+    sim = SimSpec(J.TWO_LINK, J.GSMC(), DT, STEPS)
+    spec = LossSpec(effort="uk", effort_weight=1e-2, risk="smoothmax", temperature=0.5)
+    return gm, sim, spec, batch(7, 3)
+
+
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+def test_gradient_matches_central_differences(gsmc_problem, mode):
+    gm, sim, spec, scn = gsmc_problem
+    vg = make_gradient(gm, sim, spec, mode)
+    theta = jnp.asarray(unconstrain(gm)) + 0.05  # off the round starting values
+    lam = jnp.asarray(spec.effort_weight)
+    value, grad, _ = vg(theta, scn, lam)
+    h = 1e-5
+    fd = np.zeros(gm.size)
+    for i in range(gm.size):
+        e = jnp.zeros(gm.size).at[i].set(h)
+        fd[i] = (float(vg(theta + e, scn, lam)[0]) - float(vg(theta - e, scn, lam)[0])) / (2 * h)
+    rel = np.linalg.norm(np.asarray(grad) - fd) / np.linalg.norm(fd)
+    assert np.isfinite(float(value)) and rel < 1e-5, (rel, np.asarray(grad), fd)
+    per_entry = np.abs(np.asarray(grad) - fd) / np.maximum(np.abs(fd), 1e-3 * np.abs(fd).max())
+    assert per_entry.max() < 1e-5
+
+
+# ---------------------------------------------------------------------------
+# The optimiser loop (computed-torque PD: the cheapest law to compile)
+
+
+@pytest.fixture(scope="module")
+def pd_problem():
+    gm = gain_map(J.default_pd_gains())
+    sim = SimSpec(J.TWO_LINK, J.ComputedTorquePD(), DT, STEPS)
+    spec = LossSpec(effort_weight=1e-4)
+    vg = make_gradient(gm, sim, spec, "reverse")
+    evaluate = jax.jit(make_loss(gm, sim, spec))
+    return gm, sim, spec, vg, evaluate
+
+
+def test_loss_falls_on_a_small_problem(pd_problem):
+    gm, _, spec, vg, evaluate = pd_problem
+    train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
+    r = tune(
+        vg,
+        evaluate,
+        unconstrain(gm),
+        OptimSpec(steps=8, learning_rate=0.2),
+        train=train,
+        test=batch(1),
+        lam=spec.effort_weight,
+    )
+    assert r.tests[0]["step"] == 0 and r.tests[-1]["final"]
+    assert r.best_loss < 0.8 * r.history[0]["loss"]
+    assert r.tests[-1]["loss"] < 0.8 * r.tests[0]["loss"]  # and on held-out samples
+
+
+def test_advance_rejects_a_non_finite_gradient_without_applying_it():
+    opt = make_optimizer(OptimSpec())
+    s0 = init_state(opt, jnp.array([1.0, 2.0]))
+    s1, ok1 = advance(opt, s0, 1.0, jnp.array([0.5, -0.5]), 0.5)
+    s2, ok2 = advance(opt, s1, jnp.nan, jnp.array([jnp.nan, 0.0]), 0.5)
+    assert bool(ok1) and not bool(ok2)
+    np.testing.assert_array_equal(s2.anchor, s1.anchor)
+    np.testing.assert_array_equal(s2.theta, s1.anchor + 0.5 * s1.update)  # same step, halved
+    for a, b in zip(jax.tree.leaves(s2.opt_state), jax.tree.leaves(s1.opt_state), strict=True):
+        np.testing.assert_array_equal(a, b)  # the NaN never reached Adam's moments
+
+
+def test_nan_in_a_rollout_is_reported_and_the_step_not_applied(pd_problem):
+    gm, _, spec, vg, evaluate = pd_problem
+    good = batch(0)
+    absurd = good._replace(q0=good.q0.at[0, 0].set(jnp.nan))  # one impossible arm at step 3
+    seen, messages = [], []
+
+    def recording(theta, scn, lam):
+        seen.append(np.asarray(theta))
+        return vg(theta, scn, lam)
+
+    r = tune(
+        recording,
+        evaluate,
+        unconstrain(gm),
+        OptimSpec(steps=6, learning_rate=0.2),
+        train=lambda k: absurd if k == 3 else good,
+        lam=spec.effort_weight,
+        log=messages.append,
+    )
+    assert [h["accepted"] for h in r.history] == [True, True, True, False, True, True]
+    assert len(messages) == 1 and "non-finite" in messages[0] and "rejected" in messages[0]
+    assert all(np.all(np.isfinite(t)) for t in seen)
+    # Step 4 retries step 2's update at half the size: nothing from step 3 was applied.
+    np.testing.assert_allclose(seen[4], seen[2] + 0.5 * (seen[3] - seen[2]), rtol=0, atol=1e-14)
+    assert r.history[4]["scale"] == 0.5
+
+
+def test_resume_equals_uninterrupted(pd_problem, tmp_path):
+    gm, _, spec, vg, evaluate = pd_problem
+    opts = OptimSpec(
+        steps=6, learning_rate=0.2, checkpoint_every=2, test_every=2, fresh_samples=True
+    )
+    train = training_batches(SAMPLE, jax.random.key(3), 2, fresh=True)
+    args = dict(train=train, test=batch(1), lam=spec.effort_weight)
+    full = tune(vg, evaluate, unconstrain(gm), opts, run_dir=tmp_path / "a", **args)
+
+    def interrupt(rec):
+        if rec["step"] == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        tune(vg, evaluate, unconstrain(gm), opts, run_dir=tmp_path / "b", on_step=interrupt, **args)
+    done = json.loads((tmp_path / "b" / "checkpoint.json").read_text())
+    assert done["step"] == 2  # the interrupted run had checkpointed after step 2 only
+    resumed = tune(vg, evaluate, unconstrain(gm), opts, run_dir=tmp_path / "b", resume=True, **args)
+    np.testing.assert_array_equal(resumed.best_theta, full.best_theta)
+    np.testing.assert_array_equal(resumed.state.theta, full.state.theta)
+    assert [h["loss"] for h in resumed.history] == [h["loss"] for h in full.history]
+    assert [t["loss"] for t in resumed.tests] == [t["loss"] for t in full.tests]
+
+
+def test_resume_refuses_other_settings(pd_problem, tmp_path):
+    gm, _, spec, vg, evaluate = pd_problem
+    train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
+    tune(vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, run_dir=tmp_path)
+    with pytest.raises(ConfigError, match="other \\[tuning\\] settings"):
+        tune(
+            vg,
+            evaluate,
+            unconstrain(gm),
+            OptimSpec(steps=2),
+            train=train,
+            run_dir=tmp_path,
+            resume=True,
+        )
+
+
+# ---------------------------------------------------------------------------
+# Baselines and the Pareto sweep
+
+
+def test_baselines_spend_the_budget_and_improve(pd_problem):
+    gm, sim, spec, _, _ = pd_problem
+    many = baselines.population_loss(make_loss(gm, sim, spec))
+    theta0, scn, lam = jnp.asarray(unconstrain(gm)), batch(0), jnp.asarray(spec.effort_weight)
+    start = float(many(jnp.tile(theta0, (4, 1)), scn, lam)[0])  # the populations' shape
+    for run in (
+        baselines.random_search(many, theta0, scn, lam, budget=40, batch=2, popsize=4),
+        baselines.cma_es(many, theta0, scn, lam, budget=40, batch=2, popsize=4),
+    ):
+        assert run.history[-1]["rollouts"] == 40 and len(run.history) == 5
+        assert run.best_loss <= start
+
+
+def test_vmapped_pareto_sweep_equals_one_tuning_per_lambda(pd_problem):
+    gm, _, _, vg, evaluate = pd_problem
+    train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
+    lambdas, opts = (0.0, 1e-3), OptimSpec(steps=3, learning_rate=0.2)
+    th_v, loss_v = sweep_vmap(vg, unconstrain(gm), lambdas, opts, train)
+    th_s, loss_s = sweep_sequential(vg, evaluate, unconstrain(gm), lambdas, opts, train)
+    np.testing.assert_allclose(th_v, th_s, rtol=1e-10)
+    np.testing.assert_allclose(loss_v, loss_s, rtol=1e-10)
+    assert loss_s[1] > loss_s[0]  # effort costs something
+
+
+# ---------------------------------------------------------------------------
+# jgsmc tune: the run folder, and the tuned gains through the config
+
+
+def small_config(tmp_path: Path, **tuning) -> Path:
+    doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
+    doc["simulation"] |= {"dt": DT, "horizon": 0.2, "save_every": 5, "t_window": 0.1}
+    doc["controller"].append({"name": "PD", "law": "ctc_pd", "gains": {"kp": 100.0, "kd": 20.0}})
+    t = doc["tuning"]
+    t["controller"] = "PD"
+    # Forward mode here (the other tests use reverse): it also compiles faster.
+    t["optimizer"] |= {"steps": 2, "checkpoint_every": 1, "test_every": 1, "mode": "forward"}
+    t["data"] |= {"train_batch": 2, "test_batch": 3}
+    t |= tuning
+    path = tmp_path / "small.toml"
+    path.write_text(C.to_toml(doc))
+    return path
+
+
+def test_tune_cli_writes_gains_that_load_back_through_the_config(tmp_path):
+    cfg = small_config(tmp_path)
+    out = tmp_path / "run"
+    assert jgsmc_main(["tune", str(cfg), "--out", str(out), "--quiet"]) == 0
+    for name in (
+        "tuned.toml",
+        "config.tuned.toml",
+        "report.md",
+        "loss.png",
+        "history.json",
+        "error_joint1.png",
+        "torque_joint2.png",
+        "checkpoint.json",
+    ):
+        assert (out / name).is_file(), name
+    tuned = json.loads((out / "gains.json").read_text())["tuned"]
+    # The fragment, pasted under a config's plant and scenario, loads to the same gains.
+    text = cfg.read_text() + "\n" + (out / "tuned.toml").read_text()
+    (tmp_path / "with_fragment.toml").write_text(text)
+    for path in (tmp_path / "with_fragment.toml", out / "config.tuned.toml"):
+        spec = next(s for s in C.build_controllers(C.load_config(path)) if s.label == "PD tuned")
+        assert C.gains_to_dict(spec.gains) == tuned  # bitwise: repr round-trips floats
+    assert tuned != {"kp": [100.0, 100.0], "kd": [20.0, 20.0]}
+    report = (out / "report.md").read_text()
+    assert "before: mean" in report and "RMS error" in report
+
+
+def test_tune_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
+    cfg = small_config(tmp_path, optimizer={"name": "adamm"})
+    assert jgsmc_main(["tune", str(cfg), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "tuning.optimizer.name" in err and "adam" in err
+    cfg = small_config(tmp_path)
+    assert jgsmc_main(["tune", str(cfg), "--out", str(tmp_path / "y"), "--resume"]) == 2
+    assert not (tmp_path / "x").exists()

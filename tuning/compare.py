@@ -1,0 +1,180 @@
+"""Gradient tuning against CMA-ES and random search: same loss, samples and budget.
+
+    python -m tuning.compare configs/tune.toml --out runs/compare
+
+Gradient tuning runs ``[tuning.optimizer]`` on the fixed training batch; its
+budget in rollouts is (loss-and-gradient evaluations) x (batch) x (the measured
+cost of one gradient in forward rollouts, ``baselines.gradient_cost``). CMA-ES
+and random search then get that many rollouts on the same batch. Every method
+is compiled before its clock starts, so the wall times compare the searches,
+not the compilers. Writes compare.json (curves and the summary) and
+compare.png (best training loss so far against rollouts and against wall time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jgsmc.errors import ConfigError
+
+
+def gradient_curve(result, batch: int, cost: float) -> list[dict]:
+    """Best training loss so far per step, against rollouts and wall time."""
+    best, out = np.inf, []
+    for h in result.history:
+        if h["accepted"]:
+            best = min(best, h["loss"])
+        out.append({"rollouts": h["evals"] * batch * cost, "wall": h["wall"], "best": best})
+    return out
+
+
+def first_reaching(curve: list[dict], target: float):
+    """The first point of a curve at or below target (None if never)."""
+    return next((p for p in curve if p["best"] <= target), None)
+
+
+def run_comparison(problem, settings, *, log=print) -> dict:
+    """All three methods on ``problem``; the curves and the summary as a dict."""
+    from tuning import baselines
+    from tuning.loss import make_loss
+    from tuning.optimize import tune
+    from tuning.params import unconstrain
+    from tuning.problem import datasets, objective
+
+    vg, evaluate = objective(problem, settings.loss, settings.optim.mode)
+    train, _ = datasets(problem, settings.data._replace(fresh=False))
+    batch, lam = train(0), jnp.asarray(settings.loss.effort_weight)
+    theta0 = jnp.asarray(unconstrain(problem.gm))
+    cost = baselines.gradient_cost(vg, evaluate, (theta0, batch, lam))
+    log(f"one gradient costs {cost:.2f} forward rollouts")
+    result = tune(
+        vg, evaluate, theta0, settings.optim._replace(fresh_samples=False), train=train, lam=lam
+    )
+    grad_curve = gradient_curve(result, settings.data.train_batch, cost)
+    budget = int(grad_curve[-1]["rollouts"])
+    many = baselines.population_loss(make_loss(problem.gm, problem.sim, settings.loss))
+    bs = settings.baselines
+    runs = {}
+    for name, fn, pop, extra in (
+        (
+            "cma-es",
+            baselines.cma_es,
+            bs.popsize or _cma_popsize(theta0.size),
+            {"sigma0": bs.sigma0, "popsize": bs.popsize or None},
+        ),
+        (
+            "random",
+            baselines.random_search,
+            bs.random_popsize,
+            {"scale": bs.random_scale, "popsize": bs.random_popsize},
+        ),
+    ):
+        jax.block_until_ready(many(jnp.tile(theta0, (pop, 1)), batch, lam))  # compile first
+        t = time.perf_counter()
+        runs[name] = fn(
+            many,
+            theta0,
+            batch,
+            lam,
+            budget=budget,
+            batch=settings.data.train_batch,
+            seed=settings.data.seed,
+            **extra,
+        )
+        log(f"{name}: best {runs[name].best_loss:.6g} in {time.perf_counter() - t:.0f} s")
+    return _summary(result, grad_curve, runs, cost, budget)
+
+
+def _cma_popsize(dim: int) -> int:
+    return 4 + int(3 * np.log(dim))  # cma's default
+
+
+def _summary(result, grad_curve, runs, cost, budget) -> dict:
+    cma = runs["cma-es"]
+    cma_wall = cma.history[-1]["wall"]
+    reach = first_reaching(grad_curve, cma.best_loss)
+    doc = {
+        "gradient_cost_rollouts": cost,
+        "budget_rollouts": budget,
+        "gradient": {"best": result.best_loss, "wall": grad_curve[-1]["wall"], "curve": grad_curve},
+        "cma-es": {"best": cma.best_loss, "wall": cma_wall, "curve": cma.history},
+        "random": {
+            "best": runs["random"].best_loss,
+            "wall": runs["random"].history[-1]["wall"],
+            "curve": runs["random"].history,
+        },
+        "gradient_reaches_cma_final": None
+        if reach is None
+        else {
+            "wall": reach["wall"],
+            "rollouts": reach["rollouts"],
+            "fraction_of_cma_wall": reach["wall"] / cma_wall,
+        },
+    }
+    return doc
+
+
+def comparison_figure(doc: dict):
+    """Best training loss so far against rollouts (left) and wall time (right)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9.0, 3.6), layout="constrained")
+    axes = fig.subplots(1, 2, sharey=True)
+    for name, style in (("gradient", "-"), ("cma-es", "--"), ("random", ":")):
+        curve = doc[name]["curve"]
+        best = [p["best"] for p in curve]
+        axes[0].plot([p["rollouts"] for p in curve], best, style, label=name)
+        axes[1].plot([p["wall"] for p in curve], best, style, label=name)
+    axes[0].set_xlabel("rollouts spent (a gradient counted at its measured cost)", fontsize=9)
+    axes[1].set_xlabel("wall time [s] (compiled before the clock starts)", fontsize=9)
+    axes[0].set_ylabel("best training loss so far", fontsize=9)
+    for ax in axes:
+        ax.set_yscale("log")
+        ax.grid(True, lw=0.4, alpha=0.5, which="both")
+    axes[0].legend(fontsize=8)
+    return fig
+
+
+def main(argv=None) -> int:
+    from jgsmc import config as C
+    from jgsmc.mc_plots import save
+    from jgsmc.runs import write_json
+    from tuning.problem import build_problem, parse_tuning
+
+    parser = argparse.ArgumentParser(prog="python -m tuning.compare", description=__doc__)
+    parser.add_argument("config", nargs="?")
+    parser.add_argument("--out", default="runs/compare")
+    args = parser.parse_args(argv)
+    try:
+        cfg = C.load_config(args.config or C.builtin_config_path("tune.toml"))
+        settings = parse_tuning(cfg)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    C.apply_precision(cfg)
+    doc = run_comparison(
+        build_problem(cfg, settings), settings, log=lambda s: print(s, file=sys.stderr)
+    )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "compare.json", doc)
+    save(comparison_figure(doc), out / "compare.png")
+    print(
+        {k: doc[k]["best"] for k in ("gradient", "cma-es", "random")},
+        doc["gradient_reaches_cma_final"],
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+__all__ = ["comparison_figure", "first_reaching", "gradient_curve", "run_comparison"]
