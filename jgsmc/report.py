@@ -26,8 +26,8 @@ _PER_JOINT = (
 )
 _TRANSIENT = (
     ("rms", "RMS", "RMS, whole run [deg]", "g"),
-    ("iae", "IAE", "IAE ∫|e| [deg s]", "g"),
-    ("itae", "ITAE", "ITAE ∫t|e| [deg s²]", "g"),
+    ("iae", "IAE", "IAE [deg s]", "g"),
+    ("itae", "ITAE", "ITAE [deg s²]", "g"),
 )
 _SCALAR = (
     ("effort", "effort", "effort ∫‖τ‖² [N² m² s]", "g"),
@@ -55,6 +55,17 @@ def make_row(spec, result) -> Row:
     metrics = {k: np.asarray(v) for k, v in result.metrics._asdict().items()}
     t_div = float(result.diverged_time)
     return Row(spec.label, spec.law, variant, metrics, bool(result.diverged), t_div)
+
+
+def rows_from_document(doc: dict) -> list[Row]:
+    """The rows of a finished run, from its metrics.json (null read back as NaN)."""
+    rows = []
+    for name, rec in doc["controllers"].items():
+        metrics = {k: np.asarray(np.nan if rec[k] is None else rec[k], dtype=float)
+                   for k in Metrics._fields if k != "diverged"}  # fmt: skip
+        t_div = math.nan if rec["diverged_time"] is None else rec["diverged_time"]
+        rows.append(Row(name, rec["law"], rec["variant"], metrics, rec["diverged"], t_div))
+    return rows
 
 
 def _fmt(x: float, kind: str = "g") -> str:
@@ -177,3 +188,28 @@ UNITS = {
     "sigma_in_zeta, eq16_held": "fraction of steps (GSMC only, null otherwise)",
     "eq16_margin": "smallest margin of Eq. 16 (GSMC only)", "diverged_time": "s (null if none)",
 }  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    """python -m jgsmc.report RUN [--format terminal|markdown|csv]: a finished run's tables."""
+    import argparse
+    import json
+    from pathlib import Path
+
+    parser = argparse.ArgumentParser(prog="python -m jgsmc.report", description=main.__doc__)
+    parser.add_argument("run", type=Path, help="a run folder holding metrics.json")
+    parser.add_argument("--format", choices=("terminal", "markdown", "csv"), default="terminal")
+    args = parser.parse_args(argv)
+    doc = json.loads((args.run / "metrics.json").read_text())
+    rows, t_window = rows_from_document(doc), doc["meta"]["t_window"]
+    if args.format == "terminal":
+        print(terminal_table(rows, t_window))
+    else:
+        print(
+            markdown_report(rows, t_window) if args.format == "markdown" else to_csv(rows), end=""
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -238,3 +238,12 @@ def test_figures_redraw_from_a_run_for_chosen_controllers(run, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         f for f in FILES if f.endswith(".png")
     )
+
+
+def test_report_rebuilds_the_tables_from_metrics_json(run, capsys):
+    from jgsmc import report
+
+    _, out = run
+    for fmt, name in (("markdown", "metrics.md"), ("csv", "metrics.csv")):
+        assert report.main([str(out), "--format", fmt]) == 0
+        assert capsys.readouterr().out == (out / name).read_text()
