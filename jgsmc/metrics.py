@@ -31,7 +31,7 @@ def integrands(t, e, tau, d_inv_tau, t_window) -> Integrals:
     abs_e = jnp.abs(e)
     return Integrals(
         iae=abs_e, ise=e**2, itae=t * abs_e, ise_window=jnp.where(t >= t_window, e**2, 0.0),
-        effort=jnp.sum(tau**2), uk_cost=tau @ d_inv_tau,
+        effort=jnp.sum(tau**2), uk_cost=jnp.sum(tau * d_inv_tau),
     )  # fmt: skip
 
 

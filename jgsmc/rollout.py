@@ -17,6 +17,7 @@ from jax import Array
 
 from jgsmc.controllers.base import ControlOutput
 from jgsmc.integrators import STEPPERS
+from jgsmc.linalg import spd_solve
 from jgsmc.metrics import (
     Integrals,
     Metrics,
@@ -81,7 +82,9 @@ def _vector_field(plant, controller, gains, scn, p_static, t_window, noise, held
     (digital) controller; ``noise`` is added to what the controller measures."""
     ref = scn.reference(t)
     if held is None:
-        q_m, dq_m = x.q + noise[0], x.dq + noise[1]
+        # Without noise the controller sees x.q itself, so XLA can share the
+        # trigonometry of q between the nominal model and the true arm.
+        q_m, dq_m = (x.q, x.dq) if noise is None else (x.q + noise[0], x.dq + noise[1])
         out = controller.output(gains, x.ctrl, t, q_m, dq_m, ref, scn.nominal)
     else:
         out = held
@@ -89,7 +92,7 @@ def _vector_field(plant, controller, gains, scn, p_static, t_window, noise, held
     p = modulate_masses(p_static, scn.uncertainty, t)
     d = plant.mass_matrix(p, x.q)
     rhs = tau - plant.bias(p, x.q, x.dq) - external_torque(scn, t, x.dq)
-    sol = jnp.linalg.solve(d, jnp.stack([rhs, tau], axis=-1))
+    sol = spd_solve(d, jnp.stack([rhs, tau], axis=-1))
     ddq, d_inv_tau = sol[:, 0], sol[:, 1]
     e = x.q - ref.q
     dx = SimState(x.dq, ddq, out.dstate, integrands(t, e, tau, d_inv_tau, t_window))
@@ -116,7 +119,7 @@ def _measurement_noise(scn: Scenario, k, n, dtype):
     jax.jit,
     static_argnames=(
         "plant", "controller", "steps", "save_every", "hold", "measurement_noise",
-        "remat", "method",
+        "remat", "method", "unroll",
     ),
 )  # fmt: skip
 def rollout(
@@ -134,6 +137,7 @@ def rollout(
     remat: bool = False,
     method: str = "rk4",
     blowup=1e6,
+    unroll: int = 1,
 ) -> Result:
     """Simulate the closed loop for ``steps`` fixed steps of size ``dt``.
 
@@ -145,7 +149,8 @@ def rollout(
     and hold it (digital control) instead of at every RK4 stage. t_window:
     start of the window for the ``*_window`` metrics. remat: wrap each step
     in ``jax.checkpoint`` (reverse-mode memory independent of stage
-    intermediates). method: 'rk4' or 'euler'.
+    intermediates). method: 'rk4' or 'euler'. unroll: steps per loop
+    iteration given to ``lax.scan`` (trades compile time for run time).
     """
     if save_every is not None and (save_every < 1 or steps % save_every):
         raise ValueError(f"save_every: {save_every} must be >= 1 and divide steps={steps}")
@@ -154,13 +159,12 @@ def rollout(
     dt = jnp.asarray(dt, dtype)
     p_static = static_true_params(scenario)
     stepper = STEPPERS[method]
-    zero_noise = (jnp.zeros(n, dtype), jnp.zeros(n, dtype))
     field = partial(_vector_field, plant, controller, gains, scenario, p_static, t_window)
 
     def step(carry, k):
         x, stats = carry
         t = k * dt
-        noise = _measurement_noise(scenario, k, n, dtype) if measurement_noise else zero_noise
+        noise = _measurement_noise(scenario, k, n, dtype) if measurement_noise else None
         held = field(noise, None, t, x)[1][0] if hold else None
         x_new, (_, aux) = stepper(partial(field, noise, held), t, x, dt)
         stats = update_stats(stats, k, t, t_window, aux.e, aux.tau, aux.inside, aux.margin,
@@ -172,11 +176,11 @@ def rollout(
     ctrl0 = controller.init(gains, scenario.nominal, 0.0, scenario.q0, scenario.dq0)
     x0 = SimState(scenario.q0, scenario.dq0, ctrl0, zero_integrals(n, dtype))
     carry0 = (x0, init_stats(n, dtype))
-    (x_final, stats), traj = _scan_steps(step, carry0, steps, save_every)
+    (x_final, stats), traj = _scan_steps(step, carry0, steps, save_every, unroll)
 
     # The end point: one more field evaluation, for the trajectory and the stats.
     t_end = steps * dt
-    _, (_, aux_end) = field(zero_noise, None, t_end, x_final)
+    _, (_, aux_end) = field(None, None, t_end, x_final)
     stats = stats._replace(
         max_e=jnp.maximum(stats.max_e, jnp.abs(aux_end.e)),
         max_e_window=jnp.maximum(stats.max_e_window, jnp.abs(aux_end.e)),
@@ -191,14 +195,14 @@ def rollout(
     return Result(traj, metrics, x_final, metrics.diverged, diverged_time)
 
 
-def _scan_steps(step, carry0, steps, save_every):
+def _scan_steps(step, carry0, steps, save_every, unroll):
     """Run ``steps`` steps; keep the step-start values of every ``save_every``-th."""
     ks = jnp.arange(steps, dtype=jnp.int32)
     if save_every is None:
-        carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry0, ks)
+        carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry0, ks, unroll=unroll)
         return carry, None
     if save_every == 1:
-        return jax.lax.scan(step, carry0, ks)
+        return jax.lax.scan(step, carry0, ks, unroll=unroll)
 
     def block(carry, ks_block):
         def inner(c, k):
@@ -209,7 +213,7 @@ def _scan_steps(step, carry0, steps, save_every):
 
         shapes = jax.eval_shape(lambda: step(carry, ks_block[0])[1])
         template = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
-        (carry, kept), _ = jax.lax.scan(inner, (carry, template), ks_block)
+        (carry, kept), _ = jax.lax.scan(inner, (carry, template), ks_block, unroll=unroll)
         return carry, kept
 
     return jax.lax.scan(block, carry0, ks.reshape(-1, save_every))

@@ -56,13 +56,12 @@ def _scipy_reference(scn, controller, gains, t_end):
         J.metrics.zero_integrals(2, jnp.float64),
     )
     flat0, unravel = ravel_pytree(x0)
-    zero = (jnp.zeros(2), jnp.zeros(2))
     p_static = static_true_params(scn)
 
     @jax.jit
     def f(t, y):
         dx, _ = _vector_field(
-            J.TWO_LINK, controller, gains, scn, p_static, 0.0, zero, None, t, unravel(y)
+            J.TWO_LINK, controller, gains, scn, p_static, 0.0, None, None, t, unravel(y)
         )
         return ravel_pytree(dx)[0]
 

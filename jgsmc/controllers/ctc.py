@@ -12,6 +12,7 @@ from typing import NamedTuple
 from jax import Array
 
 from jgsmc.controllers.base import ControlOutput
+from jgsmc.linalg import matvec
 from jgsmc.plants import TWO_LINK, Plant
 
 
@@ -32,5 +33,5 @@ class ComputedTorquePD:
     def output(self, gains: PDGains, state, t, q, dq, ref, nominal) -> ControlOutput:
         e, de = q - ref.q, dq - ref.dq
         acc = ref.ddq - gains.kd * de - gains.kp * e
-        tau = self.plant.mass_matrix(nominal, q) @ acc + self.plant.bias(nominal, q, dq)
+        tau = matvec(self.plant.mass_matrix(nominal, q), acc) + self.plant.bias(nominal, q, dq)
         return ControlOutput(tau=tau, dstate=(), surface=de + (gains.kp / gains.kd) * e)

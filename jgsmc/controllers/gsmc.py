@@ -23,6 +23,7 @@ from jax import Array
 from jgsmc.controllers.base import ControlOutput
 from jgsmc.controllers.ideal import IdealGains, tracking_torque
 from jgsmc.controllers.smoothing import SMOOTHING
+from jgsmc.linalg import max_eigenvalue_sym, spd_solve
 from jgsmc.plants import TWO_LINK, Plant
 
 
@@ -85,8 +86,8 @@ class GSMC:
         sigma = out.surface
         inside = jnp.sqrt(jnp.sum(sigma**2)) <= gains.zeta
         u_hat = self.switching(gains, sigma)
-        delta_ddq = ddq_true - out.dstate.dq_a - jnp.linalg.solve(d_true, u_hat)
-        lam_min = 1.0 / jnp.max(jnp.linalg.eigvalsh(d_true))
+        delta_ddq = ddq_true - out.dstate.dq_a - spd_solve(d_true, u_hat)
+        lam_min = 1.0 / max_eigenvalue_sym(d_true)
         deps = dq - state.dq_a
         need = jnp.linalg.norm(delta_ddq) + jnp.max(gains.l) * jnp.linalg.norm(deps)
         return inside, lam_min * jnp.min(gains.rho) - need

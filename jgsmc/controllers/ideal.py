@@ -16,6 +16,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from jgsmc.controllers.base import ControlOutput
+from jgsmc.linalg import matvec
 from jgsmc.plants import TWO_LINK, Plant
 from jgsmc.plants.params import ArmParams
 from jgsmc.reference import RefPoint
@@ -56,7 +57,7 @@ def tracking_torque(plant: Plant, gains: IdealGains, nominal: ArmParams, q, dq, 
     and the nominal closed-loop acceleration is b itself. Returns (u~, b, c).
     """
     b, c = trajectory_constraint(gains, q, dq, ref)
-    tau = plant.mass_matrix(nominal, q) @ b + plant.bias(nominal, q, dq)
+    tau = matvec(plant.mass_matrix(nominal, q), b) + plant.bias(nominal, q, dq)
     return tau, b, c
 
 

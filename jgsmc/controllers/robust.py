@@ -15,6 +15,7 @@ from jax import Array
 
 from jgsmc.controllers.base import ControlOutput
 from jgsmc.controllers.smc import FORMS
+from jgsmc.linalg import matvec
 from jgsmc.plants import TWO_LINK, Plant
 
 
@@ -47,8 +48,8 @@ class Robust:
         v_mat = self.plant.coriolis(nominal, q, dq)
         sign = -1.0 if self.form == "printed" else 1.0
         tau = (
-            d @ (ref.ddq - gains.Gamma * de)
-            + sign * v_mat @ (ref.dq - gains.Gamma * e)
+            matvec(d, ref.ddq - gains.Gamma * de)
+            + sign * matvec(v_mat, ref.dq - gains.Gamma * e)
             + self.plant.gravity(nominal, q)
             - gains.Kp * e
             - gains.Kd * de

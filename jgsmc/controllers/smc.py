@@ -16,6 +16,7 @@ from jax import Array
 
 from jgsmc.controllers.base import ControlOutput
 from jgsmc.controllers.smoothing import sat
+from jgsmc.linalg import matvec
 from jgsmc.plants import TWO_LINK, Plant
 
 
@@ -49,8 +50,8 @@ class SMC:
         d = self.plant.mass_matrix(nominal, q)
         switch = gains.eta * sat(s, gains.phi)
         if self.form == "printed":
-            tau = d @ (gains.C * dq) - d @ (gains.K * s) - switch
+            tau = matvec(d, gains.C * dq - gains.K * s) - switch
         else:
             acc = ref.ddq - gains.C * de - gains.K * s
-            tau = d @ acc + self.plant.bias(nominal, q, dq) - switch
+            tau = matvec(d, acc) + self.plant.bias(nominal, q, dq) - switch
         return ControlOutput(tau=tau, dstate=(), surface=s)

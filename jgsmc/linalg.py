@@ -1,0 +1,49 @@
+"""Small dense linear algebra written as plain arithmetic.
+
+Arm mass matrices are tiny (n <= ~7) and solved four times per RK4 step. On
+CPU, ``jnp.linalg.solve`` lowers to a LAPACK call per solve (and a loop of
+them under ``vmap``), which costs far more than the arithmetic and blocks
+fusion; an unrolled Cholesky is a handful of fused multiply-adds instead.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jax import Array
+
+
+def cholesky(a: Array) -> list[list[Array]]:
+    """Lower Cholesky factor of an SPD (n, n) matrix, as nested lists of scalars."""
+    n = a.shape[-1]
+    low = [[None] * n for _ in range(n)]
+    for j in range(n):
+        diag = a[j, j] - sum(low[j][k] ** 2 for k in range(j))
+        low[j][j] = jnp.sqrt(diag)
+        for i in range(j + 1, n):
+            low[i][j] = (a[i, j] - sum(low[i][k] * low[j][k] for k in range(j))) / low[j][j]
+    return low
+
+
+def spd_solve(a: Array, b: Array) -> Array:
+    """x with a x = b for SPD a (n, n); b is (n,) or (n, m)."""
+    low, n = cholesky(a), a.shape[-1]
+    y = [None] * n
+    for i in range(n):  # forward substitution, L y = b
+        y[i] = (b[i] - sum(low[i][k] * y[k] for k in range(i))) / low[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):  # back substitution, L^T x = y
+        x[i] = (y[i] - sum(low[k][i] * x[k] for k in range(i + 1, n))) / low[i][i]
+    return jnp.stack(x)
+
+
+def max_eigenvalue_sym(a: Array) -> Array:
+    """Largest eigenvalue of a symmetric matrix (closed form for 2 x 2)."""
+    if a.shape[-1] == 2:
+        mean, half_gap = 0.5 * (a[0, 0] + a[1, 1]), 0.5 * (a[0, 0] - a[1, 1])
+        return mean + jnp.sqrt(half_gap**2 + a[0, 1] ** 2)
+    return jnp.linalg.eigvalsh(a)[-1]
+
+
+def matvec(a: Array, x: Array) -> Array:
+    """a @ x for a small (n, n) a, as n fused multiply-adds (a dot would not fuse)."""
+    return sum(a[:, j] * x[j] for j in range(a.shape[-1]))
