@@ -54,15 +54,21 @@ def batch_sharding(devices=None) -> NamedSharding:
 
 
 def simulate(plant, controller, gains, scenarios, *, dt, steps: int, chunk_size: int | None = None,
-             devices=None, **options) -> Result:  # fmt: skip
+             devices=None, save_every: int | None = None, hold: bool = False, t_window=0.0,
+             measurement_noise: bool = False, method: str = "rk4",
+             blowup=1e6) -> Result:  # fmt: skip
     """``rollout`` for every sample of ``scenarios``; every leaf of the ``Result``
     gains a leading sample axis. chunk_size: samples in flight at once over all
     devices (None: the whole batch); devices: the devices to split the samples
-    over (None: ``jax.devices()``). Other options (save_every, hold, t_window,
-    measurement_noise, method, blowup) as ``rollout``; save_every defaults to None."""
+    over (None: ``jax.devices()``). Other options as ``rollout`` (save_every
+    defaults to None here: no trajectory)."""
     devices = tuple(jax.devices() if devices is None else devices)
+    # Every option passed explicitly: jit's cache tells an omitted default from a
+    # passed one, and the CLI and API callers must share one compiled program.
     return _simulate(plant, controller, gains, scenarios, dt=dt, steps=steps,
-                     chunk_size=chunk_size, devices=devices, **options)  # fmt: skip
+                     chunk_size=chunk_size, devices=devices, save_every=save_every, hold=hold,
+                     t_window=t_window, measurement_noise=measurement_noise, method=method,
+                     blowup=blowup)  # fmt: skip
 
 
 @partial(
@@ -70,9 +76,8 @@ def simulate(plant, controller, gains, scenarios, *, dt, steps: int, chunk_size:
     static_argnames=("plant", "controller", "steps", "chunk_size", "devices", "save_every", "hold",
                      "measurement_noise", "method"),
 )  # fmt: skip
-def _simulate(plant, controller, gains, scenarios, *, dt, steps, chunk_size, devices,
-              save_every=None, hold=False, t_window=0.0, measurement_noise=False, method="rk4",
-              blowup=1e6) -> Result:  # fmt: skip
+def _simulate(plant, controller, gains, scenarios, *, dt, steps, chunk_size, devices, save_every,
+              hold, t_window, measurement_noise, method, blowup) -> Result:  # fmt: skip
     size = batch_size(scenarios)
     n_dev = len(devices)
     pad = -size % n_dev
