@@ -204,6 +204,10 @@ def test_advance_rejects_a_non_finite_gradient_without_applying_it():
     np.testing.assert_array_equal(s2.theta, s1.anchor + 0.5 * s1.update)  # same step, halved
     for a, b in zip(jax.tree.leaves(s2.opt_state), jax.tree.leaves(s1.opt_state), strict=True):
         np.testing.assert_array_equal(a, b)  # the NaN never reached Adam's moments
+    # An exploding (finite) gradient is rejected the same way, a calm one accepted.
+    s3, ok3 = advance(opt, s2, 1.0, jnp.array([1e6, 0.0]), 0.5, spike=1e3)
+    s4, ok4 = advance(opt, s2, 1.0, jnp.array([5.0, 0.0]), 0.5, spike=1e3)
+    assert not bool(ok3) and bool(ok4) and float(s3.scale) == 0.25
 
 
 def test_nan_in_a_rollout_is_reported_and_the_step_not_applied(pd_problem):

@@ -99,7 +99,6 @@ def write_outputs(out: Path, cfg, settings, problem, result) -> None:
     """Everything but the checkpoint: TOML, JSON, the report and its figures."""
     from jgsmc import config as C
     from jgsmc.runs import atomic_write, write_json
-    from tuning import report
 
     spec = tuned_spec(problem, result.best_theta)
     fragment = C.controllers_to_toml([spec])
@@ -107,17 +106,13 @@ def write_outputs(out: Path, cfg, settings, problem, result) -> None:
     doc = {k: v for k, v in cfg.raw.items() if k != "tuning"}
     doc["controller"] = [C.controller_to_dict(problem.spec), C.controller_to_dict(spec)]
     atomic_write(out / "config.tuned.toml", C.to_toml(doc))
-    gm = problem.gm
-    start, tuned = C.gains_to_dict(problem.spec.gains), C.gains_to_dict(spec.gains)
-    write_json(
-        out / "gains.json",
-        {
-            "start": start,
-            "tuned": tuned,
-            "free": list(gm.free_names),
-            "theta": list(result.best_theta),
-        },
-    )
+    gains = {
+        "start": C.gains_to_dict(problem.spec.gains),
+        "tuned": C.gains_to_dict(spec.gains),
+        "free": list(problem.gm.free_names),
+        "theta": list(result.best_theta),
+    }
+    write_json(out / "gains.json", gains)
     write_json(
         out / "history.json",
         {
@@ -127,34 +122,41 @@ def write_outputs(out: Path, cfg, settings, problem, result) -> None:
             "tests": result.tests,
         },
     )
-    t_window = _report_window(cfg, settings)
-    before, after = _test_metrics(problem, settings, spec, t_window)
-    table = report.before_after_table(before, after, t_window)
     figures = _figures(out, cfg, problem, spec, result)
+    atomic_write(
+        out / "report.md", _report(cfg, settings, problem, spec, result, figures, fragment)
+    )
+
+
+def _report(cfg, settings, problem, spec, result, figures, fragment) -> str:
     import numpy as np
 
-    tuned_flat = np.concatenate([np.ravel(v) for v in spec.gains])
+    from tuning import report
+
+    t_window = _report_window(cfg, settings)
+    before, after, half = _test_metrics(problem, settings, spec, t_window)
+    data = settings.data
     meta = {
         "config": cfg.path,
         "controller": f"{problem.spec.label} ({problem.spec.law})",
         "horizon": f"{settings.horizon:g} s at dt = {settings.dt:g} s",
         "loss": _loss_line(settings),
         "optimizer": _optim_line(settings),
-        "training samples": f"{settings.data.train_batch} "
-        f"({'fresh each step' if settings.data.fresh else 'fixed'}, seed {settings.data.seed})",
-        "test samples": f"{settings.data.test_batch} (seed {settings.data.test_seed})",
+        "training samples": f"{data.train_batch} "
+        f"({'fresh each step' if data.fresh else 'fixed'}, seed {data.seed})",
+        "test samples": f"{data.test_batch} (seed {data.test_seed})",
         "best training loss": f"{result.best_loss:.6g}",
     }
-    md = report.report_markdown(
+    gm, tuned = problem.gm, np.concatenate([np.ravel(v) for v in spec.gains])
+    return report.report_markdown(
         title=f"Tuning {problem.spec.label}",
         meta=meta,
-        gains=report.gains_table(gm.names, gm.base, tuned_flat, gm.free),
-        table=table,
+        gains=report.gains_table(gm.names, gm.base, tuned, gm.free),
+        table=report.before_after_table(before, after, t_window, half),
         stopped=result.stopped,
         figures=figures,
         fragment=fragment,
     )
-    atomic_write(out / "report.md", md)
 
 
 def _report_window(cfg, settings) -> float:
@@ -165,7 +167,8 @@ def _report_window(cfg, settings) -> float:
 
 
 def _test_metrics(problem, settings, spec, t_window):
-    """Per-sample columns on the test set for the start and the tuned gains."""
+    """Per-sample columns on the test set: the start, the tuned gains, and the tuned
+    gains at half the step (a check that they do not rely on the integrator)."""
     from jgsmc.montecarlo import evaluate
     from tuning.problem import datasets
     from tuning.report import columns
@@ -173,14 +176,14 @@ def _test_metrics(problem, settings, spec, t_window):
     _, test = datasets(problem, settings.data)
     sim = problem.sim
     cols = []
-    for gains in (problem.spec.gains, spec.gains):
+    for gains, halve in ((problem.spec.gains, 1), (spec.gains, 1), (spec.gains, 2)):
         m = evaluate(
             sim.plant,
             sim.controller,
             gains,
             test,
-            dt=sim.dt,
-            steps=sim.steps,
+            dt=sim.dt / halve,
+            steps=sim.steps * halve,
             hold=sim.hold,
             t_window=t_window,
             measurement_noise=sim.measurement_noise,

@@ -8,6 +8,13 @@ point and retries the same update at ``backoff`` times the step size. Nothing
 computed from a non-finite gradient is ever applied (``optax.apply_if_finite``
 skips such updates but cannot take back the step that led to a bad point).
 
+An exploding gradient is rejected the same way: a norm more than ``spike``
+times the running (log-mean) norm of the accepted ones. It is what the loss
+shows near the integrator's stability limit (a loop gain close to what RK4 at
+this dt can hold): the loss stays finite and small while its gradient grows by
+tens of orders of magnitude, and a single such gradient accepted would leave
+Adam's second moment at inf and freeze every later step (docs/tuning.md).
+
 The step rule (``advance``) is a pure function of arrays, so the Pareto sweep
 vmaps it over several tunings at once; the Python loop around it (``tune``)
 adds the test set, early stopping, progress and checkpoints. Everything a step
@@ -52,7 +59,9 @@ class OptimSpec(NamedTuple):
     exponential's factor over all steps; clip_norm: global-norm clipping (inf: off);
     patience: stop after this many steps without a relative improvement of
     min_delta in the monitored loss (0: never); backoff: step-size factor per
-    rejection; max_rejects: consecutive rejections before giving up."""
+    rejection; spike: a gradient norm this many times the running norm is
+    rejected as exploding (inf: never); max_rejects: consecutive rejections
+    before giving up."""
 
     optimizer: str = "adam"
     learning_rate: float = 0.05
@@ -64,6 +73,7 @@ class OptimSpec(NamedTuple):
     patience: int = 0
     min_delta: float = 1e-4
     backoff: float = 0.5
+    spike: float = 1e3
     max_rejects: int = 10
     mode: str = "reverse"
     batch: int = 16
@@ -75,12 +85,14 @@ class OptimSpec(NamedTuple):
 
 class StepState(NamedTuple):
     """theta: the point to evaluate next; anchor: the last accepted point; update: the
-    optimiser's update from there; scale: step-size factor; opt_state: optax's state."""
+    optimiser's update from there; scale: step-size factor; log_norm: running mean
+    of log |gradient| over accepted steps (NaN before the first); opt_state: optax's."""
 
     theta: Array
     anchor: Array
     update: Array
     scale: Array
+    log_norm: Array
     opt_state: Any
 
 
@@ -114,18 +126,23 @@ def make_optimizer(spec: OptimSpec) -> optax.GradientTransformation:
 
 def init_state(opt: optax.GradientTransformation, theta0) -> StepState:
     theta0 = jnp.asarray(theta0)
-    one = jnp.ones((), theta0.dtype)
-    return StepState(theta0, theta0, jnp.zeros_like(theta0), one, opt.init(theta0))
+    one, nan = jnp.ones((), theta0.dtype), jnp.full((), jnp.nan, theta0.dtype)
+    return StepState(theta0, theta0, jnp.zeros_like(theta0), one, nan, opt.init(theta0))
 
 
-def advance(opt, state: StepState, loss, grad, backoff) -> tuple[StepState, Array]:
+def advance(opt, state: StepState, loss, grad, backoff, spike=jnp.inf):
     """One guarded step, given the loss and gradient at ``state.theta``. Pure.
 
-    Returns (next state, accepted). Rejected: the optimiser state is untouched and
-    the next point is anchor + (backoff * scale) * update, the same step shorter.
+    Returns (next state, accepted). Rejected (non-finite, or a norm over spike x
+    the running norm): the optimiser state is untouched and the next point is
+    anchor + (backoff * scale) * update, the same step shorter.
     """
-    ok = jnp.isfinite(loss) & jnp.all(jnp.isfinite(grad))
+    log_norm = jnp.log(optax.global_norm(grad) + jnp.finfo(grad.dtype).tiny)
+    ref = state.log_norm
+    calm = jnp.isnan(ref) | (log_norm <= ref + jnp.log(spike))
+    ok = jnp.isfinite(loss) & jnp.isfinite(log_norm) & calm
     update, opt_new = opt.update(jnp.where(ok, grad, 0.0), state.opt_state, state.theta)
+    ref = jnp.where(ok, jnp.where(jnp.isnan(ref), log_norm, 0.8 * ref + 0.2 * log_norm), ref)
 
     def pick(a, b):
         return jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)
@@ -133,8 +150,8 @@ def advance(opt, state: StepState, loss, grad, backoff) -> tuple[StepState, Arra
     anchor = jnp.where(ok, state.theta, state.anchor)
     update = jnp.where(ok, update, state.update)
     scale = jnp.where(ok, state.scale, state.scale * backoff)
-    new = StepState(anchor + scale * update, anchor, update, scale, pick(opt_new, state.opt_state))
-    return new, ok
+    opt_state = pick(opt_new, state.opt_state)
+    return StepState(anchor + scale * update, anchor, update, scale, ref, opt_state), ok
 
 
 def make_gradient(gm, sim, spec, mode: str = "reverse"):
@@ -266,7 +283,7 @@ def tune(
     from tqdm.auto import tqdm
 
     opt = make_optimizer(spec)
-    step_fn = jax.jit(lambda s, loss, g: advance(opt, s, loss, g, spec.backoff))
+    step_fn = jax.jit(lambda s, loss, g: advance(opt, s, loss, g, spec.backoff, spec.spike))
     loop = _Loop(opt, theta0)
     ckpt = Path(run_dir) / CHECKPOINT if run_dir is not None else None
     if resume and ckpt is not None and ckpt.is_file():
@@ -280,7 +297,8 @@ def tune(
         k = loop.step
         theta = loop.state.theta
         value, grad, aux = value_and_grad(theta, train(k), lam)
-        value, grad_norm = float(value), float(jnp.linalg.norm(grad))
+        value, grad_norm = float(value), float(optax.global_norm(grad))
+        ref = math.exp(float(loop.state.log_norm))  # the running norm before this step
         loop.state, ok = step_fn(loop.state, value, grad)
         ok = bool(ok)
         loop.evals += 1
@@ -299,12 +317,11 @@ def tune(
         else:
             loop.rejects += 1
             say(
-                f"step {k}: non-finite loss {value:.4g} or gradient (|g| {grad_norm:.4g}; "
-                f"{int(aux.diverged)} rollouts diverged): rejected, step size x{spec.backoff} "
-                f"-> {rec['scale']:.3g}"
+                f"step {k}: {_why(value, grad_norm, ref, aux)}: rejected, step size "
+                f"x{spec.backoff} -> {rec['scale']:.3g}"
             )
             if loop.rejects > spec.max_rejects:
-                loop.stopped = f"{loop.rejects} non-finite steps in a row"
+                loop.stopped = f"{loop.rejects} rejected steps in a row"
         if test is not None and ok and (k % spec.test_every == 0):
             t_value = _test(loop, evaluate, theta, test, lam, k)
             if select_on_test:
@@ -329,6 +346,15 @@ def tune(
         atomic_write(ckpt, loop.to_json(spec))
     return TuneResult(
         loop.best_theta, loop.best_loss, loop.history, loop.tests, loop.stopped, loop.state
+    )
+
+
+def _why(value: float, grad_norm: float, ref: float, aux) -> str:
+    if math.isfinite(value) and math.isfinite(grad_norm):
+        return f"exploding gradient, |g| = {grad_norm:.3g} against a running {ref:.3g}"
+    return (
+        f"non-finite loss {value:.4g} or gradient (|g| {grad_norm:.4g}; "
+        f"{int(aux.diverged)} rollouts diverged)"
     )
 
 

@@ -46,7 +46,7 @@ def sweep_vmap(value_and_grad, theta0, lambdas, spec, train) -> tuple[np.ndarray
     opt = make_optimizer(spec)
     lams = jnp.asarray(lambdas, jnp.result_type(float))
     vg = jax.jit(jax.vmap(value_and_grad, in_axes=(0, None, 0)))
-    step = jax.jit(jax.vmap(lambda s, loss, g: advance(opt, s, loss, g, spec.backoff)))
+    step = jax.jit(jax.vmap(lambda s, loss, g: advance(opt, s, loss, g, spec.backoff, spec.spike)))
     thetas = jnp.tile(jnp.asarray(theta0), (len(lambdas), 1))
     state = jax.vmap(lambda th: init_state(opt, th))(thetas)
     best, best_theta = np.full(len(lambdas), np.inf), np.array(thetas, np.float64)

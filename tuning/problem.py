@@ -207,6 +207,7 @@ def _optim(t: dict) -> OptimSpec:
         "clip_norm": _ANY_POS,
         "min_delta": _NONNEG,
         "backoff": Field(False, bound="> 0"),
+        "spike": _ANY_POS,
         "warmup": int,
         "steps": int,
         "patience": int,
@@ -224,6 +225,12 @@ def _optim(t: dict) -> OptimSpec:
     for key in ("steps", "checkpoint_every", "test_every"):
         if getattr(spec, key) < 1:
             raise ConfigError(f"tuning.optimizer.{key}", "must be >= 1", f"set {key} = 1 or more")
+    if not spec.spike > 1:
+        raise ConfigError(
+            "tuning.optimizer.spike",
+            f"is {spec.spike}, must be > 1",
+            "e.g. spike = 1000.0 (inf: never reject a finite gradient)",
+        )
     if not spec.backoff < 1:
         raise ConfigError(
             "tuning.optimizer.backoff",

@@ -49,34 +49,45 @@ def _change(a, b) -> str:
     return f"{100 * (b - a) / abs(a):+.1f} %"
 
 
-def before_after_table(before: dict, after: dict, t_window: float) -> str:
-    """Markdown: mean and p95 over the good samples, before and after, and the change
-    of the mean. ``before``/``after``: ``columns`` of the test-set metrics."""
+def before_after_table(before: dict, after: dict, t_window: float, half: dict | None = None) -> str:
+    """Markdown: mean and p95 over the good samples, before and after, the change of
+    the mean, and (``half``) the tuned gains' mean again at half the step: tuned
+    gains that only work because of the integrator's step show up there.
+    ``before``/``after``/``half``: ``columns`` of the test-set metrics."""
     head = "| metric | before: mean | before: p95 | after: mean | after: p95 | change of mean |"
     lines = [head, "|---|---|---|---|---|---|"]
-    bad_b, bad_a = bad_samples(before), bad_samples(after)
+    if half is not None:
+        lines = [head + " after at dt/2: mean |", "|---|---|---|---|---|---|---|"]
+    sets = [before, after] + ([half] if half is not None else [])
+    bad = [bad_samples(c) for c in sets]
+    for col, label in _row_names(before):
+        st = [statistics(c[col], b) for c, b in zip(sets, bad, strict=True)]
+        cells = [
+            label.replace("t_w", f"{t_window:g} s"),
+            _fmt(st[0]["mean"]),
+            _fmt(st[0]["p95"]),
+            _fmt(st[1]["mean"]),
+            _fmt(st[1]["p95"]),
+            _change(st[0]["mean"], st[1]["mean"]),
+        ]
+        cells += [_fmt(s["mean"]) for s in st[2:]]
+        lines.append("| " + " | ".join(cells) + " |")
+    counts = [str(int(b.sum())) for b in bad]
+    tail = f" {counts[2]} |" if half is not None else ""
+    lines.append(f"| diverged samples | {counts[0]} | | {counts[1]} | | |{tail}")
+    return "\n".join(lines) + "\n"
+
+
+def _row_names(cols: dict) -> list[tuple[str, str]]:
     names = [
         ("rms_all", "RMS error over joints, whole run [deg]"),
         ("rms_window_all", "RMS error over joints, t >= t_w [deg]"),
     ]
     for field, label in ROWS:
-        cols = [c for c in before if c == field or c.startswith(f"{field}_j")]
-        names += [
-            (c, label + (f", joint {c.rsplit('_j', 1)[1]}" if "_j" in c else "")) for c in cols
-        ]
-    for col, label in names:
-        sb, sa = statistics(before[col], bad_b), statistics(after[col], bad_a)
-        cells = [
-            label.replace("t_w", f"{t_window:g} s"),
-            _fmt(sb["mean"]),
-            _fmt(sb["p95"]),
-            _fmt(sa["mean"]),
-            _fmt(sa["p95"]),
-            _change(sb["mean"], sa["mean"]),
-        ]
-        lines.append("| " + " | ".join(cells) + " |")
-    lines.append(f"| diverged samples | {int(bad_b.sum())} | | {int(bad_a.sum())} | | |")
-    return "\n".join(lines) + "\n"
+        for c in cols:
+            if c == field or c.startswith(f"{field}_j"):
+                names.append((c, label + (f", joint {c.rsplit('_j', 1)[1]}" if "_j" in c else "")))
+    return names
 
 
 def gains_table(names, start, tuned, free) -> str:

@@ -1,0 +1,132 @@
+"""Cost of one loss-and-gradient evaluation over its forward-only cost, both modes.
+
+    PYTHONPATH=. python benchmarks/gradient.py                    # B = 64 and 1024, 10 s at 1 ms
+    PYTHONPATH=. python benchmarks/gradient.py --batches 1024 --steps 2000
+
+The loss is configs/tune.toml's (GSMC, post-transient RMS + lambda effort, the
+mean over B sampled arms), at dt and steps given here. Each measurement runs in
+its own process so that its peak resident memory (``ru_maxrss``) is its own;
+XLA's own plan for the compiled program (arguments + outputs + temporaries) is
+reported beside it. Times are medians of ``--repeats`` calls after one compiling
+call. Prints a markdown table and writes the records as JSON (``--json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+KINDS = ("forward-only", "reverse", "forward-mode")
+
+
+def measure(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
+    """One kind of evaluation in this process: compile time, median time, memory."""
+    import jax
+    import jax.numpy as jnp
+
+    from jgsmc import config as C
+    from tuning.loss import make_loss
+    from tuning.optimize import make_gradient
+    from tuning.params import unconstrain
+    from tuning.problem import build_problem, parse_tuning
+
+    cfg = C.load_config(ROOT / "configs" / "tune.toml")
+    C.apply_precision(cfg)
+    settings = parse_tuning(cfg)
+    settings = settings._replace(dt=dt, steps=steps, loss=settings.loss._replace(
+        t_window=min(settings.loss.t_window, 0.5 * dt * steps)))  # fmt: skip
+    problem = build_problem(cfg, settings)
+    scn = problem.sampler.sample(jax.random.key(0), batch)
+    theta = jnp.asarray(unconstrain(problem.gm))
+    lam = jnp.asarray(settings.loss.effort_weight)
+    if kind == "forward-only":
+        fn = jax.jit(make_loss(problem.gm, problem.sim, settings.loss))
+    else:
+        fn = make_gradient(problem.gm, problem.sim, settings.loss, kind.split("-")[0])
+    t = time.perf_counter()
+    compiled = fn.lower(theta, scn, lam).compile()
+    compile_s = time.perf_counter() - t
+    mem = compiled.memory_analysis()
+    plan = None
+    if mem is not None:
+        plan = (mem.argument_size_in_bytes + mem.output_size_in_bytes + mem.temp_size_in_bytes) / 2**20
+    jax.block_until_ready(compiled(theta, scn, lam))
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(compiled(theta, scn, lam))
+        times.append(time.perf_counter() - t)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB -> MiB on Linux
+    return {"kind": kind, "batch": batch, "steps": steps, "dt": dt, "compile_s": compile_s,
+            "times_s": times, "median_s": statistics.median(times), "peak_rss_mib": rss,
+            "xla_plan_mib": plan}  # fmt: skip
+
+
+def run_child(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
+    cmd = [sys.executable, __file__, "--one", kind, "--batches", str(batch), "--steps",
+           str(steps), "--dt", str(dt), "--repeats", str(repeats)]  # fmt: skip
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=ROOT)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def table(records: list[dict]) -> str:
+    lines = ["| B | steps | evaluation | median [s] | / forward | compile [s] | peak RSS [MiB] "
+             "| XLA plan [MiB] |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    fwd = {(r["batch"], r["steps"]): r["median_s"] for r in records if r["kind"] == "forward-only"}
+    for r in records:
+        ratio = r["median_s"] / fwd[(r["batch"], r["steps"])]
+        plan = "-" if r["xla_plan_mib"] is None else f"{r['xla_plan_mib']:.0f}"
+        lines.append(f"| {r['batch']} | {r['steps']} | {r['kind']} | {r['median_s']:.3g} | "
+                     f"{ratio:.2f} | {r['compile_s']:.1f} | {r['peak_rss_mib']:.0f} | {plan} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--batches", type=int, nargs="+", default=[64, 1024])
+    p.add_argument("--steps", type=int, default=10_000)
+    p.add_argument("--dt", type=float, default=1e-3)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS))
+    p.add_argument("--json", type=Path, help="write the records here")
+    p.add_argument("--one", choices=KINDS, help=argparse.SUPPRESS)  # the child process
+    args = p.parse_args(argv)
+    if args.one:
+        rec = measure(args.one, args.batches[0], args.steps, args.dt, args.repeats)
+        print(json.dumps(rec))
+        return 0
+    records = []
+    for batch in args.batches:
+        for kind in args.kinds:
+            records.append(run_child(kind, batch, args.steps, args.dt, args.repeats))
+            r = records[-1]
+            print(f"B={batch} {kind}: {r['median_s']:.3g} s", file=sys.stderr, flush=True)
+    header = (f"{time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
+              f"{_cpu_line()}, python {platform.python_version()}")  # fmt: skip
+    print(header)
+    print(table(records))
+    if args.json:
+        args.json.write_text(json.dumps({"machine": header, "records": records}, indent=2))
+    return 0
+
+
+def _cpu_line() -> str:
+    import os
+
+    try:
+        names = [ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if "model name" in ln]
+    except OSError:
+        names = []
+    return f"{os.cpu_count()} x {names[0] if names else 'cpu'}"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
