@@ -66,7 +66,7 @@ class Quintic(NamedTuple):
 def paper_reference() -> Sinusoid:
     """Theta_d = [pi/18 sin t, pi/18 cos t] (Section 4.1)."""
     return Sinusoid(
-        amplitude=jnp.full(2, jnp.pi / 18),
+        amplitude=jnp.full(2, jnp.pi / 18, dtype=float),
         frequency=jnp.ones(2),
         phase=jnp.array([0.0, jnp.pi / 2]),
         offset=jnp.zeros(2),

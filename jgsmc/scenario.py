@@ -81,17 +81,17 @@ def no_uncertainty(n: int) -> Uncertainty:
         mass_offset=z, length_offset=z, com_offset=z, inertia_offset=z,
         payload=jnp.zeros(()), mod_amp=z, mod_freq=z, mod_phase=z,
         dist_amp=z, dist_freq=z, dist_phase=z, viscous=z, coulomb=z,
-        coulomb_vel=jnp.asarray(0.01), noise_q=z, noise_dq=z,
+        coulomb_vel=jnp.array(0.01, dtype=float), noise_q=z, noise_dq=z,
     )  # fmt: skip
 
 
 def paper_uncertainty() -> Uncertainty:
     """Section 4.1: Delta m_i = 0.1 m~_i cos(pi t), Delta f_i = 0.5 cos(5 t) N m."""
     return no_uncertainty(2)._replace(
-        mod_amp=jnp.full(2, 0.1),
-        mod_freq=jnp.full(2, jnp.pi),
-        dist_amp=jnp.full(2, 0.5),
-        dist_freq=jnp.full(2, 5.0),
+        mod_amp=jnp.full(2, 0.1, dtype=float),
+        mod_freq=jnp.full(2, jnp.pi, dtype=float),
+        dist_amp=jnp.full(2, 0.5, dtype=float),
+        dist_freq=jnp.full(2, 5.0, dtype=float),
     )
 
 
@@ -104,7 +104,7 @@ def paper_scenario() -> Scenario:
         reference=paper_reference(),
         q0=jnp.array([-jnp.pi / 18, jnp.pi / 9]),
         dq0=jnp.zeros(2),
-        tau_max=jnp.full(2, jnp.inf),
+        tau_max=jnp.full(2, jnp.inf, dtype=float),
         key=jax.random.key_data(jax.random.key(0)),
     )
 

@@ -20,20 +20,23 @@ DEFAULT_KAPPA = 5.0
 def paper_gsmc_gains(kappa: float = DEFAULT_KAPPA, gamma: float = PAPER_GAMMA) -> GSMCGains:
     """l = diag{5, 10}, rho = diag{100, 10}, zeta = 0.5 (Section 4.1)."""
     return GSMCGains(
-        gamma=jnp.full(2, gamma), kappa=jnp.full(2, kappa), l=jnp.array([5.0, 10.0]),
-        rho=jnp.array([100.0, 10.0]), zeta=jnp.asarray(0.5),
-    )  # fmt: skip
+        gamma=jnp.full(2, gamma, dtype=float),
+        kappa=jnp.full(2, kappa, dtype=float),
+        l=jnp.array([5.0, 10.0]),
+        rho=jnp.array([100.0, 10.0]),
+        zeta=jnp.array(0.5, dtype=float),
+    )
 
 
 def paper_ideal_gains(kappa: float = DEFAULT_KAPPA, gamma: float = PAPER_GAMMA) -> IdealGains:
-    return IdealGains(gamma=jnp.full(2, gamma), kappa=jnp.full(2, kappa))
+    return IdealGains(gamma=jnp.full(2, gamma, dtype=float), kappa=jnp.full(2, kappa, dtype=float))
 
 
 def paper_smc_gains() -> SMCGains:
     """C = diag{10, 10}, K = diag{15, 5}, eta = 50 (Eq. 33), unit sat width (note 16)."""
     return SMCGains(
         C=jnp.array([10.0, 10.0]), K=jnp.array([15.0, 5.0]),
-        eta=jnp.asarray(50.0), phi=jnp.asarray(1.0),
+        eta=jnp.array(50.0, dtype=float), phi=jnp.array(1.0, dtype=float),
     )  # fmt: skip
 
 
@@ -41,14 +44,14 @@ def paper_robust_gains() -> RobustGains:
     """Gamma = I, Kp = diag{50, 20}, Kd = diag{12, 0.5}, sigma = 0.1, v = 2 (Eq. 34)."""
     return RobustGains(
         Gamma=jnp.ones(2), Kp=jnp.array([50.0, 20.0]), Kd=jnp.array([12.0, 0.5]),
-        sigma=jnp.asarray(0.1), v=jnp.asarray(2.0),
+        sigma=jnp.array(0.1, dtype=float), v=jnp.array(2.0, dtype=float),
     )  # fmt: skip
 
 
 def default_pd_gains() -> PDGains:
     """Critically damped error dynamics at 10 rad/s. (The ideal law with
     gamma = kappa = 5 is exactly this law with kp = 25, kd = 10.)"""
-    return PDGains(kp=jnp.full(2, 100.0), kd=jnp.full(2, 20.0))
+    return PDGains(kp=jnp.full(2, 100.0, dtype=float), kd=jnp.full(2, 20.0, dtype=float))
 
 
 # name -> (controller class, gains class): how configs name a law.

@@ -43,7 +43,7 @@ def paper_arm() -> ArmParams:
         length=length,
         com=0.5 * length,
         inertia=jnp.array([7.462, 0.106]),
-        gravity=jnp.asarray(9.81),
+        gravity=jnp.array(9.81, dtype=float),
     )
 
 
