@@ -5,7 +5,7 @@ raises ``ConfigError`` naming the dotted field for every bad input. The
 ``build_*`` functions turn a validated ``Config`` into the pytrees the rollout
 takes. ``Config.raw`` is the resolved document (defaults filled in); written
 back with ``to_toml`` it loads to the same ``Config``. The format is described
-in docs/api-contract.md and shown, commented, in configs/paper.toml.
+in README.md (config reference) and shown, commented, in configs/paper.toml.
 """
 
 from __future__ import annotations

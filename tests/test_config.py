@@ -1,4 +1,4 @@
-"""The config format (docs/api-contract.md): validation names the field, defaults fill
+"""The config format (README.md, config reference): validation names the field, defaults fill
 in, configs round-trip through TOML, and the shipped configs are the paper's."""
 
 from __future__ import annotations
