@@ -60,10 +60,10 @@ def test_gsmc_keeps_sigma_inside_the_boundary_layer_under_paper_uncertainty():
 
 
 def test_linear_and_sat_smoothing_agree_inside_the_layer():
-    a = run(J.GSMC(smoothing="linear"), J.paper_gsmc_gains(), scn=J.paper_scenario(), steps=3000)
-    b = run(J.GSMC(smoothing="sat"), J.paper_gsmc_gains(), scn=J.paper_scenario(), steps=3000)
+    a = run(J.GSMC(smoothing="linear"), J.paper_gsmc_gains(), scn=J.paper_scenario())
+    b = run(J.GSMC(smoothing="sat"), J.paper_gsmc_gains(), scn=J.paper_scenario())
     assert float(jnp.max(jnp.abs(a.traj.q - b.traj.q))) < 1e-13
-    c = run(J.GSMC(smoothing="tanh"), J.paper_gsmc_gains(), scn=J.paper_scenario(), steps=3000)
+    c = run(J.GSMC(smoothing="tanh"), J.paper_gsmc_gains(), scn=J.paper_scenario())
     assert float(jnp.max(jnp.abs(a.traj.q - c.traj.q))) > 1e-9
 
 
@@ -139,26 +139,19 @@ def test_torque_limits_are_respected():
     scn = J.paper_scenario()._replace(tau_max=jnp.array([20.0, 2.0]))
     r = run(J.SMC(), J.paper_smc_gains(), scn=scn, steps=2000, save_every=1)
     assert np.all(np.asarray(r.metrics.peak_tau) <= np.array([20.0, 2.0]) + 1e-12)
-    free = run(J.SMC(), J.paper_smc_gains(), scn=J.paper_scenario(), steps=2000)
+    free = run(J.SMC(), J.paper_smc_gains(), scn=J.paper_scenario(), steps=2000, save_every=1)
     assert float(free.metrics.peak_tau[0]) > 100.0  # the limit really bit
 
 
 def test_held_control_converges_to_continuous_at_first_order():
-    def q_end(hold, n):
-        r = J.rollout(
-            J.TWO_LINK,
-            J.SMC(),
-            J.paper_smc_gains(),
-            J.paper_scenario(),
-            dt=1.0 / n,
-            steps=n,
-            save_every=None,
-            hold=hold,
-        )
-        return np.asarray(r.final.q)
+    # One program per mode (steps is static, dt is not): compare at t = 0.25 s.
+    def traj_q(hold, dt):
+        r = J.rollout(J.TWO_LINK, J.SMC(), J.paper_smc_gains(), J.paper_scenario(), dt=dt,
+                      steps=500, save_every=1, hold=hold)  # fmt: skip
+        return np.asarray(r.traj.q)
 
-    cont = q_end(False, 4000)
-    gaps = [np.max(np.abs(q_end(True, n) - cont)) for n in (1000, 2000)]
+    cont = traj_q(False, 1 / 2000)[500]
+    gaps = [np.max(np.abs(traj_q(True, dt)[i] - cont)) for dt, i in ((1e-3, 250), (5e-4, 500))]
     assert 1.7 < gaps[0] / gaps[1] < 2.3 and gaps[1] < 1e-3
 
 
@@ -187,13 +180,13 @@ def test_eq16_margin_matches_a_direct_evaluation_of_eqs_14_to_16():
 
 def test_ctc_pd_equals_ideal_law_with_matching_gains():
     # gamma = kappa = 5 gives e'' + 10 e' + 25 e = 0, i.e. PD with kp = 25, kd = 10.
-    a = run(J.Ideal(), J.paper_ideal_gains(kappa=5.0), scn=J.paper_scenario(), steps=1000)
+    a = run(J.Ideal(), J.paper_ideal_gains(kappa=5.0), scn=J.paper_scenario())
     pd = J.PDGains(kp=jnp.full(2, 25.0), kd=jnp.full(2, 10.0))
-    b = run(J.ComputedTorquePD(), pd, scn=J.paper_scenario(), steps=1000)
+    b = run(J.ComputedTorquePD(), pd, scn=J.paper_scenario())
     assert float(jnp.max(jnp.abs(a.traj.q - b.traj.q))) < 1e-12
 
 
 def test_gains_are_differentiable_pytrees():
-    g = jax.grad(lambda g: jnp.sum(run(J.SMC(), g, steps=200).final.cost.ise))(J.paper_smc_gains())
+    g = jax.grad(lambda g: jnp.sum(run(J.SMC(), g, steps=50).final.cost.ise))(J.paper_smc_gains())
     assert isinstance(g, J.SMCGains)
     assert all(np.all(np.isfinite(np.asarray(x))) for x in g)

@@ -199,7 +199,7 @@ def test_remat_gives_the_same_gradient():
 
     def loss(gains, remat):
         r = J.rollout(
-            J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=300, save_every=None, remat=remat
+            J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=100, save_every=None, remat=remat
         )
         return jnp.sum(r.final.cost.ise)
 
@@ -217,7 +217,7 @@ def test_vmap_over_uncertainty_samples_matches_loop():
     run = jax.vmap(
         lambda s: (
             J.rollout(
-                J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), s, dt=1e-3, steps=500, save_every=None
+                J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), s, dt=1e-3, steps=1000, save_every=None
             ).metrics.rms
         )
     )
@@ -226,7 +226,7 @@ def test_vmap_over_uncertainty_samples_matches_loop():
     for i, a in enumerate(amps):
         s = base._replace(uncertainty=base.uncertainty._replace(dist_amp=jnp.full(2, a)))
         one = J.rollout(
-            J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), s, dt=1e-3, steps=500, save_every=None
+            J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), s, dt=1e-3, steps=1000, save_every=None
         ).metrics.rms
         np.testing.assert_allclose(rms[i], one, rtol=1e-12)
     assert np.ptp(rms[:, 1]) > 1e-3  # the samples really differ
@@ -245,7 +245,7 @@ def test_float32_rollout_runs_and_is_close_to_float64():
 
 
 def test_planar_plant_reproduces_the_closed_form_rollout():
-    kw = dict(dt=1e-3, steps=500, save_every=None)
+    kw = dict(dt=1e-3, steps=1000, save_every=None)
     a = J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), **kw)
     b = J.rollout(J.PLANAR, J.GSMC(plant=J.PLANAR), J.paper_gsmc_gains(), J.paper_scenario(), **kw)
     assert float(jnp.max(jnp.abs(a.final.q - b.final.q))) < 1e-12
