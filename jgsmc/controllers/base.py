@@ -29,3 +29,16 @@ class ControlOutput(NamedTuple):
     tau: Array
     dstate: Any
     surface: Array
+
+
+def check_choice(field: str, value: str, choices) -> None:
+    """Refuse an unknown discrete option at construction, naming the field."""
+    if value not in choices:
+        raise ValueError(f"{field}: unknown {value!r}; use one of {sorted(choices)}")
+
+
+class Stateless:
+    """Mixin for laws without a state of their own."""
+
+    def init(self, gains, nominal, t0, q0, dq0):
+        return ()

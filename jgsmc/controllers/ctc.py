@@ -11,7 +11,7 @@ from typing import NamedTuple
 
 from jax import Array
 
-from jgsmc.controllers.base import ControlOutput
+from jgsmc.controllers.base import ControlOutput, Stateless
 from jgsmc.linalg import matvec
 from jgsmc.plants import TWO_LINK, Plant
 
@@ -24,11 +24,8 @@ class PDGains(NamedTuple):
 
 
 @dataclass(frozen=True)
-class ComputedTorquePD:
+class ComputedTorquePD(Stateless):
     plant: Plant = TWO_LINK
-
-    def init(self, gains, nominal, t0, q0, dq0):
-        return ()
 
     def output(self, gains: PDGains, state, t, q, dq, ref, nominal) -> ControlOutput:
         e, de = q - ref.q, dq - ref.dq

@@ -20,7 +20,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
-from jgsmc.controllers.base import ControlOutput
+from jgsmc.controllers.base import ControlOutput, check_choice
 from jgsmc.controllers.ideal import IdealGains, tracking_torque
 from jgsmc.controllers.smoothing import SMOOTHING
 from jgsmc.linalg import max_eigenvalue_sym, spd_solve
@@ -55,10 +55,7 @@ class GSMC:
     smoothing: str = "sat"
 
     def __post_init__(self):
-        if self.smoothing not in SMOOTHING:
-            raise ValueError(
-                f"smoothing: unknown {self.smoothing!r}; use one of {sorted(SMOOTHING)}"
-            )
+        check_choice("smoothing", self.smoothing, SMOOTHING)
 
     def init(self, gains, nominal, t0, q0, dq0) -> GSMCState:
         return GSMCState(q_a=q0, dq_a=dq0)

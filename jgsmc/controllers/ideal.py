@@ -15,7 +15,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
-from jgsmc.controllers.base import ControlOutput
+from jgsmc.controllers.base import ControlOutput, Stateless
 from jgsmc.linalg import matvec
 from jgsmc.plants import TWO_LINK, Plant
 from jgsmc.plants.params import ArmParams
@@ -66,16 +66,13 @@ Constraint = Callable[[IdealGains, Array, Array, Array, RefPoint], tuple[Array, 
 
 
 @dataclass(frozen=True)
-class Ideal:
+class Ideal(Stateless):
     """The ideal controller alone. ``constraint=None`` is the paper's trajectory
     constraint (fast closed form); any other ``Constraint`` (a module-level
     function, so the controller stays hashable) uses the general UK force."""
 
     plant: Plant = TWO_LINK
     constraint: Constraint | None = None
-
-    def init(self, gains, nominal, t0, q0, dq0):
-        return ()
 
     def output(self, gains, state, t, q, dq, ref, nominal) -> ControlOutput:
         if self.constraint is None:

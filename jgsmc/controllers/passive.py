@@ -7,7 +7,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from jgsmc.controllers.base import ControlOutput
+from jgsmc.controllers.base import ControlOutput, Stateless
 
 
 class NoGains(NamedTuple):
@@ -15,9 +15,6 @@ class NoGains(NamedTuple):
 
 
 @dataclass(frozen=True)
-class Passive:
-    def init(self, gains, nominal, t0, q0, dq0):
-        return ()
-
+class Passive(Stateless):
     def output(self, gains, state, t, q, dq, ref, nominal) -> ControlOutput:
         return ControlOutput(tau=jnp.zeros_like(q), dstate=(), surface=jnp.zeros_like(q))

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 from jax import Array
 
-from jgsmc.controllers.base import ControlOutput
+from jgsmc.controllers.base import ControlOutput, Stateless, check_choice
 from jgsmc.controllers.smoothing import sat
 from jgsmc.linalg import matvec
 from jgsmc.plants import TWO_LINK, Plant
@@ -33,16 +33,12 @@ FORMS = ("textbook", "printed")
 
 
 @dataclass(frozen=True)
-class SMC:
+class SMC(Stateless):
     plant: Plant = TWO_LINK
     form: str = "textbook"
 
     def __post_init__(self):
-        if self.form not in FORMS:
-            raise ValueError(f"form: unknown {self.form!r}; use one of {list(FORMS)}")
-
-    def init(self, gains, nominal, t0, q0, dq0):
-        return ()
+        check_choice("form", self.form, FORMS)
 
     def output(self, gains: SMCGains, state, t, q, dq, ref, nominal) -> ControlOutput:
         e, de = q - ref.q, dq - ref.dq
