@@ -1,0 +1,361 @@
+"""Monte-Carlo throughput: jgsmc against what a user would write instead (benchmarks/peers.py).
+
+    python benchmarks/montecarlo.py [--repeats 3] [--quick] [--write-docs]
+
+The paper scenario (Section 4.1 uncertainty), GSMC with the paper's gains, RK4
+at dt = 1 ms, the same arm for every sample. Throughput is sample-steps per
+second of wall time (median of --repeats after a warm-up call), for
+B = 1, 100, 1 000 and 10 000 samples. Every measurement runs in its own
+subprocess, in this one run: jgsmc in float64 and float32, on one CPU device
+and sharded over 2 forced host devices (XLA_FLAGS=--xla_force_host_platform_
+device_count=2, one per core); the numba, NumPy and solve_ivp peers. First each
+peer is checked against jgsmc's trajectories (float64, 1 s, sampled arms).
+Also: single-rollout latency, compile time and peak memory (ru_maxrss of the
+B = 10 000 subprocess). --write-docs replaces the Monte-Carlo section of
+docs/performance.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import re
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from functools import partial
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DT = 1e-3
+FULL = 10_000  # steps: the paper's 10 s
+# (B, steps timed): the big batches time fewer steps (throughput per step is constant).
+CASES = [(1, FULL), (100, FULL), (1000, 2000), (10_000, 1000)]
+QUICK = [(1, 1000), (100, 1000), (1000, 200), (10_000, 50)]
+NUMPY_STEPS = {1: 1000, 100: 1000, 1000: 200, 10_000: 50}  # NumPy is slow: extrapolated
+BEGIN, END = "<!-- montecarlo-benchmark:begin -->", "<!-- montecarlo-benchmark:end -->"
+
+
+# ---------------------------------------------------------------------------
+# Workers (each in its own process)
+
+
+def _scenarios(batch: int, dtype_name: str):
+    import jax
+    import jax.numpy as jnp
+
+    import jgsmc as J
+
+    dtype = jnp.dtype(dtype_name)
+    cast = lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a  # noqa: E731
+    scn = jax.tree.map(cast, J.paper_scenario())
+    gains = jax.tree.map(cast, J.paper_gsmc_gains())
+    batched = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape), scn)
+    return scn, batched, gains
+
+
+def _timed(fn, repeats: int) -> dict:
+    """Warm-up call, then the median and min of ``repeats`` wall times (and CPU time)."""
+    fn()
+    walls, cpus = [], []
+    for _ in range(repeats):
+        t, c = time.perf_counter(), time.process_time()
+        fn()
+        walls.append(time.perf_counter() - t)
+        cpus.append(time.process_time() - c)
+    return {"wall": statistics.median(walls), "min": min(walls), "cpu": statistics.median(cpus)}
+
+
+def worker_jax(precision: str, cases, repeats: int) -> list[dict]:
+    import jax
+
+    jax.config.update("jax_enable_x64", precision == "float64")
+    import jgsmc as J
+
+    out = []
+    for batch, steps in cases:
+        scn, batched, gains = _scenarios(batch, precision)
+        if batch == 1:  # single-rollout latency: rollout itself, no vmap
+            t0 = time.perf_counter()
+            lowered = J.rollout.lower(J.TWO_LINK, J.GSMC(), gains, scn, dt=DT, steps=steps,
+                                      save_every=None)  # fmt: skip
+            t1 = time.perf_counter()
+            compiled = lowered.compile()
+            t2 = time.perf_counter()
+            run = partial(_call_compiled, compiled, gains, scn)
+            row = _timed(run, repeats) | {"trace_s": t1 - t0, "compile_s": t2 - t1}
+        else:
+            run = partial(_evaluate, gains, batched, steps)
+            t0 = time.perf_counter()
+            run()
+            row = {"first_call_s": time.perf_counter() - t0} | _timed(run, repeats)
+        out.append(row | {"B": batch, "steps": steps, "devices": len(jax.devices())})
+    return out
+
+
+def _call_compiled(compiled, gains, scn):
+    import jax
+
+    return jax.block_until_ready(compiled(gains, scn, dt=DT))
+
+
+def _evaluate(gains, batched, steps):
+    import jax
+
+    import jgsmc as J
+    from jgsmc import montecarlo as mc
+
+    return jax.block_until_ready(mc.evaluate(J.TWO_LINK, J.GSMC(), gains, batched, dt=DT,
+                                             steps=steps))  # fmt: skip
+
+
+def worker_numba(cases, repeats: int) -> list[dict]:
+    import numba
+    import peers
+
+    t0 = time.perf_counter()
+    kernel = peers.numba_rk4_kernel()
+    true, shared, x0 = _peer_inputs(1)
+    peers.numba_rk4(kernel, true, shared, x0, DT, 1)
+    compile_s = time.perf_counter() - t0
+    out = []
+    for batch, steps in cases:
+        true, shared, x0 = _peer_inputs(batch)
+        row = _timed(partial(peers.numba_rk4, kernel, true, shared, x0, DT, steps), repeats)
+        out.append(row | {"B": batch, "steps": steps, "threads": numba.get_num_threads(),
+                          "compile_s": compile_s})  # fmt: skip
+    return out
+
+
+def worker_numpy(cases, repeats: int) -> list[dict]:
+    import peers
+
+    out = []
+    for batch, _ in cases:
+        steps = NUMPY_STEPS[batch]
+        true, shared, x0 = _peer_inputs(batch)
+        run = partial(peers.numpy_rk4, true, shared, x0, DT, steps)
+        row = _timed(run, max(1, repeats // 2))
+        out.append(row | {"B": batch, "steps": steps})
+    return out
+
+
+def worker_scipy(samples: int, horizon: float) -> list[dict]:
+    """solve_ivp per sample; sample-steps counted as equivalent 1 ms steps."""
+    import peers
+
+    true, shared, x0 = _peer_inputs(samples)
+    out = []
+    for method, rtol, atol in (("RK45", 1e-6, 1e-9), ("DOP853", 1e-10, 1e-12)):
+        t = time.perf_counter()
+        nfev = sum(peers.solve_ivp_rollout(true[i], shared, x0[i], horizon, rtol=rtol,
+                                           atol=atol, method=method)[1]
+                   for i in range(samples))  # fmt: skip
+        wall = time.perf_counter() - t
+        out.append({"method": method, "rtol": rtol, "samples": samples, "horizon": horizon,
+                    "wall": wall, "nfev": nfev,
+                    "equivalent_steps": samples * round(horizon / DT)})  # fmt: skip
+    return out
+
+
+def _peer_inputs(batch: int):
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import peers
+
+    _, batched, gains = _scenarios(batch, "float64")
+    return peers.parameters(jax.device_get(batched), jax.device_get(gains))
+
+
+def worker_check() -> dict:
+    """max |dq| of each peer against jgsmc over 1 s, float64, on 4 sampled (hard) arms."""
+    import jax
+    import numpy as np
+
+    jax.config.update("jax_enable_x64", True)
+    import peers
+
+    import jgsmc as J
+    from jgsmc import montecarlo as mc
+    from jgsmc.distributions import parse_distributions
+
+    dists = {"mass_offset": {"dist": "uniform", "low": -0.3, "high": 0.3},
+             "payload": {"dist": "uniform", "low": 0.0, "high": 0.5},
+             "viscous": {"dist": "uniform", "low": 0.0, "high": 0.5},
+             "coulomb": {"dist": "uniform", "low": 0.0, "high": 0.5},
+             "dist_phase": {"dist": "uniform", "low": 0.0, "high": 6.28},
+             "q0": {"dist": "normal", "std": 0.03}}  # fmt: skip
+    scn = parse_distributions(dists, J.paper_scenario()).sample(jax.random.key(0), 4)
+    gains, steps = J.paper_gsmc_gains(), 1000
+    res = mc.simulate(J.TWO_LINK, J.GSMC(), gains, scn, dt=DT, steps=steps, save_every=1)
+    ours = np.asarray(res.traj.q)[:, :steps]  # (B, steps, 2), step-start values
+    true, shared, x0 = peers.parameters(jax.device_get(scn), jax.device_get(gains))
+    _, q_np = peers.numpy_rk4(true, shared, x0, DT, steps, save=True)
+    _, q_nb = peers.numba_rk4(peers.numba_rk4_kernel(), true, shared, x0, DT, steps, save=True)
+    t_eval = np.arange(steps) * DT
+    ivp = max(float(np.abs(peers.solve_ivp_rollout(true[i], shared, x0[i], 1.0, t_eval=t_eval,
+                                                   rtol=1e-11, atol=1e-12, method="DOP853")[0][:2].T
+                           - ours[i]).max()) for i in range(len(true)))  # fmt: skip
+    return {"numpy": float(np.abs(np.swapaxes(q_np, 0, 1) - ours).max()),
+            "numba": float(np.abs(np.swapaxes(q_nb, 0, 1) - ours).max()),
+            "solve_ivp": ivp}  # fmt: skip
+
+
+def worker(args) -> None:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    sys.path.insert(0, str(ROOT))
+    cases = json.loads(args.cases) if args.cases else CASES
+    if args.worker == "jax":
+        result = worker_jax(args.precision, cases, args.repeats)
+    elif args.worker == "numba":
+        result = worker_numba(cases, args.repeats)
+    elif args.worker == "numpy":
+        result = worker_numpy(cases, args.repeats)
+    elif args.worker == "scipy":
+        result = worker_scipy(2, 10.0)
+    else:
+        result = worker_check()
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print("RESULT " + json.dumps({"result": result, "peak_mb": peak_mb}))
+
+
+# ---------------------------------------------------------------------------
+# The orchestrator
+
+
+def spawn(kind: str, *, precision="float64", cases=None, repeats=3, devices=1) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env.pop("XLA_FLAGS", None)
+    if devices > 1:
+        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    cmd = [sys.executable, __file__, "--worker", kind, "--precision", precision,
+           "--repeats", str(repeats)]  # fmt: skip
+    cmd += ["--cases", json.dumps(cases)] if cases else []
+    print(f"  {kind} {precision} devices={devices} ...", file=sys.stderr, flush=True)
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    line = next((ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")), None)
+    if out.returncode or line is None:
+        raise RuntimeError(f"{kind} failed:\n{out.stderr[-3000:]}")
+    return json.loads(line.removeprefix("RESULT "))
+
+
+def measure(cases, repeats: int) -> dict:
+    big = [c for c in cases if c[0] == 10_000]
+    return {
+        "check": spawn("check")["result"],
+        "jax64": spawn("jax", precision="float64", cases=cases, repeats=repeats)["result"],
+        "jax32": spawn("jax", precision="float32", cases=cases, repeats=repeats)["result"],
+        "jax64x2": spawn("jax", precision="float64", cases=cases[1:], repeats=repeats,
+                         devices=2)["result"],
+        "jax32x2": spawn("jax", precision="float32", cases=cases[1:], repeats=repeats,
+                         devices=2)["result"],
+        "mem64": spawn("jax", precision="float64", cases=big, repeats=1)["peak_mb"],
+        "mem32": spawn("jax", precision="float32", cases=big, repeats=1)["peak_mb"],
+        "mem_base": spawn("jax", precision="float64", cases=[[100, 10]], repeats=1)["peak_mb"],
+        "numba": spawn("numba", cases=cases, repeats=repeats)["result"],
+        "numpy": spawn("numpy", cases=cases, repeats=repeats)["result"],
+        "scipy": spawn("scipy")["result"],
+    }  # fmt: skip
+
+
+def rate(row: dict) -> float:
+    return row["B"] * row["steps"] / row["wall"]
+
+
+def table(m: dict) -> str:
+    """The markdown report: checks, throughput, ratios, latency, compile, memory."""
+    by = {k: {r["B"]: r for r in m[k]} for k in ("jax64", "jax32", "jax64x2", "jax32x2", "numba",
+                                                  "numpy")}  # fmt: skip
+    lines = ["Peer check, max |q_peer - q_jgsmc| over 1 s (float64, 4 sampled arms): "
+             f"NumPy {m['check']['numpy']:.1e} rad, numba {m['check']['numba']:.1e} rad "
+             f"(< 1e-9 required), solve_ivp DOP853 rtol 1e-11 {m['check']['solve_ivp']:.1e} rad "
+             "(< 1e-7 required).", "",
+             "| B | steps timed | jgsmc f64 | jgsmc f32 | jgsmc f64, 2 dev | jgsmc f32, 2 dev "
+             "| numba f64 (2 thr) | NumPy f64 | f64 / numba | f32 / numba |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for b in sorted(by["jax64"]):
+        best64 = max(rate(by[k][b]) for k in ("jax64", "jax64x2") if b in by[k])
+        best32 = max(rate(by[k][b]) for k in ("jax32", "jax32x2") if b in by[k])
+        nb = rate(by["numba"][b])
+        cells = [_msps(by[k][b]) if b in by[k] else "-" for k in
+                 ("jax64", "jax32", "jax64x2", "jax32x2", "numba", "numpy")]  # fmt: skip
+        lines.append(f"| {b} | {by['jax64'][b]['steps']} | " + " | ".join(cells)
+                     + f" | {best64 / nb:.2f} | {best32 / nb:.2f} |")  # fmt: skip
+    lines += ["", "Throughput in M sample-steps/s (wall, median). Ratios use the better of 1 and "
+              "2 devices; NumPy timed over " + ", ".join(f"{s} steps at B = {b}" for b, s in
+                                                         NUMPY_STEPS.items()) + "."]  # fmt: skip
+    for s in m["scipy"]:
+        lines.append(f"solve_ivp {s['method']} rtol {s['rtol']:g}: {s['samples']} samples x "
+                     f"{s['horizon']:g} s in {s['wall']:.2f} s = "
+                     f"{s['equivalent_steps'] / s['wall'] / 1e6:.4f} M equivalent 1 ms "
+                     f"sample-steps/s ({s['nfev']} evaluations), per sample.")  # fmt: skip
+    one64, one_nb = by["jax64"][1], by["numba"][1]
+    lines += ["", f"Single rollout (B = 1, {one64['steps']} steps, float64): jgsmc "
+              f"{one64['wall'] * 1e3:.1f} ms, numba {one_nb['wall'] * 1e3:.1f} ms "
+              f"(ratio {one64['wall'] / one_nb['wall']:.2f}; target <= 4). Compile: trace "
+              f"{one64['trace_s']:.2f} s + XLA {one64['compile_s']:.2f} s float64, "
+              f"{by['jax32'][1]['trace_s']:.2f} + {by['jax32'][1]['compile_s']:.2f} s float32 "
+              f"(target < 5 s); numba {one_nb['compile_s']:.1f} s.",
+              f"Peak memory (ru_maxrss of the whole process) evaluating B = 10 000: "
+              f"{m['mem64']:.0f} MB float64, {m['mem32']:.0f} MB float32 (target < 2 GB); "
+              f"the same process at B = 100 x 10 steps: {m['mem_base']:.0f} MB."]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def _msps(row: dict) -> str:
+    return f"{rate(row) / 1e6:.3f}"
+
+
+def machine() -> str:
+    model = ""
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+        model = re.search(r"Model name:\s*(.+)", out).group(1).strip()
+    except (OSError, AttributeError):
+        model = platform.processor()
+    import jax
+
+    return (f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+            f"jax {jax.__version__}, {datetime.date.today().isoformat()}")  # fmt: skip
+
+
+def write_docs(report: str, command: str) -> None:
+    path = ROOT / "docs" / "performance.md"
+    text = path.read_text() if path.exists() else "# Performance\n"
+    body = f"{BEGIN}\nCommand: `{command}`; machine: {machine()}.\n\n{report}{END}"
+    if BEGIN in text:
+        text = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: body, text, flags=re.S)
+    else:
+        text = text.rstrip() + "\n\n## Monte-Carlo (benchmarks/montecarlo.py)\n\n" + body + "\n"
+    path.write_text(text)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--quick", action="store_true", help="fewer steps (a smoke test)")
+    p.add_argument("--write-docs", action="store_true")
+    p.add_argument("--json", help="also write the raw measurements here")
+    p.add_argument("--worker", help=argparse.SUPPRESS)
+    p.add_argument("--precision", default="float64", help=argparse.SUPPRESS)
+    p.add_argument("--cases", help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.worker:
+        return worker(args)
+    m = measure(QUICK if args.quick else CASES, args.repeats)
+    report = table(m)
+    print(report)
+    if args.json:
+        Path(args.json).write_text(json.dumps(m, indent=1))
+    if args.write_docs:
+        write_docs(report, "python " + " ".join(sys.argv))
+
+
+if __name__ == "__main__":
+    main()
