@@ -234,7 +234,7 @@ def test_nan_in_a_rollout_is_reported_and_the_step_not_applied(pd_problem):
     assert all(np.all(np.isfinite(t)) for t in seen)
     # Step 4 retries step 2's update at half the size: nothing from step 3 was applied.
     np.testing.assert_allclose(seen[4], seen[2] + 0.5 * (seen[3] - seen[2]), rtol=0, atol=1e-14)
-    assert r.history[4]["scale"] == 0.5
+    assert r.history[3]["scale"] == 0.5 and r.history[4]["scale"] == pytest.approx(0.55)
 
 
 def test_resume_equals_uninterrupted(pd_problem, tmp_path):

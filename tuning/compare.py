@@ -42,15 +42,16 @@ def first_reaching(curve: list[dict], target: float):
 
 def run_comparison(problem, settings, *, log=print) -> dict:
     """All three methods on ``problem``; the curves and the summary as a dict."""
+    from jgsmc.config import gains_to_dict
     from tuning import baselines
     from tuning.loss import make_loss
-    from tuning.optimize import tune
-    from tuning.params import unconstrain
+    from tuning.optimize import as_weight, tune
+    from tuning.params import constrain, unconstrain
     from tuning.problem import datasets, objective
 
     vg, evaluate = objective(problem, settings.loss, settings.optim.mode)
     train, _ = datasets(problem, settings.data._replace(fresh=False))
-    batch, lam = train(0), jnp.asarray(settings.loss.effort_weight)
+    batch, lam = train(0), as_weight(settings.loss.effort_weight)
     theta0 = jnp.asarray(unconstrain(problem.gm))
     cost = baselines.gradient_cost(vg, evaluate, (theta0, batch, lam))
     log(f"one gradient costs {cost:.2f} forward rollouts")
@@ -89,7 +90,14 @@ def run_comparison(problem, settings, *, log=print) -> dict:
             **extra,
         )
         log(f"{name}: best {runs[name].best_loss:.6g} in {time.perf_counter() - t:.0f} s")
-    return _summary(result, grad_curve, runs, cost, budget)
+    doc = _summary(result, grad_curve, runs, cost, budget)
+    for name, theta in (
+        ("gradient", result.best_theta),
+        ("cma-es", runs["cma-es"].best_theta),
+        ("random", runs["random"].best_theta),
+    ):
+        doc[name]["gains"] = gains_to_dict(jax.device_get(constrain(problem.gm, theta)))
+    return doc
 
 
 def _cma_popsize(dim: int) -> int:

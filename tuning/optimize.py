@@ -49,22 +49,27 @@ OPTIMIZERS = {
     "rmsprop": optax.rmsprop,
     "adabelief": optax.adabelief,
 }
+ADAM_FAMILY = ("adam", "adamw", "adabelief")
 SCHEDULES = ("constant", "cosine", "exponential")
 MODES = ("reverse", "forward")
 CHECKPOINT = "checkpoint.json"
 
 
 class OptimSpec(NamedTuple):
-    """The loop's settings. decay: cosine's final fraction of the learning rate, or
+    """The loop's settings. b1, b2: the moment decays of the Adam family (adam, adamw,
+    adabelief; ignored by the others); decay: cosine's final fraction of the learning rate, or
     exponential's factor over all steps; clip_norm: global-norm clipping (inf: off);
     patience: stop after this many steps without a relative improvement of
     min_delta in the monitored loss (0: never); backoff: step-size factor per
-    rejection; spike: a gradient norm this many times the running norm is
+    rejection; regrow: its factor per accepted step, back up to 1 (so one cliff
+    does not slow the rest of the run); spike: a gradient norm this many times the running norm is
     rejected as exploding (inf: never); max_rejects: consecutive rejections
     before giving up."""
 
     optimizer: str = "adam"
     learning_rate: float = 0.05
+    b1: float = 0.9
+    b2: float = 0.999
     schedule: str = "constant"
     decay: float = 0.1
     warmup: int = 0
@@ -73,6 +78,7 @@ class OptimSpec(NamedTuple):
     patience: int = 0
     min_delta: float = 1e-4
     backoff: float = 0.5
+    regrow: float = 1.1
     spike: float = 1e3
     max_rejects: int = 10
     mode: str = "reverse"
@@ -118,7 +124,8 @@ def make_optimizer(spec: OptimSpec) -> optax.GradientTransformation:
         sched = optax.join_schedules(
             [optax.linear_schedule(0.0, lr, spec.warmup), sched], [spec.warmup]
         )
-    opt = OPTIMIZERS[spec.optimizer](sched)
+    kwargs = {"b1": spec.b1, "b2": spec.b2} if spec.optimizer in ADAM_FAMILY else {}
+    opt = OPTIMIZERS[spec.optimizer](sched, **kwargs)
     if math.isfinite(spec.clip_norm):
         opt = optax.chain(optax.clip_by_global_norm(spec.clip_norm), opt)
     return opt
@@ -130,12 +137,13 @@ def init_state(opt: optax.GradientTransformation, theta0) -> StepState:
     return StepState(theta0, theta0, jnp.zeros_like(theta0), one, nan, opt.init(theta0))
 
 
-def advance(opt, state: StepState, loss, grad, backoff, spike=jnp.inf):
+def advance(opt, state: StepState, loss, grad, backoff, spike=jnp.inf, regrow=1.0):
     """One guarded step, given the loss and gradient at ``state.theta``. Pure.
 
     Returns (next state, accepted). Rejected (non-finite, or a norm over spike x
     the running norm): the optimiser state is untouched and the next point is
-    anchor + (backoff * scale) * update, the same step shorter.
+    anchor + (backoff * scale) * update, the same step shorter. Accepted: the
+    scale grows by ``regrow`` towards 1.
     """
     log_norm = jnp.log(optax.global_norm(grad) + jnp.finfo(grad.dtype).tiny)
     ref = state.log_norm
@@ -149,9 +157,15 @@ def advance(opt, state: StepState, loss, grad, backoff, spike=jnp.inf):
 
     anchor = jnp.where(ok, state.theta, state.anchor)
     update = jnp.where(ok, update, state.update)
-    scale = jnp.where(ok, state.scale, state.scale * backoff)
+    scale = jnp.where(ok, jnp.minimum(state.scale * regrow, 1.0), state.scale * backoff)
     opt_state = pick(opt_new, state.opt_state)
     return StepState(anchor + scale * update, anchor, update, scale, ref, opt_state), ok
+
+
+def as_weight(lam) -> Array:
+    """The effort weight as the jitted functions get it (one dtype, not weak: a
+    Python float and an array would otherwise compile twice)."""
+    return jnp.asarray(lam, jnp.result_type(float))
 
 
 def make_gradient(gm, sim, spec, mode: str = "reverse"):
@@ -283,13 +297,14 @@ def tune(
     from tqdm.auto import tqdm
 
     opt = make_optimizer(spec)
-    step_fn = jax.jit(lambda s, loss, g: advance(opt, s, loss, g, spec.backoff, spec.spike))
+    guard = (spec.backoff, spec.spike, spec.regrow)
+    step_fn = jax.jit(lambda s, loss, g: advance(opt, s, loss, g, *guard))
     loop = _Loop(opt, theta0)
     ckpt = Path(run_dir) / CHECKPOINT if run_dir is not None else None
     if resume and ckpt is not None and ckpt.is_file():
         loop.load(ckpt.read_text(), spec, ckpt)
     select_on_test = spec.fresh_samples and test is not None
-    lam = jnp.asarray(lam, jnp.result_type(float))
+    lam = as_weight(lam)
     bar = tqdm(total=spec.steps, initial=loop.step, disable=not progress, desc="tune")
     say = log or bar.write
     t0 = time.perf_counter() - loop.wall
@@ -392,6 +407,7 @@ __all__ = [
     "StepState",
     "TuneResult",
     "advance",
+    "as_weight",
     "init_state",
     "make_gradient",
     "make_optimizer",

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tuning.optimize import advance, init_state, make_optimizer
+from tuning.optimize import advance, as_weight, init_state, make_optimizer
 
 
 class FrontPoint(NamedTuple):
@@ -44,9 +44,11 @@ def sweep_vmap(value_and_grad, theta0, lambdas, spec, train) -> tuple[np.ndarray
     The best point of a lane is its lowest accepted training loss, as in ``tune``
     with fixed samples."""
     opt = make_optimizer(spec)
-    lams = jnp.asarray(lambdas, jnp.result_type(float))
+    lams = as_weight(lambdas)
     vg = jax.jit(jax.vmap(value_and_grad, in_axes=(0, None, 0)))
-    step = jax.jit(jax.vmap(lambda s, loss, g: advance(opt, s, loss, g, spec.backoff, spec.spike)))
+    step = jax.jit(
+        jax.vmap(lambda s, loss, g: advance(opt, s, loss, g, spec.backoff, spec.spike, spec.regrow))
+    )
     thetas = jnp.tile(jnp.asarray(theta0), (len(lambdas), 1))
     state = jax.vmap(lambda th: init_state(opt, th))(thetas)
     best, best_theta = np.full(len(lambdas), np.inf), np.array(thetas, np.float64)

@@ -203,11 +203,14 @@ def _optim(t: dict) -> OptimSpec:
         "schedule": SCHEDULES,
         "mode": MODES,
         "learning_rate": _POS,
+        "b1": Field(False, bound=">= 0"),
+        "b2": Field(False, bound=">= 0"),
         "decay": _POS,
         "clip_norm": _ANY_POS,
         "min_delta": _NONNEG,
         "backoff": Field(False, bound="> 0"),
         "spike": _ANY_POS,
+        "regrow": Field(False, bound="> 0"),
         "warmup": int,
         "steps": int,
         "patience": int,
@@ -225,6 +228,19 @@ def _optim(t: dict) -> OptimSpec:
     for key in ("steps", "checkpoint_every", "test_every"):
         if getattr(spec, key) < 1:
             raise ConfigError(f"tuning.optimizer.{key}", "must be >= 1", f"set {key} = 1 or more")
+    for key in ("b1", "b2"):
+        if not getattr(spec, key) < 1:
+            raise ConfigError(
+                f"tuning.optimizer.{key}",
+                f"is {getattr(spec, key)}, must be < 1",
+                "e.g. b1 = 0.9, b2 = 0.999 (Adam's defaults)",
+            )
+    if not spec.regrow >= 1:
+        raise ConfigError(
+            "tuning.optimizer.regrow",
+            f"is {spec.regrow}, must be >= 1",
+            "e.g. regrow = 1.1 (1: a rejection shortens every later step)",
+        )
     if not spec.spike > 1:
         raise ConfigError(
             "tuning.optimizer.spike",
