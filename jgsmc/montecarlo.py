@@ -114,6 +114,14 @@ def evaluate(plant, controller, gains, scenarios, *, dt, steps: int, **options) 
                     **options).metrics  # fmt: skip
 
 
+def sample_and_evaluate(plant, controller, gains, sampler, key, n: int, *, dt, steps: int,
+                        **options) -> Metrics:  # fmt: skip
+    """``evaluate`` on ``n`` samples drawn from a ``jgsmc.distributions.Sampler`` with
+    ``key``; inside a user's ``jit`` (n static) the key may be traced."""
+    scenarios = sampler.sample(key, n)
+    return evaluate(plant, controller, gains, scenarios, dt=dt, steps=steps, **options)
+
+
 # ---------------------------------------------------------------------------
 # Summaries (NumPy, outside jit)
 
@@ -233,4 +241,5 @@ def _float(col, i):
 
 
 __all__ = ["batch_mesh", "batch_sharding", "batch_size", "bad_samples", "evaluate", "exceedance",
-           "metric_columns", "paired_wins", "simulate", "statistics", "summarize"]  # fmt: skip
+           "metric_columns", "paired_wins", "sample_and_evaluate", "simulate", "statistics",
+           "summarize"]  # fmt: skip

@@ -77,6 +77,18 @@ def test_chunked_inside_a_user_jit_equals_one_vmap(gsmc, batch, metrics):
     assert np.ptp(metrics.rms[:, 0]) > 0  # the samples do differ
 
 
+def test_sampling_and_evaluating_inside_a_user_jit_equals_the_eager_study(gsmc, metrics):
+    sampler, spec = parse_distributions(DISTS, gsmc[0]), gsmc[1]
+
+    @jax.jit
+    def study(key):
+        return mc.sample_and_evaluate(J.TWO_LINK, spec.controller, spec.gains, sampler, key, B,
+                                      dt=DT, steps=STEPS, t_window=0.1,
+                                      measurement_noise=True)  # fmt: skip
+
+    assert _max_rel_diff(study(jax.random.key(0)), metrics) <= 1e-12
+
+
 def test_same_samples_give_identical_metrics(gsmc, batch, metrics):
     again = jax.device_get(_evaluate(gsmc, batch))
     for x, y in zip(again, metrics, strict=True):
