@@ -27,10 +27,13 @@ def percentile_bands(x: np.ndarray, good: np.ndarray) -> np.ndarray:
     return np.percentile(x[good], BAND, axis=0)
 
 
-def bands_figure(t: np.ndarray, series: dict[str, dict[str, np.ndarray]], title: str) -> Figure:
+def bands_figure(t: np.ndarray, series: dict[str, dict[str, np.ndarray]], title: str,
+                 log: tuple[str, ...] = ()) -> Figure:  # fmt: skip
     """Median and 5-95 % band over time, one panel per (quantity, joint).
 
-    series: {controller: {quantity label: (3, T, n) from ``percentile_bands``}}.
+    series: {controller: {quantity label: (3, T, n) from ``percentile_bands``}};
+    quantities named in ``log`` get a log y axis (steady-state errors differ by
+    decades between laws, invisible next to the transient on a linear axis).
     """
     quantities = list(next(iter(series.values())))
     n = next(iter(series.values()))[quantities[0]].shape[-1]
@@ -46,6 +49,8 @@ def bands_figure(t: np.ndarray, series: dict[str, dict[str, np.ndarray]], title:
         for j in range(n):
             axes[r, j].set_ylabel(f"joint {j + 1}: {name}", fontsize=9)
             axes[r, j].grid(True, lw=0.4, alpha=0.5)
+            if name in log:
+                axes[r, j].set_yscale("log")
     for ax in axes[-1]:
         ax.set_xlabel("time t [s]", fontsize=9)
     axes[0, 0].legend(title="median, 5-95 % band", fontsize=8, title_fontsize=8)

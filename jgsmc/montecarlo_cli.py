@@ -464,11 +464,18 @@ def _study_meta(study: Study, distributions: list[str]) -> dict:
 
 def write_figures(study, out, data, cols, bad, heads, mc_plots) -> None:
     t = next(iter(data.values()))["t"]
-    series = {label: {"tracking error [deg]": mc_plots.percentile_bands(a["e_deg"], ~bad[label]),
-                      "torque [N m]": mc_plots.percentile_bands(a["tau"], ~bad[label])}
-              for label, a in data.items()}  # fmt: skip
-    title = f"{study.samples} samples, {study.cfg.path.name if study.cfg.path else ''}"
-    mc_plots.save(mc_plots.bands_figure(t, series, title), out / "bands.png")
+    series = {}
+    for label, a in data.items():
+        good = ~bad[label]
+        series[label] = {
+            "error [deg]": mc_plots.percentile_bands(a["e_deg"], good),
+            "|error| [deg]": mc_plots.percentile_bands(np.abs(a["e_deg"]), good),
+            "torque [N m]": mc_plots.percentile_bands(a["tau"], good),
+        }
+    sim = study.cfg.simulation
+    title = f"{study.samples} samples, {sim.horizon:g} s, dt = {sim.dt:g} s, {study.cfg.precision}"
+    fig = mc_plots.bands_figure(t, series, title, log=("|error| [deg]",))
+    mc_plots.save(fig, out / "bands.png")
     ecdf = {h: {label: c[h][~bad[label]] for label, c in cols.items()} for h in heads}
     mc_plots.save(mc_plots.ecdf_figure(ecdf, title), out / "ecdf.png")
 
