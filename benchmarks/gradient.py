@@ -41,8 +41,11 @@ def measure(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
     cfg = C.load_config(ROOT / "configs" / "tune.toml")
     C.apply_precision(cfg)
     settings = parse_tuning(cfg)
-    settings = settings._replace(dt=dt, steps=steps, loss=settings.loss._replace(
-        t_window=min(settings.loss.t_window, 0.5 * dt * steps)))  # fmt: skip
+    settings = settings._replace(
+        dt=dt,
+        steps=steps,
+        loss=settings.loss._replace(t_window=min(settings.loss.t_window, 0.5 * dt * steps)),
+    )
     problem = build_problem(cfg, settings)
     scn = problem.sampler.sample(jax.random.key(0), batch)
     theta = jnp.asarray(unconstrain(problem.gm))
@@ -57,7 +60,8 @@ def measure(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
     mem = compiled.memory_analysis()
     plan = None
     if mem is not None:
-        plan = (mem.argument_size_in_bytes + mem.output_size_in_bytes + mem.temp_size_in_bytes) / 2**20
+        used = mem.argument_size_in_bytes + mem.output_size_in_bytes + mem.temp_size_in_bytes
+        plan = used / 2**20
     jax.block_until_ready(compiled(theta, scn, lam))
     times = []
     for _ in range(repeats):
@@ -65,27 +69,52 @@ def measure(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
         jax.block_until_ready(compiled(theta, scn, lam))
         times.append(time.perf_counter() - t)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB -> MiB on Linux
-    return {"kind": kind, "batch": batch, "steps": steps, "dt": dt, "compile_s": compile_s,
-            "times_s": times, "median_s": statistics.median(times), "peak_rss_mib": rss,
-            "xla_plan_mib": plan}  # fmt: skip
+    return {
+        "kind": kind,
+        "batch": batch,
+        "steps": steps,
+        "dt": dt,
+        "compile_s": compile_s,
+        "times_s": times,
+        "median_s": statistics.median(times),
+        "peak_rss_mib": rss,
+        "xla_plan_mib": plan,
+    }
 
 
 def run_child(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
-    cmd = [sys.executable, __file__, "--one", kind, "--batches", str(batch), "--steps",
-           str(steps), "--dt", str(dt), "--repeats", str(repeats)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        __file__,
+        "--one",
+        kind,
+        "--batches",
+        str(batch),
+        "--steps",
+        str(steps),
+        "--dt",
+        str(dt),
+        "--repeats",
+        str(repeats),
+    ]
     out = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=ROOT)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def table(records: list[dict]) -> str:
-    lines = ["| B | steps | evaluation | median [s] | / forward | compile [s] | peak RSS [MiB] "
-             "| XLA plan [MiB] |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| B | steps | evaluation | median [s] | / forward | compile [s] | peak RSS [MiB] "
+        "| XLA plan [MiB] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     fwd = {(r["batch"], r["steps"]): r["median_s"] for r in records if r["kind"] == "forward-only"}
     for r in records:
         ratio = r["median_s"] / fwd[(r["batch"], r["steps"])]
-        plan = "-" if r["xla_plan_mib"] is None else f"{r['xla_plan_mib']:.0f}"
-        lines.append(f"| {r['batch']} | {r['steps']} | {r['kind']} | {r['median_s']:.3g} | "
-                     f"{ratio:.2f} | {r['compile_s']:.1f} | {r['peak_rss_mib']:.0f} | {plan} |")  # fmt: skip
+        plan = "-" if r["xla_plan_mib"] is None else f"{r['xla_plan_mib']:.1f}"
+        lines.append(
+            f"| {r['batch']} | {r['steps']} | {r['kind']} | {r['median_s']:.3g} | "
+            f"{ratio:.2f} | {r['compile_s']:.1f} | {r['peak_rss_mib']:.0f} | {plan} |"
+        )
     return "\n".join(lines)
 
 
@@ -109,8 +138,10 @@ def main(argv=None) -> int:
             records.append(run_child(kind, batch, args.steps, args.dt, args.repeats))
             r = records[-1]
             print(f"B={batch} {kind}: {r['median_s']:.3g} s", file=sys.stderr, flush=True)
-    header = (f"{time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
-              f"{_cpu_line()}, python {platform.python_version()}")  # fmt: skip
+    header = (
+        f"{time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
+        f"{_cpu_line()}, python {platform.python_version()}"
+    )
     print(header)
     print(table(records))
     if args.json:

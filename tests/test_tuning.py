@@ -318,6 +318,7 @@ def small_config(tmp_path: Path, **tuning) -> Path:
     # Forward mode here (the other tests use reverse): it also compiles faster.
     t["optimizer"] |= {"steps": 2, "checkpoint_every": 1, "test_every": 1, "mode": "forward"}
     t["data"] |= {"train_batch": 2, "test_batch": 3}
+    t["loss"] |= {"t_window": 0.1}
     t |= tuning
     path = tmp_path / "small.toml"
     path.write_text(C.to_toml(doc))

@@ -145,7 +145,7 @@ def advance(opt, state: StepState, loss, grad, backoff, spike=jnp.inf, regrow=1.
     anchor + (backoff * scale) * update, the same step shorter. Accepted: the
     scale grows by ``regrow`` towards 1.
     """
-    log_norm = jnp.log(optax.global_norm(grad) + jnp.finfo(grad.dtype).tiny)
+    log_norm = jnp.log(optax.tree.norm(grad) + jnp.finfo(grad.dtype).tiny)
     ref = state.log_norm
     calm = jnp.isnan(ref) | (log_norm <= ref + jnp.log(spike))
     ok = jnp.isfinite(loss) & jnp.isfinite(log_norm) & calm
@@ -312,7 +312,7 @@ def tune(
         k = loop.step
         theta = loop.state.theta
         value, grad, aux = value_and_grad(theta, train(k), lam)
-        value, grad_norm = float(value), float(optax.global_norm(grad))
+        value, grad_norm = float(value), float(optax.tree.norm(grad))
         ref = math.exp(float(loop.state.log_norm))  # the running norm before this step
         loop.state, ok = step_fn(loop.state, value, grad)
         ok = bool(ok)

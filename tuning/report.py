@@ -108,7 +108,8 @@ def loss_figure(history: list, tests: list) -> Figure:
     ax.plot(steps[ok], loss[ok], lw=1.2, label="train (batch)")
     if (~ok).any():
         y = np.nanmax(loss[ok]) if ok.any() else 1.0
-        ax.plot(steps[~ok], np.full((~ok).sum(), y), "rx", label="rejected (non-finite)")
+        label = "rejected (non-finite or exploding)"
+        ax.plot(steps[~ok], np.full((~ok).sum(), y), "rx", label=label)
     if tests:
         ax.plot(
             [t["step"] for t in tests],
