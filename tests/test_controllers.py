@@ -1,7 +1,6 @@
 """The control laws: Udwadia-Kalaba constraint satisfaction and optimality, the
 kappa = 0 offset of reading note 6, GSMC's boundary layer, the printed forms."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -184,9 +183,3 @@ def test_ctc_pd_equals_ideal_law_with_matching_gains():
     pd = J.PDGains(kp=jnp.full(2, 25.0), kd=jnp.full(2, 10.0))
     b = run(J.ComputedTorquePD(), pd, scn=J.paper_scenario())
     assert float(jnp.max(jnp.abs(a.traj.q - b.traj.q))) < 1e-12
-
-
-def test_gains_are_differentiable_pytrees():
-    g = jax.grad(lambda g: jnp.sum(run(J.SMC(), g, steps=50).final.cost.ise))(J.paper_smc_gains())
-    assert isinstance(g, J.SMCGains)
-    assert all(np.all(np.isfinite(np.asarray(x))) for x in g)

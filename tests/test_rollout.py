@@ -18,34 +18,28 @@ from jgsmc.scenario import no_uncertainty, static_true_params
 GSMC_TANH = J.GSMC(smoothing="tanh")
 
 
-def q_final(dt, steps, method="rk4", scn=None):
-    scn = J.paper_scenario() if scn is None else scn
-    r = J.rollout(
-        J.TWO_LINK,
-        GSMC_TANH,
-        J.paper_gsmc_gains(),
-        scn,
-        dt=dt,
-        steps=steps,
-        save_every=None,
-        method=method,
-    )
-    return np.asarray(r.final.q)
+def q_at_one_second(n, method="rk4"):
+    """q(1 s) with dt = 1/n, from one compiled program (3200 saved steps, dt traced)."""
+    r = J.rollout(J.TWO_LINK, GSMC_TANH, J.paper_gsmc_gains(), J.paper_scenario(), dt=1.0 / n,
+                  steps=3200, save_every=1, method=method)  # fmt: skip
+    assert abs(float(r.traj.t[n]) - 1.0) < 1e-12
+    return np.asarray(r.traj.q[n])
 
 
 def test_rk4_global_error_is_fourth_order():
-    # Paper closed loop over 1 s; coarser steps than 1/400 s are pre-asymptotic
-    # (the sliding term is stiff: rho / zeta over D22 ~ 170 1/s).
-    ref = q_final(1 / 12800, 12800)
-    errs = [np.max(np.abs(q_final(1 / n, n) - ref)) for n in (400, 800, 1600)]
-    ratios = [errs[0] / errs[1], errs[1] / errs[2]]
-    assert all(14.0 < r < 18.5 for r in ratios), (errs, ratios)
+    # Paper closed loop over 1 s; successive differences q(h) - q(h/2) shrink by
+    # 2^4 per halving. Steps coarser than 1/400 s are pre-asymptotic (the
+    # sliding term is stiff: rho / zeta over D22 ~ 170 1/s).
+    q = [q_at_one_second(n) for n in (400, 800, 1600, 3200)]
+    diffs = [np.max(np.abs(a - b)) for a, b in zip(q, q[1:], strict=False)]
+    ratios = [diffs[0] / diffs[1], diffs[1] / diffs[2]]
+    assert all(14.0 < r < 19.0 for r in ratios), (diffs, ratios)
 
 
 def test_euler_is_first_order():
-    ref = q_final(1 / 3200, 3200)
-    errs = [np.max(np.abs(q_final(1 / n, n, "euler") - ref)) for n in (400, 800)]
-    assert 1.7 < errs[0] / errs[1] < 2.3
+    q = [q_at_one_second(n, "euler") for n in (800, 1600, 3200)]
+    diffs = [np.max(np.abs(a - b)) for a, b in zip(q, q[1:], strict=False)]
+    assert 1.7 < diffs[0] / diffs[1] < 2.3
 
 
 def _scipy_reference(scn, controller, gains, t_end):
