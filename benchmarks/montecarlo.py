@@ -290,6 +290,7 @@ def table(m: dict) -> str:
     lines += ["", "Throughput in M sample-steps/s (wall, median). Ratios use the better of 1 and "
               "2 devices; NumPy timed over " + ", ".join(f"{s} steps at B = {b}" for b, s in
                                                          NUMPY_STEPS.items()) + "."]  # fmt: skip
+    lines += ["", *efficiency(by), ""]
     for s in m["scipy"]:
         lines.append(f"solve_ivp {s['method']} rtol {s['rtol']:g}: {s['samples']} samples x "
                      f"{s['horizon']:g} s in {s['wall']:.2f} s = "
@@ -306,6 +307,25 @@ def table(m: dict) -> str:
               f"{m['mem64']:.0f} MB float64, {m['mem32']:.0f} MB float32 (target < 2 GB); "
               f"the same process at B = 100 x 10 steps: {m['mem_base']:.0f} MB."]  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+def efficiency(by: dict) -> list[str]:
+    """Sample-steps per CPU-second (process CPU time, all threads): on a loaded
+    machine wall time measures the scheduler as much as the code; this does not."""
+    keys = ("jax64", "jax32", "jax64x2", "jax32x2", "numba", "numpy")
+    lines = ["Efficiency, M sample-steps per CPU-second (all threads) and, in brackets, the "
+             "cores each got on average (CPU / wall time):", "",
+             "| B | jgsmc f64 | jgsmc f32 | jgsmc f64, 2 dev | jgsmc f32, 2 dev | numba f64 "
+             "| NumPy f64 | f64 / numba | f32 / numba |",
+             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for b in sorted(by["jax64"]):
+        eff = {k: by[k][b]["B"] * by[k][b]["steps"] / by[k][b]["cpu"] for k in keys if b in by[k]}
+        cells = [f"{eff[k] / 1e6:.3f} ({by[k][b]['cpu'] / by[k][b]['wall']:.2f})" if k in eff
+                 else "-" for k in keys]  # fmt: skip
+        r64 = max(eff[k] for k in ("jax64", "jax64x2") if k in eff) / eff["numba"]
+        r32 = max(eff[k] for k in ("jax32", "jax32x2") if k in eff) / eff["numba"]
+        lines.append(f"| {b} | " + " | ".join(cells) + f" | {r64:.2f} | {r32:.2f} |")
+    return lines
 
 
 def _msps(row: dict) -> str:
@@ -342,19 +362,24 @@ def main() -> None:
     p.add_argument("--quick", action="store_true", help="fewer steps (a smoke test)")
     p.add_argument("--write-docs", action="store_true")
     p.add_argument("--json", help="also write the raw measurements here")
+    p.add_argument("--from-json", help="re-render the report of a saved --json run")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--precision", default="float64", help=argparse.SUPPRESS)
     p.add_argument("--cases", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.worker:
         return worker(args)
-    m = measure(QUICK if args.quick else CASES, args.repeats)
+    if args.from_json:
+        m = json.loads(Path(args.from_json).read_text())
+    else:
+        m = measure(QUICK if args.quick else CASES, args.repeats)
+        m["command"] = "python benchmarks/montecarlo.py " + " ".join(sys.argv[1:])
     report = table(m)
     print(report)
-    if args.json:
+    if args.json and not args.from_json:
         Path(args.json).write_text(json.dumps(m, indent=1))
     if args.write_docs:
-        write_docs(report, "python " + " ".join(sys.argv))
+        write_docs(report, m.get("command", "python benchmarks/montecarlo.py"))
 
 
 if __name__ == "__main__":
