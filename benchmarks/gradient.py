@@ -7,8 +7,11 @@ The loss is configs/tune.toml's (GSMC, post-transient RMS + lambda effort, the
 mean over B sampled arms), at dt and steps given here. Each measurement runs in
 its own process so that its peak resident memory (``ru_maxrss``) is its own;
 XLA's own plan for the compiled program (arguments + outputs + temporaries) is
-reported beside it. Times are medians of ``--repeats`` calls after one compiling
-call. Prints a markdown table and writes the records as JSON (``--json``).
+reported beside it. Times are medians of ``--repeats`` calls after one untimed
+call; each gradient's calls alternate with calls of the forward loss in the
+same process, and "/ forward" is the ratio of those two medians, so load from
+other jobs on a shared machine hits both alike. Prints a markdown table and
+writes the records as JSON (``--json``).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("forward-only", "reverse", "forward-mode")
+EXTRA = ("reverse-noremat",)  # reverse without jax.checkpoint: memory grows with every stage
 
 
 def measure(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
@@ -50,24 +54,25 @@ def measure(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
     scn = problem.sampler.sample(jax.random.key(0), batch)
     theta = jnp.asarray(unconstrain(problem.gm))
     lam = jnp.asarray(settings.loss.effort_weight)
+    forward = jax.jit(make_loss(problem.gm, problem.sim, settings.loss))
     if kind == "forward-only":
-        fn = jax.jit(make_loss(problem.gm, problem.sim, settings.loss))
+        fn = forward
+    elif kind == "reverse-noremat":
+        loss = make_loss(problem.gm, problem.sim, settings.loss, remat=False)
+        fn = jax.jit(jax.value_and_grad(loss, has_aux=True))
     else:
         fn = make_gradient(problem.gm, problem.sim, settings.loss, kind.split("-")[0])
+    args = (theta, scn, lam)
     t = time.perf_counter()
-    compiled = fn.lower(theta, scn, lam).compile()
+    compiled = fn.lower(*args).compile()
     compile_s = time.perf_counter() - t
     mem = compiled.memory_analysis()
     plan = None
     if mem is not None:
         used = mem.argument_size_in_bytes + mem.output_size_in_bytes + mem.temp_size_in_bytes
         plan = used / 2**20
-    jax.block_until_ready(compiled(theta, scn, lam))
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(compiled(theta, scn, lam))
-        times.append(time.perf_counter() - t)
+    fwd = forward.lower(*args).compile() if kind != "forward-only" else compiled
+    times, fwd_times = _interleaved(compiled, fwd, args, repeats)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB -> MiB on Linux
     return {
         "kind": kind,
@@ -77,9 +82,27 @@ def measure(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
         "compile_s": compile_s,
         "times_s": times,
         "median_s": statistics.median(times),
+        "forward_times_s": fwd_times,
+        "ratio": statistics.median(times) / statistics.median(fwd_times),
         "peak_rss_mib": rss,
         "xla_plan_mib": plan,
     }
+
+
+def _interleaved(f, forward, args, repeats: int):
+    """Times of f and of the forward loss, alternated so that other load on a shared
+    machine hits both alike (each called once first, untimed)."""
+    import jax
+
+    jax.block_until_ready(f(*args))
+    jax.block_until_ready(forward(*args))
+    times, fwd_times = [], []
+    for _ in range(repeats):
+        for g, out in ((f, times), (forward, fwd_times)):
+            t = time.perf_counter()
+            jax.block_until_ready(g(*args))
+            out.append(time.perf_counter() - t)
+    return times, fwd_times
 
 
 def run_child(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
@@ -107,9 +130,8 @@ def table(records: list[dict]) -> str:
         "| XLA plan [MiB] |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    fwd = {(r["batch"], r["steps"]): r["median_s"] for r in records if r["kind"] == "forward-only"}
     for r in records:
-        ratio = r["median_s"] / fwd[(r["batch"], r["steps"])]
+        ratio = r["ratio"]
         plan = "-" if r["xla_plan_mib"] is None else f"{r['xla_plan_mib']:.1f}"
         lines.append(
             f"| {r['batch']} | {r['steps']} | {r['kind']} | {r['median_s']:.3g} | "
@@ -124,9 +146,9 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=10_000)
     p.add_argument("--dt", type=float, default=1e-3)
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS))
+    p.add_argument("--kinds", nargs="+", choices=KINDS + EXTRA, default=list(KINDS))
     p.add_argument("--json", type=Path, help="write the records here")
-    p.add_argument("--one", choices=KINDS, help=argparse.SUPPRESS)  # the child process
+    p.add_argument("--one", choices=KINDS + EXTRA, help=argparse.SUPPRESS)  # the child process
     args = p.parse_args(argv)
     if args.one:
         rec = measure(args.one, args.batches[0], args.steps, args.dt, args.repeats)
