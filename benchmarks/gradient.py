@@ -120,7 +120,10 @@ def run_child(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dic
         "--repeats",
         str(repeats),
     ]
-    out = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=ROOT)
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if out.returncode:
+        tail = out.stderr.strip().splitlines()[-1:] or ["(no output)"]
+        raise SystemExit(f"{kind}, B={batch}: the measuring process failed: {tail[0]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

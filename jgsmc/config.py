@@ -11,7 +11,6 @@ in README.md (config reference) and shown, commented, in configs/paper.toml.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import tomllib
 from collections.abc import Iterable
@@ -22,6 +21,18 @@ from jgsmc.controllers import LAWS
 from jgsmc.controllers.smc import FORMS
 from jgsmc.controllers.smoothing import SMOOTHING
 from jgsmc.errors import ConfigError
+from jgsmc.fields import (
+    Field,
+    as_list,
+    check_keys,
+    choice,
+    integer,
+    join,
+    number,
+    table,
+    type_name,
+    vector,
+)
 from jgsmc.plants import PLANTS
 
 PRECISIONS = ("float64", "float32")
@@ -76,21 +87,6 @@ class ControllerSpec(NamedTuple):
 # Field schemas: per joint or scalar, default (None: required), allowed range
 
 
-class Field(NamedTuple):
-    per_joint: bool
-    default: float | None = None
-    bound: str = ""  # a key of _BOUNDS; "" allows any finite number
-    finite: bool = True
-
-
-_BOUNDS = {
-    "": lambda x: True,
-    "> 0": lambda x: x > 0,
-    ">= 0": lambda x: x >= 0,
-    "> -1": lambda x: x > -1,
-    "in (-1, 1)": lambda x: -1 < x < 1,
-}
-
 _PLANT = {
     "mass": Field(True, None, "> 0"),
     "length": Field(True, None, "> 0"),
@@ -117,7 +113,7 @@ _REFERENCES = {
 }
 
 # Every field of jgsmc.scenario.Uncertainty; the defaults are no_uncertainty(n).
-_UNCERTAINTY = {
+UNCERTAINTY_FIELDS = {
     "mass_offset": Field(True, 0.0, "> -1"),
     "length_offset": Field(True, 0.0, "> -1"),
     "com_offset": Field(True, 0.0, "> -1"),
@@ -188,16 +184,16 @@ def load_config(path: str | Path | None = None) -> Config:
 
 def config_from_dict(doc: dict, path: str | Path | None = None) -> Config:
     """Validate a parsed TOML document (the dict ``tomllib`` returns)."""
-    _check_keys(doc, SECTIONS + PASS_THROUGH, "", "top-level")
-    precision = _choice(doc.get("precision", "float64"), "precision", PRECISIONS)
-    sim_raw, sim = _simulation(_table(doc, "simulation", required=False), "simulation")
-    plant = _plant(_table(doc, "plant"), "plant")
+    check_keys(doc, SECTIONS + PASS_THROUGH, "", "top-level")
+    precision = choice(doc.get("precision", "float64"), "precision", PRECISIONS)
+    sim_raw, sim = _simulation(table(doc, "simulation", required=False), "simulation")
+    plant = _plant(table(doc, "plant"), "plant")
     n = len(plant["mass"])
     raw = {
         "precision": precision,
         "simulation": sim_raw,
         "plant": plant,
-        "scenario": _scenario(_table(doc, "scenario"), "scenario", n),
+        "scenario": _scenario(table(doc, "scenario"), "scenario", n),
         "controller": _controllers(doc.get("controller"), n),
     }
     sections = {k: doc[k] for k in PASS_THROUGH if k in doc}
@@ -220,9 +216,9 @@ def _one_line(err: Exception) -> str:
 
 
 def _simulation(t: dict, where: str) -> tuple[dict, SimulationSpec]:
-    _check_keys(t, ("dt", "horizon", "save_every", "control", "t_window"), where)
-    dt = _number(t.get("dt", 0.001), f"{where}.dt", Field(False, bound="> 0"))
-    horizon = _number(t.get("horizon", 10.0), f"{where}.horizon", Field(False, bound="> 0"))
+    check_keys(t, ("dt", "horizon", "save_every", "control", "t_window"), where)
+    dt = number(t.get("dt", 0.001), f"{where}.dt", Field(False, bound="> 0"))
+    horizon = number(t.get("horizon", 10.0), f"{where}.horizon", Field(False, bound="> 0"))
     ratio = horizon / dt
     steps = round(ratio)
     if steps < 1 or abs(ratio - steps) > 1e-9 * steps:
@@ -231,15 +227,15 @@ def _simulation(t: dict, where: str) -> tuple[dict, SimulationSpec]:
             f"{horizon} s is not a whole number of dt = {dt} s steps ({ratio:.6g})",
             "make horizon a multiple of dt",
         )
-    save_every = _integer(t.get("save_every", 10), f"{where}.save_every", minimum=1)
+    save_every = integer(t.get("save_every", 10), f"{where}.save_every", minimum=1)
     if steps % save_every:
         raise ConfigError(
             f"{where}.save_every",
             f"{save_every} does not divide the {steps} steps",
             f"use a divisor of {steps}, e.g. {_divisor_near(steps, 10)}",
         )
-    control = _choice(t.get("control", "continuous"), f"{where}.control", CONTROL_MODES)
-    t_window = _number(
+    control = choice(t.get("control", "continuous"), f"{where}.control", CONTROL_MODES)
+    t_window = number(
         t.get("t_window", horizon / 2), f"{where}.t_window", Field(False, bound=">= 0")
     )
     if t_window >= horizon:
@@ -263,11 +259,11 @@ def _divisor_near(steps: int, target: int) -> int:
 
 
 def _plant(t: dict, where: str) -> dict:
-    _check_keys(t, ("model",) + tuple(_PLANT), where)
-    model = _choice(t.get("model", "two_link"), f"{where}.model", tuple(PLANTS))
+    check_keys(t, ("model",) + tuple(_PLANT), where)
+    model = choice(t.get("model", "two_link"), f"{where}.model", tuple(PLANTS))
     if "mass" not in t:
         raise ConfigError(f"{where}.mass", "is required", "add mass = [m1, m2, ...] (kg)")
-    n = len(_list(t["mass"], f"{where}.mass"))
+    n = len(as_list(t["mass"], f"{where}.mass"))
     if model == "two_link" and n != 2:
         raise ConfigError(
             f"{where}.mass",
@@ -279,26 +275,26 @@ def _plant(t: dict, where: str) -> dict:
     t = {k: v for k, v in t.items() if k != "model"}
     if "com" not in t and "length" in t:
         # Centres of mass at mid-link, the paper's convention (Eq. 30's 1/4 m l^2 terms).
-        t["com"] = [0.5 * x for x in _vector(t["length"], f"{where}.length", n, _PLANT["length"])]
+        t["com"] = [0.5 * x for x in vector(t["length"], f"{where}.length", n, _PLANT["length"])]
     return {"model": model, **_fields(t, _PLANT, where, n)}
 
 
 def _scenario(t: dict, where: str, n: int) -> dict:
-    _check_keys(t, tuple(_SCENARIO) + ("seed", "reference", "uncertainty"), where)
+    check_keys(t, tuple(_SCENARIO) + ("seed", "reference", "uncertainty"), where)
     out = _fields({k: v for k, v in t.items() if k in _SCENARIO}, _SCENARIO, where, n)
-    out["seed"] = _integer(t.get("seed", 0), f"{where}.seed", minimum=0)
-    out["reference"] = _reference(_table(t, "reference", where), f"{where}.reference", n)
-    unc = _table(t, "uncertainty", where, required=False)
-    out["uncertainty"] = _fields(unc, _UNCERTAINTY, f"{where}.uncertainty", n)
+    out["seed"] = integer(t.get("seed", 0), f"{where}.seed", minimum=0)
+    out["reference"] = _reference(table(t, "reference", where), f"{where}.reference", n)
+    unc = table(t, "uncertainty", where, required=False)
+    out["uncertainty"] = _fields(unc, UNCERTAINTY_FIELDS, f"{where}.uncertainty", n)
     return out
 
 
 def _reference(t: dict, where: str, n: int) -> dict:
     if "kind" not in t:
         raise ConfigError(f"{where}.kind", "is required", f"add kind = one of {list(_REFERENCES)}")
-    kind = _choice(t["kind"], f"{where}.kind", tuple(_REFERENCES))
+    kind = choice(t["kind"], f"{where}.kind", tuple(_REFERENCES))
     fields = _REFERENCES[kind]
-    _check_keys(t, ("kind",) + tuple(fields), where, f"kind '{kind}'")
+    check_keys(t, ("kind",) + tuple(fields), where, f"kind '{kind}'")
     return {"kind": kind, **_fields({k: v for k, v in t.items() if k != "kind"}, fields, where, n)}
 
 
@@ -310,7 +306,7 @@ def _controllers(items, n: int) -> list[dict]:
     if not isinstance(items, list) or not all(isinstance(c, dict) for c in items):
         raise ConfigError(
             "controller",
-            f"is {_type_name(items)}, expected an array of tables",
+            f"is {type_name(items)}, expected an array of tables",
             "write each controller as a [[controller]] table",
         )
     if not items:
@@ -333,22 +329,22 @@ def controller_table(t: dict, where: str, n: int) -> dict:
     """Validate one ``[[controller]]`` table; returns it resolved (defaults filled in)."""
     if "law" not in t:
         raise ConfigError(f"{where}.law", "is required", f"add law = one of {sorted(LAWS)}")
-    law = _choice(t["law"], f"{where}.law", tuple(LAWS))
+    law = choice(t["law"], f"{where}.law", tuple(LAWS))
     options = _law_options(law)
-    _check_keys(t, ("name", "law", "gains") + tuple(options), where, f"law '{law}'")
+    check_keys(t, ("name", "law", "gains") + tuple(options), where, f"law '{law}'")
     name = t.get("name", law)
     if not isinstance(name, str) or not name.strip():
         raise ConfigError(
             f"{where}.name",
-            f"is {_type_name(name)}, expected a non-empty string",
+            f"is {type_name(name)}, expected a non-empty string",
             'add name = "..." (the label in tables and plots)',
         )
     out = {"name": name, "law": law}
     for key in options:
         choices, default = _OPTIONS[key]
-        out[key] = _choice(t.get(key, default), f"{where}.{key}", choices)
+        out[key] = choice(t.get(key, default), f"{where}.{key}", choices)
     fields = gain_fields(law, n)
-    gains = _table(t, "gains", where, required=bool(fields))
+    gains = table(t, "gains", where, required=bool(fields))
     out["gains"] = _fields(gains, fields, f"{where}.gains", n, what="gain")
     return out
 
@@ -372,116 +368,18 @@ def gain_fields(law: str, n: int) -> dict[str, Field]:
 
 def _fields(t: dict, fields: dict[str, Field], where: str, n: int, what: str = "") -> dict:
     """Check a table against its schema; returns every field, defaults filled in."""
-    _check_keys(t, tuple(fields), where)
+    check_keys(t, tuple(fields), where)
     out = {}
     for key, f in fields.items():
-        path = _join(where, key)
+        path = join(where, key)
         if key not in t and f.default is None:
             example = f"[{', '.join(['...'] * n)}]" if f.per_joint else "..."
             raise ConfigError(
                 path, f"required {what or 'value'} is missing", f"add {key} = {example}"
             )
         value = t.get(key, f.default)
-        out[key] = _vector(value, path, n, f) if f.per_joint else _number(value, path, f)
+        out[key] = vector(value, path, n, f) if f.per_joint else number(value, path, f)
     return out
-
-
-def _number(v, field: str, f: Field) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ConfigError(field, f"is {_type_name(v)}, expected a number", "write e.g. 1.0")
-    x = float(v)
-    if math.isnan(x) or (f.finite and math.isinf(x)):
-        raise ConfigError(field, f"is {x}, expected a finite number", "write a finite value")
-    if not _BOUNDS[f.bound](x):
-        raise ConfigError(field, f"is {x}, must be {f.bound}", f"choose a value {f.bound}")
-    return x
-
-
-def _vector(v, field: str, n: int, f: Field) -> list[float]:
-    """A per-joint list of n numbers; a single number applies to every joint."""
-    if isinstance(v, (int, float)) and not isinstance(v, bool):
-        return [_number(v, field, f)] * n
-    items = _list(v, field)
-    if len(items) != n:
-        raise ConfigError(
-            field,
-            f"has {len(items)} entries, expected {n} (one per joint)",
-            f"give {n} values or a single number for all joints",
-        )
-    out = []
-    for j, x in enumerate(items):
-        try:
-            out.append(_number(x, field, f))
-        except ConfigError as e:
-            raise ConfigError(field, f"entry {j} {e.problem}", e.fix) from None
-    return out
-
-
-def _list(v, field: str) -> list:
-    if not isinstance(v, list):
-        raise ConfigError(field, f"is {_type_name(v)}, expected an array", "write e.g. [1.0, 2.0]")
-    return v
-
-
-def _integer(v, field: str, minimum: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise ConfigError(field, f"is {_type_name(v)}, expected an integer", "write e.g. 10")
-    if v < minimum:
-        raise ConfigError(field, f"is {v}, must be >= {minimum}", f"choose an integer >= {minimum}")
-    return v
-
-
-def _choice(v, field: str, choices: Iterable[str]) -> str:
-    choices = tuple(choices)
-    if not isinstance(v, str):
-        raise ConfigError(field, f"is {_type_name(v)}, expected a string", f"use one of {choices}")
-    if v not in choices:
-        raise ConfigError(
-            field, f"unknown '{v}'{_did_you_mean(v, choices)}", f"use one of {', '.join(choices)}"
-        )
-    return v
-
-
-def _table(doc: dict, key: str, where: str = "", required: bool = True) -> dict:
-    path = _join(where, key)
-    if key not in doc:
-        if required:
-            raise ConfigError(path, "section is missing", f"add a [{path}] table")
-        return {}
-    if not isinstance(doc[key], dict):
-        raise ConfigError(
-            path, f"is {_type_name(doc[key])}, expected a table", f"write it as a [{path}] table"
-        )
-    return doc[key]
-
-
-def _check_keys(t: dict, allowed: Iterable[str], where: str, context: str = "") -> None:
-    allowed = tuple(allowed)
-    for key in t:
-        if key not in allowed:
-            scope = f" for {context}" if context else ""
-            raise ConfigError(
-                _join(where, key),
-                f"unknown key{scope}{_did_you_mean(key, allowed)}",
-                f"allowed keys: {', '.join(allowed)}",
-            )
-
-
-def _did_you_mean(word: str, choices: tuple[str, ...]) -> str:
-    close = difflib.get_close_matches(word, choices, n=1)
-    if not close:
-        close = [c for c in choices if c.lower() == word.lower()]
-    return f" (did you mean '{close[0]}'?)" if close else ""
-
-
-def _join(where: str, key: str) -> str:
-    return f"{where}.{key}" if where else key
-
-
-def _type_name(v) -> str:
-    names = {bool: "a boolean", str: "a string", int: "an integer", float: "a float",
-             list: "an array", dict: "a table", type(None): "missing"}  # fmt: skip
-    return names.get(type(v), f"a {type(v).__name__}")
 
 
 # ---------------------------------------------------------------------------

@@ -31,8 +31,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from jgsmc.config import _BOUNDS, _UNCERTAINTY, Field, _check_keys, _number, _vector
+from jgsmc.config import UNCERTAINTY_FIELDS
 from jgsmc.errors import ConfigError
+from jgsmc.fields import BOUNDS, Field, check_keys, vector
+from jgsmc.fields import number as check_number
 from jgsmc.scenario import Scenario, Uncertainty
 
 FIELDS = Uncertainty._fields + ("q0", "dq0")
@@ -84,7 +86,7 @@ def parse_distributions(table: dict, base: Scenario, where: str = "montecarlo.di
     """Validate a ``[montecarlo.distributions]`` table against ``base`` -> ``Sampler``."""
     if not isinstance(table, dict):
         raise ConfigError(where, "is not a table", f"write it as a [{where}] table")
-    _check_keys(table, FIELDS, where)
+    check_keys(table, FIELDS, where)
     dists = tuple(_parse_field(name, spec, base, f"{where}.{name}") for name, spec in table.items())
     return Sampler(base, dists)
 
@@ -102,7 +104,7 @@ def _parse_field(name: str, spec, base: Scenario, where: str) -> FieldDist:
     kind = spec["dist"]
     if kind not in KINDS:
         raise ConfigError(f"{where}.dist", f"unknown {kind!r}", f"use one of {', '.join(KINDS)}")
-    _check_keys(spec, ("dist",) + KINDS[kind], where, f"dist '{kind}'")
+    check_keys(spec, ("dist",) + KINDS[kind], where, f"dist '{kind}'")
     c = centre(base, name)
     number = _reader(c.shape, where)
     inf = math.inf
@@ -136,8 +138,8 @@ def _reader(shape: tuple, where: str):
             return np.full(shape, default)
         f = Field(bool(shape), bound=bound, finite=key in ("mean", "std", "value"))
         if shape:
-            return np.asarray(_vector(spec[key], f"{where}.{key}", shape[0], f))
-        return np.asarray(_number(spec[key], f"{where}.{key}", f))
+            return np.asarray(vector(spec[key], f"{where}.{key}", shape[0], f))
+        return np.asarray(check_number(spec[key], f"{where}.{key}", f))
 
     return number
 
@@ -177,12 +179,12 @@ def support(d: FieldDist, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _check_support(d: FieldDist, c: np.ndarray, where: str) -> None:
-    if d.field not in _UNCERTAINTY or not _UNCERTAINTY[d.field].bound:
+    if d.field not in UNCERTAINTY_FIELDS or not UNCERTAINTY_FIELDS[d.field].bound:
         return
-    bound = _UNCERTAINTY[d.field].bound
+    bound = UNCERTAINTY_FIELDS[d.field].bound
     lo, hi = support(d, c)
     for x in (*np.ravel(lo), *np.ravel(hi)):
-        if not _BOUNDS[bound](x):
+        if not BOUNDS[bound](x):
             raise ConfigError(where, f"{d.kind} can reach {x:g}, must stay {bound} "
                               f"({_MEANING[d.field]})", _fix(d, bound))  # fmt: skip
 

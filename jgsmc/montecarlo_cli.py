@@ -39,6 +39,7 @@ from typing import NamedTuple
 import numpy as np
 
 from jgsmc.errors import ConfigError
+from jgsmc.fields import check_keys, integer
 
 KEYS = ("samples", "seed", "chunk_size", "save_every", "controllers", "headline", "tolerance",
         "measurement_noise", "distributions")  # fmt: skip
@@ -148,9 +149,9 @@ def load_study(cfg) -> Study:
     t = cfg.sections.get("montecarlo", {})
     if not isinstance(t, dict):
         raise ConfigError("montecarlo", "is not a table", "write it as a [montecarlo] table")
-    C._check_keys(t, KEYS, "montecarlo")
+    check_keys(t, KEYS, "montecarlo")
     steps = cfg.simulation.steps
-    save_every = C._integer(t.get("save_every", _divisor(steps, 100)), "montecarlo.save_every", 1)
+    save_every = integer(t.get("save_every", _divisor(steps, 100)), "montecarlo.save_every", 1)
     if steps % save_every:
         fix = f"use a divisor, e.g. {_divisor(steps, 100)}"
         raise ConfigError("montecarlo.save_every", f"{save_every} does not divide {steps}", fix)
@@ -158,9 +159,9 @@ def load_study(cfg) -> Study:
     controllers = _select(C.build_controllers(cfg), t.get("controllers"))
     return Study(
         cfg=cfg, plant=C.build_plant(cfg), controllers=controllers, sampler=sampler,
-        samples=C._integer(t.get("samples", 1000), "montecarlo.samples", 1),
-        seed=C._integer(t.get("seed", 0), "montecarlo.seed", 0),
-        chunk_size=C._integer(t.get("chunk_size", 500), "montecarlo.chunk_size", 1),
+        samples=integer(t.get("samples", 1000), "montecarlo.samples", 1),
+        seed=integer(t.get("seed", 0), "montecarlo.seed", 0),
+        chunk_size=integer(t.get("chunk_size", 500), "montecarlo.chunk_size", 1),
         save_every=save_every, headline=_headline(t.get("headline", DEFAULT_HEADLINE)),
         tolerances=_tolerances(t.get("tolerance", DEFAULT_TOLERANCE)),
         noise=_noise(t, sampler, cfg),
@@ -208,7 +209,7 @@ def _headline(names) -> tuple[str, ...]:
 
 
 def _tolerances(items) -> tuple[tuple[str, float], ...]:
-    from jgsmc.config import Field, _check_keys, _number
+    from jgsmc.fields import Field, check_keys, number
 
     if not isinstance(items, (list, tuple)):
         raise ConfigError("montecarlo.tolerance", "expected an array of tables",
@@ -219,8 +220,8 @@ def _tolerances(items) -> tuple[tuple[str, float], ...]:
         if not isinstance(item, dict) or set(item) != {"metric", "value"}:
             raise ConfigError(where, "expected a table with 'metric' and 'value'",
                               '{ metric = "max_window", value = 0.2 }')  # fmt: skip
-        _check_keys(item, ("metric", "value"), where)
-        value = _number(item["value"], f"{where}.value", Field(False))
+        check_keys(item, ("metric", "value"), where)
+        value = number(item["value"], f"{where}.value", Field(False))
         out.append((_metric(item["metric"], f"{where}.metric"), value))
     return tuple(out)
 

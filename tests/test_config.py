@@ -222,7 +222,7 @@ def test_schemas_cover_the_kernels():
         if gains_cls._fields:
             assert law in C.GAIN_FIELDS, f"add law '{law}' to jgsmc.config.GAIN_FIELDS"
             assert tuple(C.GAIN_FIELDS[law]) == gains_cls._fields
-    assert tuple(C._UNCERTAINTY) == jgsmc.Uncertainty._fields
+    assert tuple(C.UNCERTAINTY_FIELDS) == jgsmc.Uncertainty._fields
     assert tuple(C._PLANT) == jgsmc.ArmParams._fields
     assert tuple(C._REFERENCES["sinusoid"]) == jgsmc.Sinusoid._fields
     assert tuple(C._REFERENCES["quintic"]) == jgsmc.Quintic._fields

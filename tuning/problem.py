@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-from jgsmc.config import Field, _check_keys, _choice, _integer, _number, _table
 from jgsmc.errors import ConfigError
+from jgsmc.fields import Field, check_keys, choice, integer, number, table
 from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec, SimSpec
 from tuning.optimize import MODES, OPTIMIZERS, SCHEDULES, OptimSpec
 from tuning.params import TRANSFORMS
@@ -81,7 +81,7 @@ def parse_tuning(cfg) -> TuningSettings:
         raise ConfigError(
             "tuning", "section is missing", "add a [tuning] table (see configs/tune.toml)"
         )
-    t = _table(cfg.sections, "tuning")
+    t = table(cfg.sections, "tuning")
     keys = (
         "controller",
         "dt",
@@ -96,11 +96,11 @@ def parse_tuning(cfg) -> TuningSettings:
         "baselines",
         "pareto",
     )
-    _check_keys(t, keys, "tuning")
+    check_keys(t, keys, "tuning")
     names = [c["name"] for c in cfg.raw["controller"]]
-    label = _choice(t.get("controller", names[0]), "tuning.controller", names)
-    dt = _number(t.get("dt", cfg.simulation.dt), "tuning.dt", _POS)
-    horizon = _number(t.get("horizon", cfg.simulation.horizon), "tuning.horizon", _POS)
+    label = choice(t.get("controller", names[0]), "tuning.controller", names)
+    dt = number(t.get("dt", cfg.simulation.dt), "tuning.dt", _POS)
+    horizon = number(t.get("horizon", cfg.simulation.horizon), "tuning.horizon", _POS)
     steps = round(horizon / dt)
     if steps < 1 or abs(horizon / dt - steps) > 1e-9 * steps:
         raise ConfigError(
@@ -127,15 +127,15 @@ def parse_tuning(cfg) -> TuningSettings:
         dt=dt,
         horizon=horizon,
         steps=steps,
-        transform=_choice(t.get("transform", "log"), "tuning.transform", TRANSFORMS),
+        transform=choice(t.get("transform", "log"), "tuning.transform", TRANSFORMS),
         frozen=tuple(frozen),
-        bounds=_table(t, "bounds", "tuning", required=False),
-        loss=_loss(_table(t, "loss", "tuning", required=False), horizon),
-        optim=_optim(_table(t, "optimizer", "tuning", required=False)),
-        data=_data(_table(t, "data", "tuning", required=False)),
+        bounds=table(t, "bounds", "tuning", required=False),
+        loss=_loss(table(t, "loss", "tuning", required=False), horizon),
+        optim=_optim(table(t, "optimizer", "tuning", required=False)),
+        data=_data(table(t, "data", "tuning", required=False)),
         distributions=dists,
-        baselines=_baselines(_table(t, "baselines", "tuning", required=False)),
-        pareto=_pareto(_table(t, "pareto", "tuning", required=False), names),
+        baselines=_baselines(table(t, "baselines", "tuning", required=False)),
+        pareto=_pareto(table(t, "pareto", "tuning", required=False), names),
     )
     optim = settings.optim._replace(
         batch=settings.data.train_batch, seed=settings.data.seed, fresh_samples=settings.data.fresh
@@ -145,16 +145,16 @@ def parse_tuning(cfg) -> TuningSettings:
 
 def _read(t: dict, defaults: dict, where: str, kinds: dict) -> dict:
     """Every key of ``defaults`` from ``t``; kinds: key -> Field | choices | int | bool."""
-    _check_keys(t, tuple(defaults), where)
+    check_keys(t, tuple(defaults), where)
     out = {}
     for key, default in defaults.items():
         v, path, kind = t.get(key, default), f"{where}.{key}", kinds.get(key)
         if isinstance(kind, Field):
-            out[key] = _number(v, path, kind)
+            out[key] = number(v, path, kind)
         elif isinstance(kind, tuple):
-            out[key] = _choice(v, path, kind)
+            out[key] = choice(v, path, kind)
         elif kind is int:
-            out[key] = _integer(v, path, minimum=0)
+            out[key] = integer(v, path, minimum=0)
         elif kind is bool:
             if not isinstance(v, bool):
                 raise ConfigError(path, f"is {v!r}, expected true or false", "write true or false")
@@ -293,9 +293,9 @@ def _pareto(t: dict, names: list[str]) -> ParetoSpec:
             "expected a non-empty list of weights",
             "write e.g. lambdas = [0.0, 1e-4, 1e-3]",
         )
-    values["lambdas"] = tuple(_number(x, "tuning.pareto.lambdas", _NONNEG) for x in lams)
+    values["lambdas"] = tuple(number(x, "tuning.pareto.lambdas", _NONNEG) for x in lams)
     ctrls = values["controllers"] or names
-    values["controllers"] = tuple(_choice(c, "tuning.pareto.controllers", names) for c in ctrls)
+    values["controllers"] = tuple(choice(c, "tuning.pareto.controllers", names) for c in ctrls)
     return ParetoSpec(**values)
 
 
