@@ -11,8 +11,10 @@ and sharded over 2 forced host devices (XLA_FLAGS=--xla_force_host_platform_
 device_count=2, one per core); the numba, NumPy and solve_ivp peers. First each
 peer is checked against jgsmc's trajectories (float64, 1 s, sampled arms).
 Also: single-rollout latency, compile time and peak memory (ru_maxrss of the
-B = 10 000 subprocess). --write-docs replaces the Monte-Carlo section of
-docs/performance.md.
+B = 10 000 subprocess). Every CPU row runs with JAX_PLATFORMS=cpu. Where
+JAX finds a GPU (or another accelerator), the same run adds its rows: float32
+and float64 for B = 1 000 up to 1 000 000 (--accelerator none skips them).
+--write-docs replaces the Monte-Carlo section of docs/performance.md.
 """
 
 from __future__ import annotations
@@ -38,6 +40,9 @@ FULL = 10_000  # steps: the paper's 10 s
 CASES = [(1, FULL), (100, FULL), (1000, 2000), (10_000, 1000)]
 QUICK = [(1, 1000), (100, 1000), (1000, 200), (10_000, 50)]
 NUMPY_STEPS = {1: 1000, 100: 1000, 1000: 200, 10_000: 50}  # NumPy is slow: extrapolated
+ACCEL = [(1000, 2000), (10_000, 1000), (100_000, 500), (1_000_000, 200)]
+ACCEL_QUICK = [(1000, 100), (10_000, 50)]
+ACCEL_TARGET = 100e6  # sample-steps/s in float32 (issue 3)
 BEGIN, END = "<!-- montecarlo-benchmark:begin -->", "<!-- montecarlo-benchmark:end -->"
 
 
@@ -229,20 +234,53 @@ def worker(args) -> None:
 # The orchestrator
 
 
-def spawn(kind: str, *, precision="float64", cases=None, repeats=3, devices=1) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+def spawn(kind: str, *, precision="float64", cases=None, repeats=3, devices=1,
+          backend="cpu") -> dict:  # fmt: skip
+    env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_PLATFORMS=backend)
     env.pop("XLA_FLAGS", None)
     if devices > 1:
         env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
     cmd = [sys.executable, __file__, "--worker", kind, "--precision", precision,
            "--repeats", str(repeats)]  # fmt: skip
     cmd += ["--cases", json.dumps(cases)] if cases else []
-    print(f"  {kind} {precision} devices={devices} ...", file=sys.stderr, flush=True)
+    print(f"  {kind} {precision} {backend} devices={devices} ...", file=sys.stderr, flush=True)
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
     line = next((ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")), None)
     if out.returncode or line is None:
         raise RuntimeError(f"{kind} failed:\n{out.stderr[-3000:]}")
     return json.loads(line.removeprefix("RESULT "))
+
+
+def accelerator() -> str | None:
+    """JAX's default backend when it is not the CPU ('cuda', 'rocm', 'tpu', ...),
+    asked in a subprocess so this process never claims the device's memory."""
+    env = {k: v for k, v in os.environ.items() if k != "JAX_PLATFORMS"}
+    code = "import jax; d = jax.devices()[0]; print(d.platform, '|', d.device_kind)"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    if out.returncode or not out.stdout.strip():
+        return None
+    backend, kind = (x.strip() for x in out.stdout.strip().splitlines()[-1].split("|", 1))
+    return None if backend == "cpu" else f"{backend}|{kind}"
+
+
+def measure_accelerator(accel: str, cases, repeats: int) -> dict:
+    backend, kind = accel.split("|", 1)
+    run = partial(spawn, "jax", cases=cases, repeats=repeats, backend=backend)
+    return {"device": kind, "f32": run(precision="float32")["result"],
+            "f64": run(precision="float64")["result"]}  # fmt: skip
+
+
+def accelerator_table(a: dict) -> list[str]:
+    f64 = {r["B"]: r for r in a["f64"]}
+    lines = ["", f"Accelerator ({a['device']}), M sample-steps/s (wall, median; target "
+             f"{ACCEL_TARGET / 1e6:.0f} M in float32):", "",
+             "| B | steps timed | jgsmc f32 | jgsmc f64 | f32 / target |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for r in a["f32"]:
+        other = _msps(f64[r["B"]]) if r["B"] in f64 else "-"
+        lines.append(f"| {r['B']} | {r['steps']} | {_msps(r)} | {other} | "
+                     f"{rate(r) / ACCEL_TARGET:.2f} |")  # fmt: skip
+    return lines
 
 
 def measure(cases, repeats: int) -> dict:
@@ -306,6 +344,10 @@ def table(m: dict) -> str:
               f"Peak memory (ru_maxrss of the whole process) evaluating B = 10 000: "
               f"{m['mem64']:.0f} MB float64, {m['mem32']:.0f} MB float32 (target < 2 GB); "
               f"the same process at B = 100 x 10 steps: {m['mem_base']:.0f} MB."]  # fmt: skip
+    if m.get("accelerator"):
+        lines += accelerator_table(m["accelerator"])
+    else:
+        lines += ["", "No accelerator in this run: no GPU rows."]
     return "\n".join(lines) + "\n"
 
 
@@ -363,6 +405,10 @@ def main() -> None:
     p.add_argument("--write-docs", action="store_true")
     p.add_argument("--json", help="also write the raw measurements here")
     p.add_argument("--from-json", help="re-render the report of a saved --json run")
+    p.add_argument("--accelerator", choices=("auto", "none"), default="auto",
+                   help="'auto': add GPU rows where JAX finds one; 'none': CPU only")  # fmt: skip
+    p.add_argument("--only-accelerator", action="store_true",
+                   help="skip the CPU rows (a GPU-only run; not for --write-docs)")  # fmt: skip
     p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--precision", default="float64", help=argparse.SUPPRESS)
     p.add_argument("--cases", help=argparse.SUPPRESS)
@@ -372,7 +418,20 @@ def main() -> None:
     if args.from_json:
         m = json.loads(Path(args.from_json).read_text())
     else:
+        accel = accelerator() if args.accelerator == "auto" else None
+        if args.only_accelerator:
+            if accel is None:
+                sys.exit("--only-accelerator: JAX finds no accelerator on this machine")
+            a = measure_accelerator(accel, ACCEL_QUICK if args.quick else ACCEL, args.repeats)
+            print("\n".join(accelerator_table(a)))
+            if args.json:
+                Path(args.json).write_text(json.dumps({"accelerator": a}, indent=1))
+            return
         m = measure(QUICK if args.quick else CASES, args.repeats)
+        if accel is not None:
+            m["accelerator"] = measure_accelerator(
+                accel, ACCEL_QUICK if args.quick else ACCEL, args.repeats
+            )
         m["command"] = "python benchmarks/montecarlo.py " + " ".join(sys.argv[1:])
     report = table(m)
     print(report)
