@@ -34,6 +34,7 @@ from tuning.optimize import (
 )
 from tuning.params import constrain, gain_map, unconstrain
 from tuning.pareto import sweep_sequential, sweep_vmap
+from tuning.problem import parse_tuning
 
 ROOT = Path(__file__).resolve().parents[1]
 DT, STEPS = 0.004, 50  # 0.2 s
@@ -175,6 +176,22 @@ def pd_problem():
     vg = make_gradient(gm, sim, spec, "reverse")
     evaluate = jax.jit(make_loss(gm, sim, spec))
     return gm, sim, spec, vg, evaluate
+
+
+def test_gradient_without_checkpointing_equals_the_checkpointed_one(pd_problem):
+    gm, sim, spec, vg, _ = pd_problem
+    theta, scn, lam = jnp.asarray(unconstrain(gm)) + 0.1, batch(2), jnp.asarray(1e-4)
+    value, grad, _ = vg(theta, scn, lam)
+    value_nr, grad_nr, _ = make_gradient(gm, sim, spec, "reverse", remat=False)(theta, scn, lam)
+    assert float(value_nr) == pytest.approx(float(value), rel=1e-14)
+    np.testing.assert_allclose(np.asarray(grad_nr), np.asarray(grad), rtol=1e-11, atol=0)
+
+
+def test_remat_setting_is_read_and_checked(tmp_path):
+    settings = parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": False})))
+    assert settings.optim.remat is False
+    with pytest.raises(ConfigError, match="tuning.optimizer.remat"):
+        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": "no"})))
 
 
 def test_loss_falls_on_a_small_problem(pd_problem):

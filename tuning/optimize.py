@@ -64,7 +64,10 @@ class OptimSpec(NamedTuple):
     rejection; regrow: its factor per accepted step, back up to 1 (so one cliff
     does not slow the rest of the run); spike: a gradient norm this many times the running norm is
     rejected as exploding (inf: never); max_rejects: consecutive rejections
-    before giving up."""
+    before giving up; remat: reverse mode puts each rollout step under
+    ``jax.checkpoint`` (false: keeps every step's intermediates; faster, 2.4x
+    the forward time against 3.9x in docs/performance.md, at about 50x the
+    memory, which grows with batch x steps)."""
 
     optimizer: str = "adam"
     learning_rate: float = 0.05
@@ -82,6 +85,7 @@ class OptimSpec(NamedTuple):
     spike: float = 1e3
     max_rejects: int = 10
     mode: str = "reverse"
+    remat: bool = True
     batch: int = 16
     fresh_samples: bool = False
     checkpoint_every: int = 10
@@ -168,17 +172,17 @@ def as_weight(lam) -> Array:
     return jnp.asarray(lam, jnp.result_type(float))
 
 
-def make_gradient(gm, sim, spec, mode: str = "reverse"):
+def make_gradient(gm, sim, spec, mode: str = "reverse", remat: bool = True):
     """jitted ``(theta, scenarios, lam) -> (loss, grad, LossAux)``.
 
-    reverse: ``jax.value_and_grad`` through the rollout with each step
-    checkpointed (memory: the scan carry per step, not every stage's
-    intermediates); forward: ``jax.jacfwd``, one tangent per free gain (memory
+    reverse: ``jax.value_and_grad`` through the rollout, each step checkpointed
+    unless ``remat`` is false (memory: the scan carry per step, not every
+    stage's intermediates); forward: ``jax.jacfwd``, one tangent per free gain (memory
     independent of the horizon; the cost grows with the number of gains).
     """
     if mode not in MODES:
         raise ConfigError("tuning.optimizer.mode", f"unknown {mode!r}", f"use one of {MODES}")
-    loss = make_loss(gm, sim, spec, remat=mode == "reverse")
+    loss = make_loss(gm, sim, spec, remat=mode == "reverse" and remat)
     if mode == "reverse":
         vg = jax.value_and_grad(loss, has_aux=True)
 

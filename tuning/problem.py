@@ -202,6 +202,7 @@ def _optim(t: dict) -> OptimSpec:
         "name": tuple(OPTIMIZERS),
         "schedule": SCHEDULES,
         "mode": MODES,
+        "remat": bool,
         "learning_rate": _POS,
         "b1": Field(False, bound=">= 0"),
         "b2": Field(False, bound=">= 0"),
@@ -349,14 +350,15 @@ def datasets(problem: Problem, data: DataSpec):
     return train, sample(jax.random.key(data.test_seed), data.test_batch)
 
 
-def objective(problem: Problem, loss: LossSpec, mode: str = "reverse"):
-    """(value_and_grad, evaluate): the jitted gradient of ``mode`` and the forward loss."""
+def objective(problem: Problem, loss: LossSpec, mode: str = "reverse", remat: bool = True):
+    """(value_and_grad, evaluate): the jitted gradient of ``mode`` (``remat``:
+    reverse mode's per-step ``jax.checkpoint``) and the forward loss."""
     import jax
 
     from tuning.loss import make_loss
     from tuning.optimize import make_gradient
 
-    vg = make_gradient(problem.gm, problem.sim, loss, mode)
+    vg = make_gradient(problem.gm, problem.sim, loss, mode, remat)
     return vg, jax.jit(make_loss(problem.gm, problem.sim, loss))
 
 
@@ -366,7 +368,7 @@ def solve(problem: Problem, settings: TuningSettings, *, lam=None, **options):
     from tuning.optimize import tune
     from tuning.params import unconstrain
 
-    vg, evaluate = objective(problem, settings.loss, settings.optim.mode)
+    vg, evaluate = objective(problem, settings.loss, settings.optim.mode, settings.optim.remat)
     train, test = datasets(problem, settings.data)
     lam = settings.loss.effort_weight if lam is None else lam
     return tune(
