@@ -235,15 +235,22 @@ def worker(args) -> None:
 
 
 def spawn(kind: str, *, precision="float64", cases=None, repeats=3, devices=1,
-          backend="cpu") -> dict:  # fmt: skip
-    env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_PLATFORMS=backend)
+          backend: str | None = "cpu") -> dict:  # fmt: skip
+    """Run one worker in a fresh process. backend: JAX_PLATFORMS for it; None
+    leaves JAX its default (the accelerator), since a JAX platform name such
+    as 'gpu' is not always a valid JAX_PLATFORMS value."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
     env.pop("XLA_FLAGS", None)
+    env.pop("JAX_PLATFORMS", None)
+    if backend is not None:
+        env["JAX_PLATFORMS"] = backend
     if devices > 1:
         env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
     cmd = [sys.executable, __file__, "--worker", kind, "--precision", precision,
            "--repeats", str(repeats)]  # fmt: skip
     cmd += ["--cases", json.dumps(cases)] if cases else []
-    print(f"  {kind} {precision} {backend} devices={devices} ...", file=sys.stderr, flush=True)
+    where = backend or "default backend"
+    print(f"  {kind} {precision} {where} devices={devices} ...", file=sys.stderr, flush=True)
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
     line = next((ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")), None)
     if out.returncode or line is None:
@@ -252,8 +259,9 @@ def spawn(kind: str, *, precision="float64", cases=None, repeats=3, devices=1,
 
 
 def accelerator() -> str | None:
-    """JAX's default backend when it is not the CPU ('cuda', 'rocm', 'tpu', ...),
-    asked in a subprocess so this process never claims the device's memory."""
+    """'platform|device kind' of JAX's default device when it is not the CPU
+    (e.g. 'gpu|NVIDIA H100'), asked in a subprocess so that this process never
+    claims the device's memory; None on a CPU-only machine."""
     env = {k: v for k, v in os.environ.items() if k != "JAX_PLATFORMS"}
     code = "import jax; d = jax.devices()[0]; print(d.platform, '|', d.device_kind)"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
@@ -264,10 +272,17 @@ def accelerator() -> str | None:
 
 
 def measure_accelerator(accel: str, cases, repeats: int) -> dict:
-    backend, kind = accel.split("|", 1)
-    run = partial(spawn, "jax", cases=cases, repeats=repeats, backend=backend)
-    return {"device": kind, "f32": run(precision="float32")["result"],
-            "f64": run(precision="float64")["result"]}  # fmt: skip
+    """float32 and float64 rows on the default (accelerator) backend. A failure
+    is recorded, not raised, so that it cannot cost the CPU rows of the run."""
+    out = {"device": accel.split("|", 1)[1]}
+    for key, precision in (("f32", "float32"), ("f64", "float64")):
+        try:
+            out[key] = spawn("jax", precision=precision, cases=cases, repeats=repeats,
+                             backend=None)["result"]  # fmt: skip
+        except RuntimeError as e:
+            out[key] = []
+            out.setdefault("errors", []).append(f"{precision}: {str(e).splitlines()[-1]}")
+    return out
 
 
 def accelerator_table(a: dict) -> list[str]:
@@ -276,10 +291,14 @@ def accelerator_table(a: dict) -> list[str]:
              f"{ACCEL_TARGET / 1e6:.0f} M in float32):", "",
              "| B | steps timed | jgsmc f32 | jgsmc f64 | f32 / target |",
              "|---|---|---|---|---|"]  # fmt: skip
-    for r in a["f32"]:
-        other = _msps(f64[r["B"]]) if r["B"] in f64 else "-"
-        lines.append(f"| {r['B']} | {r['steps']} | {_msps(r)} | {other} | "
-                     f"{rate(r) / ACCEL_TARGET:.2f} |")  # fmt: skip
+    f32 = {r["B"]: r for r in a["f32"]}
+    for b in sorted(set(f32) | set(f64)):
+        r = f32.get(b) or f64[b]
+        cell32 = _msps(f32[b]) if b in f32 else "-"
+        cell64 = _msps(f64[b]) if b in f64 else "-"
+        ratio = f"{rate(f32[b]) / ACCEL_TARGET:.2f}" if b in f32 else "-"
+        lines.append(f"| {b} | {r['steps']} | {cell32} | {cell64} | {ratio} |")
+    lines += [f"Failed: {e}" for e in a.get("errors", [])]
     return lines
 
 
@@ -415,8 +434,13 @@ def main() -> None:
     args = p.parse_args()
     if args.worker:
         return worker(args)
+    if args.only_accelerator and (args.write_docs or args.accelerator == "none"):
+        p.error("--only-accelerator: not with --write-docs or --accelerator none")
     if args.from_json:
         m = json.loads(Path(args.from_json).read_text())
+        if "jax64" not in m:  # an --only-accelerator run
+            print("\n".join(accelerator_table(m["accelerator"])))
+            return
     else:
         accel = accelerator() if args.accelerator == "auto" else None
         if args.only_accelerator:

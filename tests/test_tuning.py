@@ -189,7 +189,7 @@ def test_gradient_without_checkpointing_equals_the_checkpointed_one(pd_problem):
 
 def test_remat_setting_is_read_and_checked(tmp_path):
     settings = parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": False})))
-    assert settings.optim.remat is False
+    assert settings.optim.remat is False and settings.optim.mode == "forward"  # the others kept
     with pytest.raises(ConfigError, match="tuning.optimizer.remat"):
         parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": "no"})))
 
@@ -281,7 +281,7 @@ def test_resume_equals_uninterrupted(pd_problem, tmp_path):
 def test_resume_refuses_other_settings(pd_problem, tmp_path):
     gm, _, spec, vg, evaluate = pd_problem
     train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
-    tune(vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, run_dir=tmp_path)
+    first = tune(vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, run_dir=tmp_path)
     with pytest.raises(ConfigError, match="other \\[tuning\\] settings"):
         tune(
             vg,
@@ -292,6 +292,16 @@ def test_resume_refuses_other_settings(pd_problem, tmp_path):
             run_dir=tmp_path,
             resume=True,
         )
+    # A checkpoint from before a setting existed resumes with that setting's default.
+    path = tmp_path / "checkpoint.json"
+    doc = json.loads(path.read_text())
+    del doc["spec"]["remat"]
+    path.write_text(json.dumps(doc))
+    again = tune(
+        vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, run_dir=tmp_path,
+        resume=True,
+    )  # fmt: skip
+    assert again.best_loss == first.best_loss and len(again.history) == len(first.history)
 
 
 # ---------------------------------------------------------------------------
@@ -336,7 +346,8 @@ def small_config(tmp_path: Path, **tuning) -> Path:
     t["optimizer"] |= {"steps": 2, "checkpoint_every": 1, "test_every": 1, "mode": "forward"}
     t["data"] |= {"train_batch": 2, "test_batch": 3}
     t["loss"] |= {"t_window": 0.1}
-    t |= tuning
+    for key, value in tuning.items():  # a table's keys are added to the shipped ones
+        t[key] = t[key] | value if isinstance(value, dict) and key in t else value
     path = tmp_path / "small.toml"
     path.write_text(C.to_toml(doc))
     return path

@@ -248,7 +248,9 @@ class _Loop:
 
     def load(self, text: str, spec: OptimSpec, where: Path) -> None:
         doc = json.loads(text)
-        if doc["spec"] != json.loads(json.dumps(spec._asdict())):
+        # Settings added since the checkpoint was written take their defaults.
+        written = OptimSpec()._asdict() | doc["spec"]
+        if json.loads(json.dumps(written)) != json.loads(json.dumps(spec._asdict())):
             raise ConfigError(
                 "--resume",
                 f"{where} was written with other [tuning] settings",
