@@ -211,6 +211,24 @@ def test_loss_falls_on_a_small_problem(pd_problem):
     assert r.tests[-1]["loss"] < 0.8 * r.tests[0]["loss"]  # and on held-out samples
 
 
+def test_lbfgs_loss_falls_and_resumes_to_the_same_point(pd_problem, tmp_path):
+    gm, _, spec, vg, evaluate = pd_problem
+    opts = OptimSpec(optimizer="lbfgs", learning_rate=1.0, steps=6, checkpoint_every=2)
+    train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
+    args = dict(train=train, lam=spec.effort_weight)
+    full = tune(vg, evaluate, unconstrain(gm), opts, run_dir=tmp_path / "a", **args)
+    assert full.best_loss < 0.8 * full.history[0]["loss"]
+
+    def interrupt(rec):
+        if rec["step"] == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        tune(vg, evaluate, unconstrain(gm), opts, run_dir=tmp_path / "b", on_step=interrupt, **args)
+    resumed = tune(vg, evaluate, unconstrain(gm), opts, run_dir=tmp_path / "b", resume=True, **args)
+    np.testing.assert_array_equal(resumed.state.theta, full.state.theta)
+
+
 def test_advance_rejects_a_non_finite_gradient_without_applying_it():
     opt = make_optimizer(OptimSpec())
     s0 = init_state(opt, jnp.array([1.0, 2.0]))

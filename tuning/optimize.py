@@ -42,12 +42,22 @@ from jgsmc.errors import ConfigError
 from jgsmc.runs import atomic_write
 from tuning.loss import make_loss
 
+
+def _lbfgs(learning_rate) -> optax.GradientTransformation:
+    # L-BFGS directions at a fixed step (learning_rate = 1 is the quasi-Newton
+    # step): optax's default zoom line search would evaluate the loss inside the
+    # update, outside this loop's accounting and its guard against the cliff at
+    # the integrator's stability limit; a rejected step is shortened here instead.
+    return optax.lbfgs(learning_rate, linesearch=None)
+
+
 OPTIMIZERS = {
     "adam": optax.adam,
     "adamw": optax.adamw,
     "sgd": optax.sgd,
     "rmsprop": optax.rmsprop,
     "adabelief": optax.adabelief,
+    "lbfgs": _lbfgs,
 }
 ADAM_FAMILY = ("adam", "adamw", "adabelief")
 SCHEDULES = ("constant", "cosine", "exponential")
