@@ -50,7 +50,7 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     from tuning.problem import datasets, objective
 
     vg, evaluate = objective(problem, settings.loss, settings.optim.mode, settings.optim.remat)
-    train, _ = datasets(problem, settings.data._replace(fresh=False))
+    train, test = datasets(problem, settings.data._replace(fresh=False))
     batch, lam = train(0), as_weight(settings.loss.effort_weight)
     theta0 = jnp.asarray(unconstrain(problem.gm))
     cost = baselines.gradient_cost(vg, evaluate, (theta0, batch, lam))
@@ -97,6 +97,8 @@ def run_comparison(problem, settings, *, log=print) -> dict:
         ("random", runs["random"].best_theta),
     ):
         doc[name]["gains"] = gains_to_dict(jax.device_get(constrain(problem.gm, theta)))
+        # The held-out arms: each method's best point on data none of them tuned on.
+        doc[name]["test"] = float(evaluate(jnp.asarray(theta), test, lam)[0])
     return doc
 
 
@@ -174,10 +176,10 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "compare.json", doc)
     save(comparison_figure(doc), out / "compare.png")
-    print(
-        {k: doc[k]["best"] for k in ("gradient", "cma-es", "random")},
-        doc["gradient_reaches_cma_final"],
-    )
+    for k in ("gradient", "cma-es", "random"):
+        print(f"{k}: training loss {doc[k]['best']:.7g}, test loss {doc[k]['test']:.7g}, "
+              f"{doc[k]['wall']:.1f} s")  # fmt: skip
+    print(f"gradient reaches CMA-ES's final loss: {doc['gradient_reaches_cma_final']}")
     return 0
 
 
