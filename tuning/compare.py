@@ -49,7 +49,7 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     from tuning.params import constrain, unconstrain
     from tuning.problem import datasets, objective
 
-    vg, evaluate = objective(problem, settings.loss, settings.optim.mode, settings.optim.remat)
+    vg, evaluate = objective(problem, settings.loss, settings.optim)
     train, test = datasets(problem, settings.data._replace(fresh=False))
     batch, lam = train(0), as_weight(settings.loss.effort_weight)
     theta0 = jnp.asarray(unconstrain(problem.gm))

@@ -75,9 +75,8 @@ class OptimSpec(NamedTuple):
     does not slow the rest of the run); spike: a gradient norm this many times the running norm is
     rejected as exploding (inf: never); max_rejects: consecutive rejections
     before giving up; remat: reverse mode puts each rollout step under
-    ``jax.checkpoint`` (false: keeps every step's intermediates; faster, 2.4x
-    the forward time against 3.9x in docs/performance.md, at about 50x the
-    memory, which grows with batch x steps)."""
+    ``jax.checkpoint`` (false: keeps every step's intermediates, faster at a
+    memory that grows with batch x steps; docs/performance.md, ## Gradient)."""
 
     optimizer: str = "adam"
     learning_rate: float = 0.05

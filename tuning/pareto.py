@@ -131,7 +131,7 @@ def study(config: str | None, out: Path, mode: str | None = None) -> dict:
     fronts, starts, doc = {}, {}, {"mode": mode, "lambdas": list(ps.lambdas), "controllers": {}}
     for label in ps.controllers:
         problem = build_problem(cfg, settings, label)
-        vg, evaluate = objective(problem, settings.loss, spec.mode, spec.remat)
+        vg, evaluate = objective(problem, settings.loss, spec)
         train, test = datasets(problem, settings.data)
         theta0 = unconstrain(problem.gm)
         t0 = time.perf_counter()

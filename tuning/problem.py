@@ -350,15 +350,16 @@ def datasets(problem: Problem, data: DataSpec):
     return train, sample(jax.random.key(data.test_seed), data.test_batch)
 
 
-def objective(problem: Problem, loss: LossSpec, mode: str = "reverse", remat: bool = True):
-    """(value_and_grad, evaluate): the jitted gradient of ``mode`` (``remat``:
-    reverse mode's per-step ``jax.checkpoint``) and the forward loss."""
+def objective(problem: Problem, loss: LossSpec, optim: OptimSpec | None = None):
+    """(value_and_grad, evaluate): the jitted gradient ``optim`` asks for (its mode
+    and remat; default ``OptimSpec()``'s) and the forward loss."""
     import jax
 
     from tuning.loss import make_loss
     from tuning.optimize import make_gradient
 
-    vg = make_gradient(problem.gm, problem.sim, loss, mode, remat)
+    optim = OptimSpec() if optim is None else optim
+    vg = make_gradient(problem.gm, problem.sim, loss, optim.mode, optim.remat)
     return vg, jax.jit(make_loss(problem.gm, problem.sim, loss))
 
 
@@ -368,7 +369,7 @@ def solve(problem: Problem, settings: TuningSettings, *, lam=None, **options):
     from tuning.optimize import tune
     from tuning.params import unconstrain
 
-    vg, evaluate = objective(problem, settings.loss, settings.optim.mode, settings.optim.remat)
+    vg, evaluate = objective(problem, settings.loss, settings.optim)
     train, test = datasets(problem, settings.data)
     lam = settings.loss.effort_weight if lam is None else lam
     return tune(

@@ -1,0 +1,106 @@
+"""What limits Monte-Carlo throughput on the CPU: kernels per RK4 step (docs/performance.md).
+
+    python benchmarks/kernels.py [--batch 1000] [--steps 1000] [--rounds 3]
+
+1. The census: the fused kernels XLA makes of one RK4 step of
+   ``vmap(rollout)`` (GSMC, paper scenario, float64), read from the optimised
+   HLO of the scan's loop body, grouped by what each kernel's root does.
+2. The peer: the same closed loop written as one [B] array per scalar
+   (``benchmarks/peers.field``, jitted by JAX with the sample axis last), its
+   kernel count, and both throughputs in sample-steps per CPU-second, timed
+   alternately in this one process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import re
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+
+def loop_body_kernels(hlo: str) -> collections.Counter:
+    """Kernels of the first while loop's body: {(name without its number, shape): count}."""
+    comps, current = {}, None
+    for line in hlo.splitlines():
+        m = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
+        if m and not line.startswith(" "):
+            current = comps.setdefault(m.group(1), [])
+        elif current is not None:
+            current.append(line)
+    body = re.findall(r"while\(.*?body=%?([\w.\-]+)", hlo)[0]
+    out = collections.Counter()
+    for line in comps[body]:
+        m = re.match(r"\s*%?([\w.\-]+) = (\S+) (\w[\w\-]*)\(", line)
+        if m and m.group(3) not in ("get-tuple-element", "constant", "tuple", "parameter"):
+            out[(re.sub(r"[.\d]+$", "", m.group(1)), m.group(2).split("{")[0])] += 1
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--batch", type=int, default=1000)
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--rounds", type=int, default=3)
+    args = p.parse_args()
+    import jax
+    import jax.numpy as jnp
+
+    jax.config.update("jax_enable_x64", True)
+    import peers
+
+    import jgsmc as J
+
+    B, steps, dt = args.batch, args.steps, 1e-3
+    scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
+    batched = jax.tree.map(lambda a: jnp.broadcast_to(a, (B,) + a.shape), scn)
+
+    def one(s):
+        return J.rollout(J.TWO_LINK, J.GSMC(), gains, s, dt=dt, steps=steps, save_every=None)
+
+    ours = jax.jit(lambda s: jax.vmap(one)(s).metrics)
+    true, shared, x0 = peers.parameters(jax.device_get(batched), jax.device_get(gains))
+    T, S, X0 = jnp.asarray(true.T), jnp.asarray(shared), jnp.asarray(x0.T)
+    peers.np = jnp  # peers.field is written with np ufuncs: trace them with jax.numpy
+
+    @jax.jit
+    def peer(T, S, X0):
+        def f(t, x):
+            return jnp.stack(peers.field(t, x, T, S))
+
+        def step(x, k):
+            t = k * dt
+            k1 = f(t, x)
+            k2 = f(t + dt / 2, x + dt / 2 * k1)
+            k3 = f(t + dt / 2, x + dt / 2 * k2)
+            k4 = f(t + dt, x + dt * k3)
+            return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), None
+
+        return jax.lax.scan(step, X0, jnp.arange(steps))[0]
+
+    census = loop_body_kernels(ours.lower(batched).compile().as_text())
+    n_peer = sum(loop_body_kernels(peer.lower(T, S, X0).compile().as_text()).values())
+    print(f"vmap(rollout), B = {B}: {sum(census.values())} kernels per RK4 step")
+    for (name, shape), count in census.most_common(12):
+        print(f"  {count:3d} x {name} {shape}")
+    print(f"per-scalar peer (sample axis last): {n_peer} kernels per RK4 step")
+    runs = {"vmap(rollout)": lambda: ours(batched), "per-scalar peer": lambda: peer(T, S, X0)}
+    cpu = {k: [] for k in runs}
+    for fn in runs.values():
+        jax.block_until_ready(fn())
+    for _ in range(args.rounds):
+        for name, fn in runs.items():
+            c = time.process_time()
+            jax.block_until_ready(fn())
+            cpu[name].append(time.process_time() - c)
+    for name, times in cpu.items():
+        best = sorted(times)[len(times) // 2]
+        print(f"{name}: {B * steps / best / 1e6:.3f} M sample-steps per CPU-second (median)")
+
+
+if __name__ == "__main__":
+    main()
