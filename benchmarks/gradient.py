@@ -28,7 +28,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("forward-only", "reverse", "forward-mode")
-EXTRA = ("reverse-noremat",)  # reverse without jax.checkpoint: memory grows with every stage
+# reverse-steps: a checkpoint per step (reverse's are per ~sqrt(steps) steps);
+# reverse-noremat: no jax.checkpoint, memory grows with every stage of every step.
+EXTRA = ("reverse-steps", "reverse-noremat")
+REMAT = {"reverse": True, "reverse-steps": 1, "reverse-noremat": False}
 
 
 def measure(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
@@ -57,11 +60,10 @@ def measure(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
     forward = jax.jit(make_loss(problem.gm, problem.sim, settings.loss))
     if kind == "forward-only":
         fn = forward
-    elif kind == "reverse-noremat":
-        loss = make_loss(problem.gm, problem.sim, settings.loss, remat=False)
-        fn = jax.jit(jax.value_and_grad(loss, has_aux=True))
+    elif kind == "forward-mode":
+        fn = make_gradient(problem.gm, problem.sim, settings.loss, "forward")
     else:
-        fn = make_gradient(problem.gm, problem.sim, settings.loss, kind.split("-")[0])
+        fn = make_gradient(problem.gm, problem.sim, settings.loss, "reverse", REMAT[kind])
     args = (theta, scn, lam)
     t = time.perf_counter()
     compiled = fn.lower(*args).compile()

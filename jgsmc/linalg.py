@@ -8,6 +8,7 @@ fusion; an unrolled Cholesky is a handful of fused multiply-adds instead.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -24,9 +25,29 @@ def cholesky(a: Array) -> list[list[Array]]:
     return low
 
 
+@jax.custom_jvp
 def spd_solve(a: Array, b: Array) -> Array:
-    """x with a x = b for SPD a (n, n); b is (n,) or (n, m)."""
-    low, n = cholesky(a), a.shape[-1]
+    """x with a x = b for SPD a (n, n); b is (n,) or (n, m).
+
+    Differentiated as a linear solve, not through the factorisation: the
+    tangent is a^-1 (db - da x) with the same factor, so reverse mode
+    transposes two triangular substitutions instead of the Cholesky's square
+    roots and divisions, and stores the factor instead of its intermediates."""
+    return _substitute(cholesky(a), b)
+
+
+@spd_solve.defjvp
+def _spd_solve_jvp(primals, tangents):
+    (a, b), (da, db) = primals, tangents
+    low = cholesky(a)
+    x = _substitute(low, b)
+    da_x = sum(da[:, j].reshape((-1,) + (1,) * (x.ndim - 1)) * x[j] for j in range(len(low)))
+    return x, _substitute(low, db - da_x)
+
+
+def _substitute(low: list[list[Array]], b: Array) -> Array:
+    """x with L L^T x = b, from the factor of ``cholesky``."""
+    n = len(low)
     y = [None] * n
     for i in range(n):  # forward substitution, L y = b
         y[i] = (b[i] - sum(low[i][k] * y[k] for k in range(i))) / low[i][i]

@@ -134,7 +134,7 @@ def rollout(
     hold: bool = False,
     t_window=0.0,
     measurement_noise: bool = False,
-    remat: bool = False,
+    remat: int = 0,
     method: str = "rk4",
     blowup=1e6,
     unroll: int = 1,
@@ -147,13 +147,18 @@ def rollout(
     save_every: keep every k-th step in ``Result.traj`` (must divide steps),
     or None to keep no trajectory. hold: evaluate the control once per step
     and hold it (digital control) instead of at every RK4 stage. t_window:
-    start of the window for the ``*_window`` metrics. remat: wrap each step
-    in ``jax.checkpoint`` (reverse-mode memory independent of stage
-    intermediates). method: 'rk4' or 'euler'. unroll: steps per loop
-    iteration given to ``lax.scan`` (trades compile time for run time).
+    start of the window for the ``*_window`` metrics. remat: steps per
+    ``jax.checkpoint`` segment for reverse mode. 0 (False): none, every stage
+    intermediate of every step is kept; 1 (True): each step, only the carry
+    per step is kept and each step is recomputed once; K > 1 (must divide
+    steps, and save_every must divide K): the carry every K steps plus one
+    segment's intermediates, the segment recomputed once. method: 'rk4' or
+    'euler'. unroll: steps per loop iteration given to ``lax.scan`` (trades
+    compile time for run time).
     """
     if save_every is not None and (save_every < 1 or steps % save_every):
         raise ValueError(f"save_every: {save_every} must be >= 1 and divide steps={steps}")
+    _check_remat(int(remat), steps, save_every)
     dtype = jnp.result_type(scenario.q0)
     n = scenario.q0.shape[-1]
     dt = jnp.asarray(dt, dtype)
@@ -171,12 +176,10 @@ def rollout(
                              _is_bad(x_new, blowup))  # fmt: skip
         return (x_new, stats), (t, x.q, x.dq, aux)
 
-    if remat:
-        step = jax.checkpoint(step)
     ctrl0 = controller.init(gains, scenario.nominal, 0.0, scenario.q0, scenario.dq0)
     x0 = SimState(scenario.q0, scenario.dq0, ctrl0, zero_integrals(n, dtype))
     carry0 = (x0, init_stats(n, dtype))
-    (x_final, stats), traj = _scan_steps(step, carry0, steps, save_every, unroll)
+    (x_final, stats), traj = _scan_steps(step, carry0, steps, save_every, unroll, int(remat))
 
     # The end point: one more field evaluation, for the trajectory and the stats.
     t_end = steps * dt
@@ -195,9 +198,35 @@ def rollout(
     return Result(traj, metrics, x_final, metrics.diverged, diverged_time)
 
 
-def _scan_steps(step, carry0, steps, save_every, unroll):
-    """Run ``steps`` steps; keep the step-start values of every ``save_every``-th."""
+def _check_remat(remat: int, steps: int, save_every: int | None) -> None:
+    if remat < 0 or (remat > 1 and steps % remat):
+        raise ValueError(f"remat: {remat} must be 0, 1 or a divisor of steps={steps}")
+    if remat > 1 and save_every is not None and remat % save_every:
+        raise ValueError(f"remat: {remat} must be a multiple of save_every={save_every}")
+
+
+def _scan_steps(step, carry0, steps, save_every, unroll, remat):
+    """Run ``steps`` steps; keep the step-start values of every ``save_every``-th.
+
+    remat > 1: an outer scan over checkpointed segments of ``remat`` steps. Its
+    reverse pass recomputes one segment at a time, keeping that segment's
+    intermediates, so memory is (steps / remat) carries + remat steps' worth of
+    intermediates: sqrt(steps) for both at remat ~ sqrt(steps)."""
     ks = jnp.arange(steps, dtype=jnp.int32)
+    if remat <= 1:
+        return _scan_block(jax.checkpoint(step) if remat else step, carry0, ks, save_every, unroll)
+
+    def segment(carry, ks_segment):
+        return _scan_block(step, carry, ks_segment, save_every, unroll)
+
+    carry, traj = jax.lax.scan(jax.checkpoint(segment), carry0, ks.reshape(-1, remat))
+    if traj is not None:
+        traj = jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), traj)
+    return carry, traj
+
+
+def _scan_block(step, carry0, ks, save_every, unroll):
+    """Steps ``ks`` in one scan; the saved values of every ``save_every``-th step."""
     if save_every is None:
         carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry0, ks, unroll=unroll)
         return carry, None

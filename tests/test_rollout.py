@@ -188,7 +188,8 @@ def test_grad_matches_central_differences():
         assert abs(float(flat_g[i] - fd)) <= 1e-6 * max(abs(float(fd)), 1e-8), (i, flat_g[i], fd)
 
 
-def test_remat_gives_the_same_gradient():
+@pytest.mark.parametrize("remat", [True, 10, 25])  # each step; segments of 10 and of 25 steps
+def test_remat_gives_the_same_gradient(remat):
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
 
     def loss(gains, remat):
@@ -198,8 +199,29 @@ def test_remat_gives_the_same_gradient():
         return jnp.sum(r.final.cost.ise)
 
     g0 = ravel_pytree(jax.grad(loss)(gains, False))[0]
-    g1 = ravel_pytree(jax.grad(loss)(gains, True))[0]
+    g1 = ravel_pytree(jax.grad(loss)(gains, remat))[0]
     assert float(jnp.max(jnp.abs(g0 - g1))) <= 1e-12 * float(jnp.max(jnp.abs(g0)))
+
+
+def test_segmented_rollout_keeps_the_same_trajectory():
+    scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
+    run = partial(J.rollout, J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=100, save_every=5)
+    plain, segmented = run(remat=0), run(remat=20)
+    assert segmented.traj.q.shape == plain.traj.q.shape == (21, 2)
+    np.testing.assert_array_equal(np.asarray(segmented.traj.q), np.asarray(plain.traj.q))
+    np.testing.assert_array_equal(np.asarray(segmented.traj.tau), np.asarray(plain.traj.tau))
+
+
+@pytest.mark.parametrize(
+    "remat, save_every, match",
+    [(30, None, "divisor of steps=100"), (-1, None, "divisor"), (10, 4, "multiple of save_every")],
+)
+def test_bad_remat_segment_is_refused(remat, save_every, match):
+    with pytest.raises(ValueError, match=match):
+        J.rollout(
+            J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(),
+            dt=1e-3, steps=100, save_every=save_every, remat=remat,
+        )  # fmt: skip
 
 
 def test_vmap_over_uncertainty_samples_matches_loop():

@@ -22,7 +22,7 @@ from jgsmc.cli import main as jgsmc_main
 from jgsmc.distributions import parse_distributions
 from jgsmc.errors import ConfigError
 from tuning import baselines
-from tuning.loss import LossSpec, SimSpec, cvar, make_loss, smooth_max
+from tuning.loss import LossSpec, SimSpec, cvar, make_loss, remat_segment, smooth_max
 from tuning.optimize import (
     OptimSpec,
     advance,
@@ -192,6 +192,21 @@ def test_remat_setting_is_read_and_checked(tmp_path):
     assert settings.optim.remat is False and settings.optim.mode == "forward"  # the others kept
     with pytest.raises(ConfigError, match="tuning.optimizer.remat"):
         parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": "no"})))
+    assert (
+        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": 10}))).optim.remat
+        == 10
+    )
+    # 0.2 s at 4 ms is 50 steps: 7 does not divide them, and the fix names one that does.
+    with pytest.raises(
+        ConfigError, match=r"remat: 7 is not a divisor of the 50 steps; use e.g. remat = 5"
+    ):
+        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": 7})))
+
+
+@pytest.mark.parametrize("steps, segment", [(2500, 50), (10000, 100), (50, 5), (97, 1), (1, 1)])
+def test_remat_true_picks_the_divisor_nearest_sqrt_steps(steps, segment):
+    assert remat_segment(True, steps) == segment
+    assert remat_segment(False, steps) == 0 and remat_segment(4, steps) == 4
 
 
 def test_loss_falls_on_a_small_problem(pd_problem):

@@ -19,6 +19,7 @@ instead of descending a finite but meaningless number.
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 from typing import NamedTuple
 
 import jax
@@ -128,14 +129,30 @@ def per_sample_loss(result, gains, spec: LossSpec, horizon, lam) -> tuple[Array,
     return jnp.where(result.diverged, jnp.nan, loss), track, effort
 
 
-def make_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, *, remat: bool = False):
+def remat_segment(remat: bool | int, steps: int) -> int:
+    """The rollout's ``remat`` (steps per checkpointed segment) for a tuning
+    setting: false -> 0 (none), true -> the divisor of steps nearest sqrt(steps)
+    (both the stored carries and one segment's intermediates ~ sqrt(steps); the
+    fastest checkpointing measured, docs/performance.md), an int K -> K."""
+    if isinstance(remat, bool):
+        if not remat:
+            return 0
+        divisors = [k for k in range(1, steps + 1) if steps % k == 0]
+        # Distance to sqrt(steps) as the exact ratio max/min of k^2 and steps; ties -> smaller k.
+        return min(divisors, key=lambda k: (Fraction(max(k * k, steps), min(k * k, steps)), k))
+    return int(remat)
+
+
+def make_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, *, remat: bool | int = False):
     """``loss(theta, scenarios, lam) -> (value, LossAux)``: the batch's risk measure.
 
     scenarios: a batched ``Scenario`` (leading axis B); lam: the effort weight
     (an argument, so a Pareto sweep can vmap over it). Pure; jit it yourself.
-    remat: checkpoint each step (reverse-mode memory without stage intermediates).
+    remat: reverse-mode checkpointing, as ``remat_segment`` reads it (false:
+    none; true: segments of about sqrt(steps) steps; K: segments of K steps).
     """
     horizon = sim.dt * sim.steps
+    segment = remat_segment(remat, sim.steps)
     save_every = spec.sigma_every if spec.sigma_weight else None
     if save_every is not None and sim.steps % save_every:
         raise ValueError(f"sigma_every={save_every} must divide steps={sim.steps}")
@@ -155,7 +172,7 @@ def make_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, *, remat: bool = False)
                 hold=sim.hold,
                 t_window=spec.t_window,
                 measurement_noise=sim.measurement_noise,
-                remat=remat,
+                remat=segment,
             )
 
         result = jax.vmap(one)(scenarios)
@@ -176,6 +193,7 @@ __all__ = [
     "cvar",
     "effort_term",
     "make_loss",
+    "remat_segment",
     "per_sample_loss",
     "smooth_max",
     "tracking_term",

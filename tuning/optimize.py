@@ -74,9 +74,11 @@ class OptimSpec(NamedTuple):
     rejection; regrow: its factor per accepted step, back up to 1 (so one cliff
     does not slow the rest of the run); spike: a gradient norm this many times the running norm is
     rejected as exploding (inf: never); max_rejects: consecutive rejections
-    before giving up; remat: reverse mode puts each rollout step under
-    ``jax.checkpoint`` (false: keeps every step's intermediates, faster at a
-    memory that grows with batch x steps; docs/performance.md, ## Gradient)."""
+    before giving up; remat: reverse-mode checkpointing of the rollout (true:
+    segments of about sqrt(steps) steps under ``jax.checkpoint``; an int K:
+    segments of K steps, 1 = each step; false: none, every step's
+    intermediates kept, a memory that grows with batch x steps;
+    docs/performance.md, ## Gradient)."""
 
     optimizer: str = "adam"
     learning_rate: float = 0.05
@@ -94,7 +96,7 @@ class OptimSpec(NamedTuple):
     spike: float = 1e3
     max_rejects: int = 10
     mode: str = "reverse"
-    remat: bool = True
+    remat: bool | int = True
     batch: int = 16
     fresh_samples: bool = False
     checkpoint_every: int = 10
@@ -181,17 +183,18 @@ def as_weight(lam) -> Array:
     return jnp.asarray(lam, jnp.result_type(float))
 
 
-def make_gradient(gm, sim, spec, mode: str = "reverse", remat: bool = True):
+def make_gradient(gm, sim, spec, mode: str = "reverse", remat: bool | int = True):
     """jitted ``(theta, scenarios, lam) -> (loss, grad, LossAux)``.
 
-    reverse: ``jax.value_and_grad`` through the rollout, each step checkpointed
-    unless ``remat`` is false (memory: the scan carry per step, not every
-    stage's intermediates); forward: ``jax.jacfwd``, one tangent per free gain (memory
-    independent of the horizon; the cost grows with the number of gains).
+    reverse: ``jax.value_and_grad`` through the rollout, checkpointed as
+    ``remat`` says (``loss.remat_segment``; true: the carry every ~sqrt(steps)
+    steps and one segment's intermediates, not every stage's); forward:
+    ``jax.jacfwd``, one tangent per free gain (memory independent of the
+    horizon; the cost grows with the number of gains).
     """
     if mode not in MODES:
         raise ConfigError("tuning.optimizer.mode", f"unknown {mode!r}", f"use one of {MODES}")
-    loss = make_loss(gm, sim, spec, remat=mode == "reverse" and remat)
+    loss = make_loss(gm, sim, spec, remat=remat if mode == "reverse" else False)
     if mode == "reverse":
         vg = jax.value_and_grad(loss, has_aux=True)
 

@@ -12,7 +12,7 @@ from typing import Any, NamedTuple
 
 from jgsmc.errors import ConfigError
 from jgsmc.fields import Field, check_keys, choice, integer, number, table
-from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec, SimSpec
+from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec, SimSpec, remat_segment
 from tuning.optimize import MODES, OPTIMIZERS, SCHEDULES, OptimSpec
 from tuning.params import TRANSFORMS
 
@@ -131,7 +131,7 @@ def parse_tuning(cfg) -> TuningSettings:
         frozen=tuple(frozen),
         bounds=table(t, "bounds", "tuning", required=False),
         loss=_loss(table(t, "loss", "tuning", required=False), horizon),
-        optim=_optim(table(t, "optimizer", "tuning", required=False)),
+        optim=_optim(table(t, "optimizer", "tuning", required=False), steps),
         data=_data(table(t, "data", "tuning", required=False)),
         distributions=dists,
         baselines=_baselines(table(t, "baselines", "tuning", required=False)),
@@ -197,12 +197,12 @@ def _loss(t: dict, horizon: float) -> LossSpec:
     return spec
 
 
-def _optim(t: dict) -> OptimSpec:
+def _optim(t: dict, steps: int) -> OptimSpec:
     kinds = {
         "name": tuple(OPTIMIZERS),
         "schedule": SCHEDULES,
         "mode": MODES,
-        "remat": bool,
+        "remat": None,  # checked by _remat: true, false or a segment length
         "learning_rate": _POS,
         "b1": Field(False, bound=">= 0"),
         "b2": Field(False, bound=">= 0"),
@@ -226,6 +226,7 @@ def _optim(t: dict) -> OptimSpec:
         del defaults[key]
     values = _read(t, defaults, "tuning.optimizer", kinds)
     spec = OptimSpec(optimizer=values.pop("name"), **values)
+    _remat(spec.remat, steps)
     for key in ("steps", "checkpoint_every", "test_every"):
         if getattr(spec, key) < 1:
             raise ConfigError(f"tuning.optimizer.{key}", "must be >= 1", f"set {key} = 1 or more")
@@ -255,6 +256,19 @@ def _optim(t: dict) -> OptimSpec:
             "e.g. backoff = 0.5",
         )
     return spec
+
+
+def _remat(v, steps: int) -> None:
+    path = "tuning.optimizer.remat"
+    if isinstance(v, bool):
+        return
+    if not isinstance(v, int):
+        raise ConfigError(path, f"is {v!r}", "write true, false or a segment length in steps")
+    if v < 1 or steps % v:
+        k = remat_segment(True, steps)
+        raise ConfigError(
+            path, f"{v} is not a divisor of the {steps} steps", f"use e.g. remat = {k}, or true"
+        )
 
 
 def _data(t: dict) -> DataSpec:

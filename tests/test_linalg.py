@@ -1,0 +1,41 @@
+"""jgsmc.linalg: the unrolled solve against LAPACK, values and both derivative modes."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jgsmc.linalg import matvec, spd_solve
+
+
+def spd(n: int, seed: int) -> jnp.ndarray:
+    m = np.random.default_rng(seed).normal(size=(n, n))
+    return jnp.asarray(m @ m.T + n * np.eye(n))
+
+
+@pytest.mark.parametrize("n, rhs", [(2, ()), (2, (3,)), (3, ()), (4, (2,))])
+def test_spd_solve_matches_lapack_in_value_and_derivatives(n, rhs):
+    a = spd(n, n)
+    b = jnp.asarray(np.random.default_rng(7).normal(size=(n, *rhs)))
+    np.testing.assert_allclose(spd_solve(a, b), jnp.linalg.solve(a, b), rtol=1e-13, atol=1e-15)
+    # Derivatives in a (all n^2 entries, as a general matrix) and in b, both modes:
+    # the custom JVP and its transpose against differentiating LAPACK's solve.
+    for jac in (jax.jacfwd, jax.jacrev):
+        ours = jac(spd_solve, argnums=(0, 1))(a, b)
+        ref = jac(lambda a, b: jnp.linalg.solve(a, b), argnums=(0, 1))(a, b)
+        for o, r in zip(ours, ref, strict=True):
+            np.testing.assert_allclose(o, r, rtol=1e-11, atol=1e-14)
+
+
+def test_spd_solve_derivative_matches_finite_differences_along_a_symmetric_path():
+    a, b = spd(2, 0), jnp.array([0.3, -1.2])
+    da = jnp.array([[0.4, -0.1], [-0.1, 0.7]])  # symmetric, as a mass matrix's change is
+    f = lambda s: spd_solve(a + s * da, b)  # noqa: E731
+    h = 1e-6
+    fd = (f(h) - f(-h)) / (2 * h)
+    np.testing.assert_allclose(jax.jvp(f, (0.0,), (1.0,))[1], fd, rtol=1e-8)
+
+
+def test_matvec_is_the_matrix_product():
+    a, x = spd(3, 1), jnp.array([1.0, -2.0, 0.5])
+    np.testing.assert_allclose(matvec(a, x), a @ x, rtol=1e-14)
