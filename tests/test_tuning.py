@@ -209,6 +209,17 @@ def test_remat_true_picks_the_divisor_nearest_sqrt_steps(steps, segment):
     assert remat_segment(False, steps) == 0 and remat_segment(4, steps) == 4
 
 
+def test_remat_segments_hold_whole_sigma_sampling_periods(tmp_path):
+    assert remat_segment(True, 2500, 20) == 100  # 50 is nearer sqrt(2500) but not a multiple
+    loss = {"sigma_weight": 1.0, "sigma_every": 10}
+    msg = (
+        r"remat: 25 is not a divisor of the 50 steps and a multiple of sigma_every = 10; "
+        r"use e\.g\. remat = 10"
+    )
+    with pytest.raises(ConfigError, match=msg):
+        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": 25}, loss=loss)))
+
+
 def test_loss_falls_on_a_small_problem(pd_problem):
     gm, _, spec, vg, evaluate = pd_problem
     train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)

@@ -129,17 +129,19 @@ def per_sample_loss(result, gains, spec: LossSpec, horizon, lam) -> tuple[Array,
     return jnp.where(result.diverged, jnp.nan, loss), track, effort
 
 
-def remat_segment(remat: bool | int, steps: int) -> int:
+def remat_segment(remat: bool | int, steps: int, multiple: int = 1) -> int:
     """The rollout's ``remat`` (steps per checkpointed segment) for a tuning
-    setting: false -> 0 (none), true -> the divisor of steps nearest sqrt(steps)
-    (both the stored carries and one segment's intermediates ~ sqrt(steps); the
-    fastest checkpointing measured, docs/performance.md), an int K -> K."""
+    setting: false -> 0 (none), true -> the divisor of steps nearest
+    sqrt(steps) that is a multiple of ``multiple`` (the rollout's save_every),
+    so that the stored carries and one segment's intermediates both grow as
+    sqrt(steps), the fastest checkpointing measured (docs/performance.md);
+    an int K -> K."""
     if isinstance(remat, bool):
         if not remat:
             return 0
-        divisors = [k for k in range(1, steps + 1) if steps % k == 0]
+        fits = [k for k in range(multiple, steps + 1, multiple) if steps % k == 0]
         # Distance to sqrt(steps) as the exact ratio max/min of k^2 and steps; ties -> smaller k.
-        return min(divisors, key=lambda k: (Fraction(max(k * k, steps), min(k * k, steps)), k))
+        return min(fits, key=lambda k: (Fraction(max(k * k, steps), min(k * k, steps)), k))
     return int(remat)
 
 
@@ -152,10 +154,10 @@ def make_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, *, remat: bool | int = 
     none; true: segments of about sqrt(steps) steps; K: segments of K steps).
     """
     horizon = sim.dt * sim.steps
-    segment = remat_segment(remat, sim.steps)
     save_every = spec.sigma_every if spec.sigma_weight else None
     if save_every is not None and sim.steps % save_every:
         raise ValueError(f"sigma_every={save_every} must divide steps={sim.steps}")
+    segment = remat_segment(remat, sim.steps, save_every or 1)
 
     def loss(theta, scenarios, lam):
         gains = constrain(gm, theta)

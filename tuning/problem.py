@@ -131,12 +131,13 @@ def parse_tuning(cfg) -> TuningSettings:
         frozen=tuple(frozen),
         bounds=table(t, "bounds", "tuning", required=False),
         loss=_loss(table(t, "loss", "tuning", required=False), horizon),
-        optim=_optim(table(t, "optimizer", "tuning", required=False), steps),
+        optim=_optim(table(t, "optimizer", "tuning", required=False)),
         data=_data(table(t, "data", "tuning", required=False)),
         distributions=dists,
         baselines=_baselines(table(t, "baselines", "tuning", required=False)),
         pareto=_pareto(table(t, "pareto", "tuning", required=False), names),
     )
+    _remat(settings.optim.remat, steps, settings.loss)
     optim = settings.optim._replace(
         batch=settings.data.train_batch, seed=settings.data.seed, fresh_samples=settings.data.fresh
     )
@@ -197,7 +198,7 @@ def _loss(t: dict, horizon: float) -> LossSpec:
     return spec
 
 
-def _optim(t: dict, steps: int) -> OptimSpec:
+def _optim(t: dict) -> OptimSpec:
     kinds = {
         "name": tuple(OPTIMIZERS),
         "schedule": SCHEDULES,
@@ -226,7 +227,6 @@ def _optim(t: dict, steps: int) -> OptimSpec:
         del defaults[key]
     values = _read(t, defaults, "tuning.optimizer", kinds)
     spec = OptimSpec(optimizer=values.pop("name"), **values)
-    _remat(spec.remat, steps)
     for key in ("steps", "checkpoint_every", "test_every"):
         if getattr(spec, key) < 1:
             raise ConfigError(f"tuning.optimizer.{key}", "must be >= 1", f"set {key} = 1 or more")
@@ -258,17 +258,18 @@ def _optim(t: dict, steps: int) -> OptimSpec:
     return spec
 
 
-def _remat(v, steps: int) -> None:
-    path = "tuning.optimizer.remat"
+def _remat(v, steps: int, loss: LossSpec) -> None:
+    """remat: a bool, or a segment length dividing the steps (and a multiple of
+    sigma_every when the sigma penalty saves points)."""
+    path, every = "tuning.optimizer.remat", loss.sigma_every if loss.sigma_weight else 1
     if isinstance(v, bool):
         return
     if not isinstance(v, int):
         raise ConfigError(path, f"is {v!r}", "write true, false or a segment length in steps")
-    if v < 1 or steps % v:
-        k = remat_segment(True, steps)
-        raise ConfigError(
-            path, f"{v} is not a divisor of the {steps} steps", f"use e.g. remat = {k}, or true"
-        )
+    if v < 1 or steps % v or (v > 1 and v % every):
+        k = remat_segment(True, steps, every)
+        what = f"the {steps} steps" + (f" and a multiple of sigma_every = {every}" * (every > 1))
+        raise ConfigError(path, f"{v} is not a divisor of {what}", f"use e.g. remat = {k}, or true")
 
 
 def _data(t: dict) -> DataSpec:
