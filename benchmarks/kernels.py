@@ -1,6 +1,7 @@
 """What limits Monte-Carlo throughput on the CPU: kernels per RK4 step (docs/performance.md).
 
     python benchmarks/kernels.py [--batch 1000] [--steps 1000] [--rounds 3]
+    PYTHONPATH=. python benchmarks/kernels.py --gradient --batch 64 --steps 1000
 
 1. The census: the fused kernels XLA makes of one RK4 step of
    ``vmap(rollout)`` (GSMC, paper scenario, float64), read from the optimised
@@ -9,6 +10,9 @@
    (``benchmarks/peers.field``, jitted by JAX with the sample axis last), its
    kernel count, and both throughputs in sample-steps per CPU-second, timed
    alternately in this one process.
+3. ``--gradient``: the kernels of each loop body of configs/tune.toml's loss
+   and of its reverse-mode gradient without checkpointing, with a checkpoint
+   per step and with segments (benchmarks/gradient.py's programs).
 """
 
 from __future__ import annotations
@@ -23,8 +27,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
-def loop_body_kernels(hlo: str) -> collections.Counter:
-    """Kernels of the first while loop's body: {(name without its number, shape): count}."""
+def while_bodies(hlo: str) -> list[collections.Counter]:
+    """Kernels of each while loop's body, in the order of the HLO text:
+    {(name without its number, shape): count} per loop."""
     comps, current = {}, None
     for line in hlo.splitlines():
         m = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
@@ -32,13 +37,54 @@ def loop_body_kernels(hlo: str) -> collections.Counter:
             current = comps.setdefault(m.group(1), [])
         elif current is not None:
             current.append(line)
-    body = re.findall(r"while\(.*?body=%?([\w.\-]+)", hlo)[0]
-    out = collections.Counter()
-    for line in comps[body]:
-        m = re.match(r"\s*%?([\w.\-]+) = (\S+) (\w[\w\-]*)\(", line)
-        if m and m.group(3) not in ("get-tuple-element", "constant", "tuple", "parameter"):
-            out[(re.sub(r"[.\d]+$", "", m.group(1)), m.group(2).split("{")[0])] += 1
+    out = []
+    for body in re.findall(r"while\(.*?body=%?([\w.\-]+)", hlo):
+        kernels = collections.Counter()
+        for line in comps[body]:
+            m = re.match(r"\s*%?([\w.\-]+) = (\S+) (\w[\w\-]*)\(", line)
+            if m and m.group(3) not in ("get-tuple-element", "constant", "tuple", "parameter"):
+                kernels[(re.sub(r"[.\d]+$", "", m.group(1)), m.group(2).split("{")[0])] += 1
+        out.append(kernels)
     return out
+
+
+def loop_body_kernels(hlo: str) -> collections.Counter:
+    """Kernels of the first while loop's body (the scan over RK4 steps)."""
+    return while_bodies(hlo)[0]
+
+
+def gradient_census(batch: int, steps: int) -> None:
+    """Kernels per loop body of configs/tune.toml's loss and of its gradient under
+    each checkpointing (benchmarks/gradient.py's programs, dt = 1 ms)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jgsmc import config as C
+    from tuning.loss import make_loss, remat_segment
+    from tuning.params import unconstrain
+    from tuning.problem import build_problem, parse_tuning
+
+    cfg = C.load_config(Path(__file__).resolve().parents[1] / "configs" / "tune.toml")
+    C.apply_precision(cfg)
+    st = parse_tuning(cfg)
+    st = st._replace(dt=1e-3, steps=steps, loss=st.loss._replace(t_window=0.5e-3 * steps))
+    problem = build_problem(cfg, st)
+    args = (
+        jnp.asarray(unconstrain(problem.gm)),
+        problem.sampler.sample(jax.random.key(0), batch),
+        jnp.asarray(st.loss.effort_weight),
+    )
+    segment = remat_segment(True, steps)
+    for label, remat in (
+        ("forward loss", None),
+        ("reverse, no checkpoint", False),
+        ("reverse, a checkpoint per step", 1),
+        (f"reverse, segments of {segment} steps", True),
+    ):
+        loss = make_loss(problem.gm, problem.sim, st.loss, remat=remat or False)
+        fn = jax.jit(loss if remat is None else jax.value_and_grad(loss, has_aux=True))
+        bodies = while_bodies(fn.lower(*args).compile().as_text())
+        print(f"{label}: {' / '.join(str(sum(b.values())) for b in bodies)} kernels per loop body")
 
 
 def main() -> None:
@@ -46,7 +92,12 @@ def main() -> None:
     p.add_argument("--batch", type=int, default=1000)
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--rounds", type=int, default=3)
+    p.add_argument(
+        "--gradient", action="store_true", help="the tuning loss's gradient programs instead"
+    )
     args = p.parse_args()
+    if args.gradient:
+        return gradient_census(args.batch, args.steps)
     import jax
     import jax.numpy as jnp
 
