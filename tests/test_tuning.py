@@ -432,3 +432,39 @@ def test_tune_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     cfg = small_config(tmp_path)
     assert jgsmc_main(["tune", str(cfg), "--out", str(tmp_path / "y"), "--resume"]) == 2
     assert not (tmp_path / "x").exists()
+
+
+def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tmp_path):
+    from tuning.compare import run_comparison
+    from tuning.problem import build_problem
+
+    cfg = C.load_config(small_config(tmp_path, optimizer={"steps": 2}))
+    settings = parse_tuning(cfg)
+    problem = build_problem(cfg, settings)
+    # Two gradients do not buy one population of 16 random-search candidates x 2 arms.
+    with pytest.raises(ConfigError, match="tuning.optimizer.steps: the gradient run's budget"):
+        run_comparison(problem, settings, log=lambda s: None)
+    settings = settings._replace(optim=settings.optim._replace(steps=30))
+    doc = run_comparison(problem, settings, log=lambda s: None)
+    budget = doc["budget_rollouts"]
+    assert budget == int(doc["gradient"]["curve"][-1]["rollouts"])  # 30 gradients at their cost
+    for name in ("cma-es", "random"):
+        spent = doc[name]["curve"][-1]["rollouts"]
+        assert budget / 2 <= spent <= budget, (name, spent, budget)
+    for name in ("gradient", "cma-es", "random"):
+        d = doc[name]
+        assert np.isfinite(d["test"]) and d["test_median"] <= d["test_worst"]
+        assert d["test"] <= d["test_worst"] and d["best"] <= d["curve"][0]["best"]
+
+
+@pytest.mark.parametrize("module", ["tuning.compare", "tuning.pareto"])
+def test_study_clis_never_overwrite_results(tmp_path, module, capsys):
+    import importlib
+
+    out = tmp_path / "done"
+    out.mkdir()
+    (out / "compare.json").write_text("{}")
+    code = importlib.import_module(module).main([str(small_config(tmp_path)), "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.count("\n") == 0 and "--out" in err and "already holds" in err
+    assert (out / "compare.json").read_text() == "{}"

@@ -60,8 +60,9 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     )
     grad_curve = gradient_curve(result, settings.data.train_batch, cost)
     budget = int(grad_curve[-1]["rollouts"])
-    many = baselines.population_loss(make_loss(problem.gm, problem.sim, settings.loss))
     bs = settings.baselines
+    _check_budget(budget, settings, bs.popsize or _cma_popsize(theta0.size))
+    many = baselines.population_loss(make_loss(problem.gm, problem.sim, settings.loss))
     runs = {}
     for name, fn, pop, extra in (
         (
@@ -97,9 +98,27 @@ def run_comparison(problem, settings, *, log=print) -> dict:
         ("random", runs["random"].best_theta),
     ):
         doc[name]["gains"] = gains_to_dict(jax.device_get(constrain(problem.gm, theta)))
-        # The held-out arms: each method's best point on data none of them tuned on.
-        doc[name]["test"] = float(evaluate(jnp.asarray(theta), test, lam)[0])
+        # The held-out arms: each method's best point on data none of them tuned on;
+        # the median and the worst arm too, since one failing arm can set the mean.
+        value, aux = evaluate(jnp.asarray(theta), test, lam)
+        per = np.asarray(aux.per_sample)
+        doc[name]["test"] = float(value)
+        doc[name]["test_median"] = float(np.median(per))
+        doc[name]["test_worst"] = float(np.max(per))
     return doc
+
+
+def _check_budget(budget: int, settings, cma_popsize: int) -> None:
+    """Each baseline must afford one generation of its population on the batch."""
+    batch = settings.data.train_batch
+    need = max(cma_popsize, settings.baselines.random_popsize) * batch
+    if budget < need:
+        raise ConfigError(
+            "tuning.optimizer.steps",
+            f"the gradient run's budget of {budget} rollouts is less than one population "
+            f"of the baselines ({need} rollouts)",
+            f"raise steps to at least {settings.optim.steps * need // max(budget, 1) + 1}",
+        )
 
 
 def _cma_popsize(dim: int) -> int:
@@ -162,22 +181,25 @@ def main(argv=None) -> int:
     parser.add_argument("config", nargs="?")
     parser.add_argument("--out", default="runs/compare")
     args = parser.parse_args(argv)
+    out = Path(args.out)
     try:
+        if out.exists() and any(out.iterdir()):
+            raise ConfigError("--out", f"{out} already holds results", "name a new folder")
         cfg = C.load_config(args.config or C.builtin_config_path("tune.toml"))
         settings = parse_tuning(cfg)
+        C.apply_precision(cfg)
+        doc = run_comparison(
+            build_problem(cfg, settings), settings, log=lambda s: print(s, file=sys.stderr)
+        )
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    C.apply_precision(cfg)
-    doc = run_comparison(
-        build_problem(cfg, settings), settings, log=lambda s: print(s, file=sys.stderr)
-    )
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "compare.json", doc)
     save(comparison_figure(doc), out / "compare.png")
     for k in ("gradient", "cma-es", "random"):
-        print(f"{k}: training loss {doc[k]['best']:.7g}, test loss {doc[k]['test']:.7g}, "
+        print(f"{k}: training loss {doc[k]['best']:.7g}, test loss {doc[k]['test']:.7g} "
+              f"(median {doc[k]['test_median']:.7g}, worst arm {doc[k]['test_worst']:.4g}), "
               f"{doc[k]['wall']:.1f} s")  # fmt: skip
     print(f"gradient reaches CMA-ES's final loss: {doc['gradient_reaches_cma_final']}")
     return 0

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jgsmc.errors import ConfigError
 from tuning.optimize import advance, as_weight, init_state, make_optimizer
 
 
@@ -189,7 +190,14 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="runs/pareto")
     parser.add_argument("--mode", choices=("vmap", "sequential"))
     args = parser.parse_args(argv)
-    doc = study(args.config, Path(args.out), args.mode)
+    out = Path(args.out)
+    try:
+        if out.exists() and any(out.iterdir()):
+            raise ConfigError("--out", f"{out} already holds results", "name a new folder")
+        doc = study(args.config, out, args.mode)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(json.dumps({k: v["points"][0]["tracking"] for k, v in doc["controllers"].items()}))
     return 0
 
