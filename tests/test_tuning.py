@@ -444,10 +444,10 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
     # Two gradients do not buy one population of 16 random-search candidates x 2 arms.
     with pytest.raises(ConfigError, match="tuning.optimizer.steps: the gradient run's budget"):
         run_comparison(problem, settings, log=lambda s: None)
-    settings = settings._replace(optim=settings.optim._replace(steps=30))
+    settings = settings._replace(optim=settings.optim._replace(steps=20))
     doc = run_comparison(problem, settings, log=lambda s: None)
     budget = doc["budget_rollouts"]
-    assert budget == int(doc["gradient"]["curve"][-1]["rollouts"])  # 30 gradients at their cost
+    assert budget == int(doc["gradient"]["curve"][-1]["rollouts"])  # 20 gradients at their cost
     for name in ("cma-es", "random"):
         spent = doc[name]["curve"][-1]["rollouts"]
         assert budget / 2 <= spent <= budget, (name, spent, budget)
