@@ -41,8 +41,7 @@ def _spd_solve_jvp(primals, tangents):
     (a, b), (da, db) = primals, tangents
     low = cholesky(a)
     x = _substitute(low, b)
-    da_x = sum(da[:, j].reshape((-1,) + (1,) * (x.ndim - 1)) * x[j] for j in range(len(low)))
-    return x, _substitute(low, db - da_x)
+    return x, _substitute(low, db - matvec(da, x))
 
 
 def _substitute(low: list[list[Array]], b: Array) -> Array:
@@ -66,5 +65,7 @@ def max_eigenvalue_sym(a: Array) -> Array:
 
 
 def matvec(a: Array, x: Array) -> Array:
-    """a @ x for a small (n, n) a, as n fused multiply-adds (a dot would not fuse)."""
-    return sum(a[:, j] * x[j] for j in range(a.shape[-1]))
+    """a @ x for a small (n, n) a and x (n,) or (n, m), as n fused multiply-adds
+    (a dot would not fuse)."""
+    column = (-1,) + (1,) * (x.ndim - 1)
+    return sum(a[:, j].reshape(column) * x[j] for j in range(a.shape[-1]))

@@ -39,3 +39,5 @@ def test_spd_solve_derivative_matches_finite_differences_along_a_symmetric_path(
 def test_matvec_is_the_matrix_product():
     a, x = spd(3, 1), jnp.array([1.0, -2.0, 0.5])
     np.testing.assert_allclose(matvec(a, x), a @ x, rtol=1e-14)
+    xs = jnp.stack([x, 2.0 * x + 1.0], axis=-1)  # (n, m): the solve's matrix right-hand side
+    np.testing.assert_allclose(matvec(a, xs), a @ xs, rtol=1e-14)

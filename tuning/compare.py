@@ -61,14 +61,15 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     grad_curve = gradient_curve(result, settings.data.train_batch, cost)
     budget = int(grad_curve[-1]["rollouts"])
     bs = settings.baselines
-    _check_budget(budget, settings, bs.popsize or _cma_popsize(theta0.size))
+    cma_pop = bs.popsize or _cma_popsize(theta0.size)
+    _check_budget(budget, settings, cma_pop)
     many = baselines.population_loss(make_loss(problem.gm, problem.sim, settings.loss))
     runs = {}
     for name, fn, pop, extra in (
         (
             "cma-es",
             baselines.cma_es,
-            bs.popsize or _cma_popsize(theta0.size),
+            cma_pop,
             {"sigma0": bs.sigma0, "popsize": bs.popsize or None},
         ),
         (
@@ -174,17 +175,17 @@ def comparison_figure(doc: dict):
 def main(argv=None) -> int:
     from jgsmc import config as C
     from jgsmc.mc_plots import save
-    from jgsmc.runs import write_json
+    from jgsmc.runs import check_target, write_json
     from tuning.problem import build_problem, parse_tuning
 
     parser = argparse.ArgumentParser(prog="python -m tuning.compare", description=__doc__)
     parser.add_argument("config", nargs="?")
     parser.add_argument("--out", default="runs/compare")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out")
     args = parser.parse_args(argv)
     out = Path(args.out)
     try:
-        if out.exists() and any(out.iterdir()):
-            raise ConfigError("--out", f"{out} already holds results", "name a new folder")
+        check_target(out, args.force)
         cfg = C.load_config(args.config or C.builtin_config_path("tune.toml"))
         settings = parse_tuning(cfg)
         C.apply_precision(cfg)

@@ -188,12 +188,14 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m tuning.pareto", description=__doc__)
     parser.add_argument("config", nargs="?")
     parser.add_argument("--out", default="runs/pareto")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out")
     parser.add_argument("--mode", choices=("vmap", "sequential"))
     args = parser.parse_args(argv)
+    from jgsmc.runs import check_target
+
     out = Path(args.out)
     try:
-        if out.exists() and any(out.iterdir()):
-            raise ConfigError("--out", f"{out} already holds results", "name a new folder")
+        check_target(out, args.force)
         doc = study(args.config, out, args.mode)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
