@@ -31,3 +31,8 @@ def euler_step(f, t, x, dt):
 
 
 STEPPERS = {"rk4": rk4_step, "euler": euler_step}
+
+# Where each method's stability region meets the negative real axis: |R(-x)| = 1
+# for R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24 (RK4) and 1 + z (Euler). A linear mode
+# of rate a (dx/dt = -a x) is integrated stably only for a dt below this.
+REAL_AXIS_LIMIT = {"rk4": 2.785293563405282, "euler": 2.0}

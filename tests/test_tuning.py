@@ -22,7 +22,16 @@ from jgsmc.cli import main as jgsmc_main
 from jgsmc.distributions import parse_distributions
 from jgsmc.errors import ConfigError
 from tuning import baselines
-from tuning.loss import LossSpec, SimSpec, cvar, make_loss, remat_segment, smooth_max
+from tuning.loss import (
+    LossSpec,
+    SimSpec,
+    cvar,
+    make_loss,
+    margin_penalty,
+    remat_segment,
+    smooth_max,
+    start_rates,
+)
 from tuning.optimize import (
     OptimSpec,
     advance,
@@ -142,7 +151,10 @@ def test_cvar_and_smooth_max_bracket_mean_and_max():
 def gsmc_problem():
     gm = gain_map(J.paper_gsmc_gains(), bounds={"zeta": (0.05, 5.0)})
     sim = SimSpec(J.TWO_LINK, J.GSMC(), DT, STEPS)
-    spec = LossSpec(effort="uk", effort_weight=1e-2, risk="smoothmax", temperature=0.5)
+    # margin 0.1 at 4 ms: the boundary layer's loop (about 160/s here) is over it, so
+    # the margin penalty is active and its gradient checked too.
+    spec = LossSpec(effort="uk", effort_weight=1e-2, risk="smoothmax", temperature=0.5,
+                    margin_weight=1e-2, margin=0.1)  # fmt: skip
     return gm, sim, spec, batch(7, 3)
 
 
@@ -468,3 +480,82 @@ def test_study_clis_never_overwrite_results(tmp_path, module, capsys):
     err = capsys.readouterr().err.strip()
     assert code == 2 and err.count("\n") == 0 and "--out" in err and "already holds" in err
     assert (out / "compare.json").read_text() == "{}"
+
+
+def test_four_link_study_tunes_17_gains_from_a_start_inside_rk4s_limit():
+    """configs/tune-4link.toml: every GSMC gain of the 4 joints free (17), and the
+    starting loops inside RK4's stability limit at 2 ms on every training arm (the
+    boundary layer's at most 0.97 of 2.785, as its comment says); a short loss is finite."""
+    from tuning.problem import build_problem, datasets
+
+    cfg = C.load_config(ROOT / "configs" / "tune-4link.toml")
+    settings = parse_tuning(cfg)
+    assert cfg.n_joints == 4 and settings.controller == "GSMC"
+    short = settings._replace(steps=50, loss=settings.loss._replace(t_window=0.025))
+    problem = build_problem(cfg, short)
+    assert problem.gm.size == 17
+    train = datasets(problem, short.data)[0](0)
+    gains = problem.gm.unravel(jnp.asarray(problem.gm.base))
+    rates = np.asarray(start_rates(problem.sim, gains, train)) * 0.002
+    assert rates.shape == (16, 13) and 0.9 < rates[:, -1].max() <= 0.97
+    value, _ = make_loss(problem.gm, problem.sim, short.loss)(
+        jnp.asarray(unconstrain(problem.gm)), jax.tree.map(lambda a: a[:2], train), 1e-5
+    )
+    assert np.isfinite(float(value)) and float(value) > 0
+
+
+# ---------------------------------------------------------------------------
+# The stability-margin penalty (GSMC's loop rates inside RK4's limit)
+
+
+@pytest.mark.parametrize("method", ["rk4", "euler"])
+def test_real_axis_limits_are_where_the_stability_polynomial_reaches_one(method):
+    from jgsmc.integrators import REAL_AXIS_LIMIT
+
+    def amplification(z):  # one step of dx/dt = lambda x, z = lambda dt
+        return 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24 if method == "rk4" else 1 + z
+
+    x = REAL_AXIS_LIMIT[method]
+    assert abs(abs(amplification(-x)) - 1) < 1e-12
+    assert abs(amplification(-0.999 * x)) < 1 < abs(amplification(-1.001 * x))
+
+
+def test_gsmc_loop_rates_are_its_gains_and_the_boundary_layers_fastest_mode():
+    gains = J.paper_gsmc_gains()._replace(rho=jnp.array([100.0, 10.0]), zeta=jnp.asarray(0.5))
+    d = jnp.array([[8.0, 0.3], [0.3, 0.2]])
+    rates = np.asarray(J.GSMC().loop_rates(gains, d))
+    layer = np.max(np.linalg.eigvals(np.linalg.inv(np.asarray(d)) @ np.diag([100.0, 10.0])).real)
+    np.testing.assert_allclose(rates[:6], np.concatenate([gains.gamma, gains.kappa, gains.l]))
+    np.testing.assert_allclose(rates[6], layer / 0.5, rtol=1e-12)
+    diag = np.asarray(J.GSMC().loop_rates(gains, jnp.diag(jnp.array([8.0, 0.2]))))
+    assert diag[6] == pytest.approx(max(100.0 / 8.0, 10.0 / 0.2) / 0.5, rel=1e-12)
+
+
+def test_margin_penalty_is_zero_inside_the_margin_and_grows_outside():
+    limit = 2.785293563405282
+    dt, margin = 0.002, 0.5
+    inside = jnp.array([[0.99 * margin * limit / dt, 1.0]])
+    assert float(margin_penalty(inside, dt, margin)[0]) == 0.0
+    out = [float(margin_penalty(jnp.array([[f * margin * limit / dt]]), dt, margin)[0])
+           for f in (1.1, 1.5)]  # fmt: skip
+    np.testing.assert_allclose(out, [0.1**2, 0.5**2], rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "loss, law, field",
+    [
+        ({"margin": 1.5}, "GSMC", "tuning.loss.margin"),
+        ({"margin": 0.0}, "GSMC", "tuning.loss.margin"),
+        ({"margin_weight": 1.0}, "SMC", "tuning.loss.margin_weight"),
+    ],
+)
+def test_bad_margin_settings_name_their_field(tmp_path, loss, law, field):
+    from tuning.problem import build_problem
+
+    doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
+    doc["tuning"]["loss"] |= loss
+    doc["tuning"]["controller"] = law
+    with pytest.raises(ConfigError) as err:
+        cfg = C.config_from_dict(doc)
+        build_problem(cfg, parse_tuning(cfg))
+    assert err.value.field == field

@@ -10,6 +10,10 @@ unless the sigma penalty asks for one):
   + w_chat *     sum_j chattering_j (total variation of tau per second)
   + w_tau *      sum_j relu(peak |tau_j| - limit)^2
   + w_sigma *    mean over saved points of relu(||sigma|| - zeta)^2 (GSMC only)
+  + w_margin *   sum_k relu(a_k dt / (margin x 2.785) - 1)^2 over the law's loop
+                 rates a_k at the sample's start (GSMC only): keeps every loop
+                 a margin inside RK4's stability limit, where the loss and its
+                 gradient are the arm's and not the integrator's (docs/tuning.md)
 
 A diverged rollout (non-finite state, or past the blow-up bound) makes its
 sample's loss NaN, so the optimiser sees a non-finite loss and rejects the step
@@ -26,7 +30,9 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from jgsmc.integrators import REAL_AXIS_LIMIT
 from jgsmc.rollout import rollout
+from jgsmc.scenario import static_true_params
 from tuning.params import GainMap, constrain
 
 TRACKING = ("rms", "ise")
@@ -47,6 +53,8 @@ class LossSpec(NamedTuple):
     torque_weight: float = 0.0
     sigma_weight: float = 0.0
     sigma_every: int = 10
+    margin_weight: float = 0.0
+    margin: float = 0.5
     risk: str = "mean"
     alpha: float = 0.9
     temperature: float = 1.0
@@ -114,6 +122,22 @@ def sigma_penalty(result, gains) -> Array:
     return jnp.mean(jax.nn.relu(norm - gains.zeta) ** 2, axis=-1)
 
 
+def margin_penalty(rates: Array, dt, margin) -> Array:
+    """sum_k relu(rate_k dt / (margin x RK4's real-axis limit) - 1)^2 over the last axis."""
+    excess = rates * dt / (margin * REAL_AXIS_LIMIT["rk4"]) - 1.0
+    return jnp.sum(jax.nn.relu(excess) ** 2, axis=-1)
+
+
+def start_rates(sim: SimSpec, gains, scenarios) -> Array:
+    """The law's loop rates (``loop_rates``) with each sample's true mass matrix at q0, (B, k)."""
+
+    def one(scn):
+        d_true = sim.plant.mass_matrix(static_true_params(scn), scn.q0)
+        return sim.controller.loop_rates(gains, d_true)
+
+    return jax.vmap(one)(scenarios)
+
+
 def per_sample_loss(result, gains, spec: LossSpec, horizon, lam) -> tuple[Array, Array, Array]:
     """(loss, tracking, effort) of each sample of a batched rollout ``Result``."""
     m = result.metrics
@@ -179,6 +203,9 @@ def make_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, *, remat: bool | int = 
 
         result = jax.vmap(one)(scenarios)
         per, track, effort = per_sample_loss(result, gains, spec, horizon, lam)
+        if spec.margin_weight:
+            rates = start_rates(sim, gains, scenarios)
+            per = per + spec.margin_weight * margin_penalty(rates, sim.dt, spec.margin)
         return aggregate(per, spec), LossAux(per, track, effort, jnp.sum(result.diverged))
 
     return loss
@@ -195,8 +222,10 @@ __all__ = [
     "cvar",
     "effort_term",
     "make_loss",
+    "margin_penalty",
     "remat_segment",
     "per_sample_loss",
     "smooth_max",
+    "start_rates",
     "tracking_term",
 ]

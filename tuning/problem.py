@@ -177,6 +177,8 @@ def _loss(t: dict, horizon: float) -> LossSpec:
         "torque_weight": _NONNEG,
         "sigma_weight": _NONNEG,
         "sigma_every": int,
+        "margin_weight": _NONNEG,
+        "margin": _POS,
         "alpha": Field(False, bound=">= 0"),
         "temperature": _POS,
     }
@@ -192,6 +194,12 @@ def _loss(t: dict, horizon: float) -> LossSpec:
             "tuning.loss.alpha",
             f"is {spec.alpha}, CVaR needs 0 <= alpha < 1",
             "e.g. alpha = 0.9 (the worst 10 %)",
+        )
+    if not spec.margin <= 1:
+        raise ConfigError(
+            "tuning.loss.margin",
+            f"is {spec.margin}, a fraction of RK4's stability limit",
+            "choose 0 < margin <= 1, e.g. margin = 0.5",
         )
     if spec.sigma_every < 1:
         raise ConfigError("tuning.loss.sigma_every", "must be >= 1", "e.g. sigma_every = 10")
@@ -343,6 +351,12 @@ def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Pr
             "tuning.loss.sigma_weight",
             f"{label} has no boundary layer zeta",
             "set sigma_weight = 0 for laws other than gsmc",
+        )
+    if settings.loss.margin_weight and not hasattr(spec.controller, "loop_rates"):
+        raise ConfigError(
+            "tuning.loss.margin_weight",
+            f"{label}'s law has no loop rates to keep inside RK4's limit",
+            "set margin_weight = 0 for laws other than gsmc",
         )
     return Problem(spec, gm, sim, sampler)
 

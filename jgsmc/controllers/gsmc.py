@@ -72,6 +72,20 @@ class GSMC:
         tau = u_ideal + self.switching(gains, sigma)
         return ControlOutput(tau=tau, dstate=GSMCState(state.dq_a, ddq_nominal), surface=sigma)
 
+    def loop_rates(self, gains: GSMCGains, d_true: Array) -> Array:
+        """The closed loop's rates [1/s] for a mass matrix d_true, (3n + 1,).
+
+        gamma and kappa: the poles of the ideal controller's error dynamics
+        (Eq. 6 with Baumgarte's kappa, e'' + (gamma + kappa) e' + gamma kappa e
+        = 0); l: the auxiliary error's decay on the surface (Eq. 12); and the
+        boundary layer: inside ||sigma|| <= zeta, Eq. 18 gives sigma' = -D^-1
+        diag(rho) sigma / zeta + ..., whose fastest rate is the largest
+        eigenvalue of diag(rho)^1/2 D^-1 diag(rho)^1/2 over zeta.
+        """
+        r = jnp.sqrt(gains.rho)
+        layer = max_eigenvalue_sym(r[:, None] * spd_solve(d_true, jnp.diag(r))) / gains.zeta
+        return jnp.concatenate([gains.gamma, gains.kappa, gains.l, layer[None]])
+
     def diagnostics(self, gains, state, out, dq, ddq_true, d_true):
         """(||sigma|| <= zeta, Eq. 16's margin) at one instant.
 

@@ -1,0 +1,82 @@
+"""Is an exploding gradient the arm's or the integrator's? |gradient| against dt and horizon.
+
+    PYTHONPATH=. python benchmarks/gradient_vs_dt.py configs/tune-4link.toml \
+        --compare runs/compare-4link-2ms/compare.json --method gradient --dt 0.002
+
+The config's tuning loss (its training batch, seed and settings) and its
+reverse-mode gradient at one point, the starting gains or a method's final
+gains from a ``tuning.compare`` run, re-evaluated at dt, dt/2 and dt/4 and at
+horizons of 1 s, half and all of the configured one. A gradient that grows
+with the horizon at dt but not at dt/2, where dt/2 and dt/4 agree, comes from
+RK4 at dt being near its stability limit for these gains (the discrete loop,
+not the arm's), which is what docs/tuning.md measures for the 4-link arm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def point(problem, compare: str | None, method: str):
+    """theta of the starting gains, or of ``method``'s final gains in compare.json."""
+    import numpy as np
+
+    from tuning.params import unconstrain
+
+    if compare is None:
+        return unconstrain(problem.gm)
+    start = problem.gm.unravel(problem.gm.base)
+    saved = json.loads(Path(compare).read_text())[method]["gains"]
+    gains = type(start)(**{
+        k: np.asarray(saved[k], np.float64).reshape(np.shape(v)) for k, v in start._asdict().items()
+    })  # fmt: skip
+    return unconstrain(problem.gm, gains)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("config")
+    parser.add_argument("--compare", help="compare.json whose final gains to use")
+    parser.add_argument("--method", default="gradient", help="gradient, cma-es or random")
+    parser.add_argument("--dt", type=float, help="the coarsest dt (default: the config's)")
+    args = parser.parse_args()
+
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jgsmc import config as C
+    from tuning.optimize import make_gradient
+    from tuning.problem import build_problem, datasets, parse_tuning
+
+    cfg = C.load_config(Path(args.config))
+    C.apply_precision(cfg)
+    base = parse_tuning(cfg)
+    dt0 = args.dt or base.dt
+    horizon = base.dt * base.steps
+    print("| dt [ms] | horizon [s] | loss | abs(gradient) | largest entries |")
+    print("|---|---|---|---|---|")
+    for dt in (dt0, dt0 / 2, dt0 / 4):
+        for t_end in sorted({1.0, horizon / 2, horizon}):
+            loss = base.loss._replace(t_window=min(base.loss.t_window, t_end / 2))
+            settings = base._replace(dt=dt, steps=int(round(t_end / dt)), loss=loss)
+            problem = build_problem(cfg, settings)
+            theta = jnp.asarray(point(problem, args.compare, args.method))
+            train = datasets(problem, settings.data)[0](0)  # the tuning run's first batch
+            fn = make_gradient(problem.gm, problem.sim, loss, "reverse", True)
+            value, grad, _ = fn(theta, train, jnp.asarray(loss.effort_weight))
+            grad = np.asarray(grad)
+            top = np.argsort(-np.abs(grad))[:3]
+            names = problem.gm.free_names
+            big = ", ".join(f"{names[i]} {grad[i]:.3g}" for i in top)
+            norm = np.linalg.norm(grad)
+            print(f"| {dt * 1e3:g} | {t_end:g} | {float(value):.5g} | {norm:.3g} | {big} |")
+
+
+if __name__ == "__main__":
+    main()
