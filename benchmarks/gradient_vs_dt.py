@@ -10,6 +10,9 @@ horizons of 1 s, half and all of the configured one. A gradient that grows
 with the horizon at dt but not at dt/2, where dt/2 and dt/4 agree, comes from
 RK4 at dt being near its stability limit for these gains (the discrete loop,
 not the arm's), which is what docs/tuning.md measures for the 4-link arm.
+``--rates``: instead, the loop rates x dt (``tuning.loss.start_rates``) at each
+arm's start, the largest over the training and the held-out arms, and the
+three largest held-out losses with the worst arm's boundary-layer rate.
 """
 
 from __future__ import annotations
@@ -39,24 +42,14 @@ def point(problem, compare: str | None, method: str):
     return unconstrain(problem.gm, gains)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("config")
-    parser.add_argument("--compare", help="compare.json whose final gains to use")
-    parser.add_argument("--method", default="gradient", help="gradient, cma-es or random")
-    parser.add_argument("--dt", type=float, help="the coarsest dt (default: the config's)")
-    args = parser.parse_args()
-
+def gradient_table(cfg, base, args) -> None:
+    """Loss and |gradient| on the training arms at dt, dt/2, dt/4 and three horizons."""
     import jax.numpy as jnp
     import numpy as np
 
-    from jgsmc import config as C
     from tuning.optimize import make_gradient
-    from tuning.problem import build_problem, datasets, parse_tuning
+    from tuning.problem import build_problem, datasets
 
-    cfg = C.load_config(Path(args.config))
-    C.apply_precision(cfg)
-    base = parse_tuning(cfg)
     dt0 = args.dt or base.dt
     horizon = base.dt * base.steps
     print("| dt [ms] | horizon [s] | loss | abs(gradient) | largest entries |")
@@ -76,6 +69,57 @@ def main() -> None:
             big = ", ".join(f"{names[i]} {grad[i]:.3g}" for i in top)
             norm = np.linalg.norm(grad)
             print(f"| {dt * 1e3:g} | {t_end:g} | {float(value):.5g} | {norm:.3g} | {big} |")
+
+
+def rates_report(cfg, base, args) -> None:
+    """The loop rates x dt at each arm's start (``tuning.loss.start_rates``): the
+    largest over the training and the held-out arms, and at the worst held-out arm."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from tuning.loss import make_loss, start_rates
+    from tuning.params import constrain
+    from tuning.problem import build_problem, datasets
+
+    dt = args.dt or base.dt
+    settings = base._replace(dt=dt, steps=int(round(base.dt * base.steps / dt)))
+    problem = build_problem(cfg, settings)
+    theta = jnp.asarray(point(problem, args.compare, args.method))
+    gains = constrain(problem.gm, theta)
+    train, test = datasets(problem, settings.data)
+    rates = {}
+    for name, arms in (("training", train(0)), ("held-out", test)):
+        r = rates[name] = np.asarray(start_rates(problem.sim, gains, arms)) * dt
+        print(f"{name} arms: boundary layer a dt <= {r[:, -1].max():.3f}, "
+              f"gamma, kappa, l a dt <= {r[:, :-1].max():.3f}")  # fmt: skip
+    evaluate = jax.jit(make_loss(problem.gm, problem.sim, settings.loss))
+    _, aux = evaluate(theta, test, jnp.asarray(settings.loss.effort_weight))
+    per = np.asarray(aux.per_sample)
+    worst = np.argsort(-per)[:3]
+    losses = ", ".join(f"{x:.4g}" for x in per[worst])
+    layer = rates["held-out"][worst[0], -1]
+    print(f"worst held-out arms: losses {losses}; the worst's boundary layer a dt = {layer:.3f}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("config")
+    parser.add_argument("--compare", help="compare.json whose final gains to use")
+    parser.add_argument("--method", default="gradient", help="gradient, cma-es or random")
+    parser.add_argument("--dt", type=float, help="the coarsest dt (default: the config's)")
+    parser.add_argument(
+        "--rates", action="store_true", help="print the start-point loop rates x dt instead"
+    )
+    args = parser.parse_args()
+
+    from jgsmc import config as C
+    from tuning.problem import parse_tuning
+
+    cfg = C.load_config(Path(args.config))
+    C.apply_precision(cfg)
+    base = parse_tuning(cfg)
+    (rates_report if args.rates else gradient_table)(cfg, base, args)
 
 
 if __name__ == "__main__":
