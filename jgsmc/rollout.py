@@ -119,7 +119,7 @@ def _measurement_noise(scn: Scenario, k, n, dtype):
     jax.jit,
     static_argnames=(
         "plant", "controller", "steps", "save_every", "hold", "measurement_noise",
-        "remat", "method", "unroll",
+        "remat", "keep_last", "method", "unroll",
     ),
 )  # fmt: skip
 def rollout(
@@ -135,6 +135,7 @@ def rollout(
     t_window=0.0,
     measurement_noise: bool = False,
     remat: int = 0,
+    keep_last: int = 0,
     method: str = "rk4",
     blowup=1e6,
     unroll: int = 1,
@@ -152,13 +153,17 @@ def rollout(
     intermediate of every step is kept; 1 (True): each step, only the carry
     per step is kept and each step is recomputed once; K > 1 (must divide
     steps, and save_every must divide K): the carry every K steps plus one
-    segment's intermediates, the segment recomputed once. method: 'rk4' or
+    segment's intermediates, the segment recomputed once. keep_last (with
+    remat >= 1; a multiple of remat and of save_every): the last keep_last
+    steps are not checkpointed, their intermediates are kept from the forward
+    pass and never recomputed, so a gradient spends memory in proportion to
+    keep_last to save that share of the recomputation. method: 'rk4' or
     'euler'. unroll: steps per loop iteration given to ``lax.scan`` (trades
     compile time for run time).
     """
     if save_every is not None and (save_every < 1 or steps % save_every):
         raise ValueError(f"save_every: {save_every} must be >= 1 and divide steps={steps}")
-    _check_remat(int(remat), steps, save_every)
+    _check_remat(int(remat), int(keep_last), steps, save_every)
     dtype = jnp.result_type(scenario.q0)
     n = scenario.q0.shape[-1]
     dt = jnp.asarray(dt, dtype)
@@ -179,7 +184,9 @@ def rollout(
     ctrl0 = controller.init(gains, scenario.nominal, 0.0, scenario.q0, scenario.dq0)
     x0 = SimState(scenario.q0, scenario.dq0, ctrl0, zero_integrals(n, dtype))
     carry0 = (x0, init_stats(n, dtype))
-    (x_final, stats), traj = _scan_steps(step, carry0, steps, save_every, unroll, int(remat))
+    (x_final, stats), traj = _scan_steps(
+        step, carry0, steps, save_every, unroll, int(remat), int(keep_last)
+    )
 
     # The end point: one more field evaluation, for the trajectory and the stats.
     t_end = steps * dt
@@ -198,21 +205,45 @@ def rollout(
     return Result(traj, metrics, x_final, metrics.diverged, diverged_time)
 
 
-def _check_remat(remat: int, steps: int, save_every: int | None) -> None:
+def _check_remat(remat: int, keep_last: int, steps: int, save_every: int | None) -> None:
     if remat < 0 or (remat > 1 and steps % remat):
         raise ValueError(f"remat: {remat} must be 0, 1 or a divisor of steps={steps}")
     if remat > 1 and save_every is not None and remat % save_every:
         raise ValueError(f"remat: {remat} must be a multiple of save_every={save_every}")
+    if not 0 <= keep_last <= steps or keep_last % max(remat, 1):
+        raise ValueError(
+            f"keep_last: {keep_last} must be a multiple of remat={remat} in [0, {steps}]"
+        )
+    if save_every is not None and keep_last % save_every:
+        raise ValueError(f"keep_last: {keep_last} must be a multiple of save_every={save_every}")
 
 
-def _scan_steps(step, carry0, steps, save_every, unroll, remat):
+def _scan_steps(step, carry0, steps, save_every, unroll, remat, keep_last=0):
     """Run ``steps`` steps; keep the step-start values of every ``save_every``-th.
+
+    The first steps - keep_last are checkpointed as ``remat`` says, the rest
+    are not (``_scan_block`` without ``jax.checkpoint``). Reverse mode then
+    transposes the tail from its stored intermediates and recomputes only the
+    head: a share keep_last / steps less recomputation for keep_last steps'
+    worth of intermediates (docs/performance.md)."""
+    ks = jnp.arange(steps, dtype=jnp.int32)
+    if not remat or not keep_last or keep_last == steps:
+        return _scan_head(step, carry0, ks, save_every, unroll, 0 if keep_last else remat)
+    head, tail = ks[: steps - keep_last], ks[steps - keep_last :]
+    carry, traj = _scan_head(step, carry0, head, save_every, unroll, remat)
+    carry, traj_tail = _scan_block(step, carry, tail, save_every, unroll)
+    if traj is not None:
+        traj_tail = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), traj, traj_tail)
+    return carry, traj_tail
+
+
+def _scan_head(step, carry0, ks, save_every, unroll, remat):
+    """Steps ``ks`` checkpointed as ``remat`` says (0: not at all; 1: each step).
 
     remat > 1: an outer scan over checkpointed segments of ``remat`` steps. Its
     reverse pass recomputes one segment at a time, keeping that segment's
     intermediates, so memory is (steps / remat) carries + remat steps' worth of
     intermediates: sqrt(steps) for both at remat ~ sqrt(steps)."""
-    ks = jnp.arange(steps, dtype=jnp.int32)
     if remat <= 1:
         return _scan_block(jax.checkpoint(step) if remat else step, carry0, ks, save_every, unroll)
 

@@ -203,24 +203,49 @@ def test_remat_gives_the_same_gradient(remat):
     assert float(jnp.max(jnp.abs(g0 - g1))) <= 1e-12 * float(jnp.max(jnp.abs(g0)))
 
 
+@pytest.mark.parametrize("remat, keep", [(1, 30), (10, 40), (25, 100)])
+def test_kept_final_steps_give_the_same_gradient(remat, keep):
+    # keep_last = 100 is the whole horizon: no checkpoint at all.
+    scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
+
+    def loss(gains, remat, keep):
+        r = J.rollout(
+            J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=100, save_every=None,
+            remat=remat, keep_last=keep,
+        )  # fmt: skip
+        return jnp.sum(r.final.cost.ise)
+
+    g0 = ravel_pytree(jax.grad(loss)(gains, 0, 0))[0]
+    g1 = ravel_pytree(jax.grad(loss)(gains, remat, keep))[0]
+    assert float(jnp.max(jnp.abs(g0 - g1))) <= 1e-12 * float(jnp.max(jnp.abs(g0)))
+
+
 def test_segmented_rollout_keeps_the_same_trajectory():
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
     run = partial(J.rollout, J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=100, save_every=5)
-    plain, segmented = run(remat=0), run(remat=20)
-    assert segmented.traj.q.shape == plain.traj.q.shape == (21, 2)
-    np.testing.assert_array_equal(np.asarray(segmented.traj.q), np.asarray(plain.traj.q))
-    np.testing.assert_array_equal(np.asarray(segmented.traj.tau), np.asarray(plain.traj.tau))
+    plain = run(remat=0)
+    for segmented in (run(remat=20), run(remat=20, keep_last=40)):
+        assert segmented.traj.q.shape == plain.traj.q.shape == (21, 2)
+        np.testing.assert_array_equal(np.asarray(segmented.traj.q), np.asarray(plain.traj.q))
+        np.testing.assert_array_equal(np.asarray(segmented.traj.tau), np.asarray(plain.traj.tau))
 
 
 @pytest.mark.parametrize(
-    "remat, save_every, match",
-    [(30, None, "divisor of steps=100"), (-1, None, "divisor"), (10, 4, "multiple of save_every")],
+    "remat, save_every, keep, match",
+    [
+        (30, None, 0, "divisor of steps=100"),
+        (-1, None, 0, "divisor"),
+        (10, 4, 0, "multiple of save_every"),
+        (10, None, 15, r"keep_last: 15 must be a multiple of remat=10 in \[0, 100\]"),
+        (10, None, 110, "keep_last: 110 must be a multiple"),
+        (1, 4, 10, "keep_last: 10 must be a multiple of save_every=4"),
+    ],
 )
-def test_bad_remat_segment_is_refused(remat, save_every, match):
+def test_bad_remat_segment_is_refused(remat, save_every, keep, match):
     with pytest.raises(ValueError, match=match):
         J.rollout(
             J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(),
-            dt=1e-3, steps=100, save_every=save_every, remat=remat,
+            dt=1e-3, steps=100, save_every=save_every, remat=remat, keep_last=keep,
         )  # fmt: skip
 
 

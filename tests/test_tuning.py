@@ -26,9 +26,11 @@ from tuning.loss import (
     LossSpec,
     SimSpec,
     cvar,
+    kept_steps,
     make_loss,
     margin_penalty,
     remat_segment,
+    residual_bytes,
     smooth_max,
     start_rates,
 )
@@ -190,13 +192,37 @@ def pd_problem():
     return gm, sim, spec, vg, evaluate
 
 
-def test_gradient_without_checkpointing_equals_the_checkpointed_one(pd_problem):
+def test_memory_budget_keeps_the_final_steps_that_fit(pd_problem):
     gm, sim, spec, vg, _ = pd_problem
-    theta, scn, lam = jnp.asarray(unconstrain(gm)) + 0.1, batch(2), jnp.asarray(1e-4)
-    value, grad, _ = vg(theta, scn, lam)
-    value_nr, grad_nr, _ = make_gradient(gm, sim, spec, "reverse", remat=False)(theta, scn, lam)
-    assert float(value_nr) == pytest.approx(float(value), rel=1e-14)
-    np.testing.assert_allclose(np.asarray(grad_nr), np.asarray(grad), rtol=1e-11, atol=0)
+    theta, lam = jnp.asarray(unconstrain(gm)) + 0.1, jnp.asarray(1e-4)
+    two, four = batch(0, 2), batch(0, 4)
+    per2 = residual_bytes(gm, sim, spec, theta, two, lam)
+    per4 = residual_bytes(gm, sim, spec, theta, four, lam)
+    # Per step and linear in the batch: what the vjp stores does not depend on the horizon.
+    assert per2 > 0 and per4 / per2 == pytest.approx(2.0, rel=0.02)
+    segment = remat_segment(True, sim.steps)
+    assert kept_steps(per4 * 23.5, per4, sim.steps, segment) == 20  # 23 steps fit, 5 per segment
+    assert kept_steps(1e12, per4, sim.steps, segment) == sim.steps
+    assert kept_steps(0.0, per4, sim.steps, segment) == 0
+    assert kept_steps(per4 * 23.5, per4, sim.steps, segment, multiple=4) == 20  # lcm(5, 4)
+
+
+def test_memory_budget_keeps_intermediates_not_the_result(pd_problem):
+    # (Part of the steps kept: tests/test_rollout.py's keep_last tests.)
+    gm, sim, spec, vg, _ = pd_problem
+    theta, scn, lam = jnp.asarray(unconstrain(gm)) + 0.1, batch(0, 4), jnp.asarray(1e-4)
+    per = residual_bytes(gm, sim, spec, theta, scn, lam)
+    kept = make_gradient(gm, sim, spec, "reverse", True, 1e12)  # all 50 steps fit: remat=False
+
+    def temp(fn):
+        return fn.lower(theta, scn, lam).compile().memory_analysis().temp_size_in_bytes
+
+    # XLA's plan grows by about the estimate; the value and gradient do not change.
+    grown = temp(kept) - temp(vg)
+    assert 0.5 * per * sim.steps <= grown <= 1.2 * per * sim.steps
+    (value, grad, _), (value_k, grad_k, _) = vg(theta, scn, lam), kept(theta, scn, lam)
+    assert float(value_k) == pytest.approx(float(value), rel=1e-14)
+    np.testing.assert_allclose(np.asarray(grad_k), np.asarray(grad), rtol=1e-11, atol=0)
 
 
 def test_remat_setting_is_read_and_checked(tmp_path):
@@ -204,6 +230,8 @@ def test_remat_setting_is_read_and_checked(tmp_path):
     assert settings.optim.remat is False and settings.optim.mode == "forward"  # the others kept
     with pytest.raises(ConfigError, match="tuning.optimizer.remat"):
         parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": "no"})))
+    with pytest.raises(ConfigError, match="tuning.optimizer.remat_memory"):
+        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat_memory": -1.0})))
     assert (
         parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": 10}))).optim.remat
         == 10

@@ -169,19 +169,37 @@ def remat_segment(remat: bool | int, steps: int, multiple: int = 1) -> int:
     return int(remat)
 
 
-def make_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, *, remat: bool | int = False):
+def make_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, *, remat: bool | int = False, memory=None):
     """``loss(theta, scenarios, lam) -> (value, LossAux)``: the batch's risk measure.
 
     scenarios: a batched ``Scenario`` (leading axis B); lam: the effort weight
     (an argument, so a Pareto sweep can vmap over it). Pure; jit it yourself.
     remat: reverse-mode checkpointing, as ``remat_segment`` reads it (false:
     none; true: segments of about sqrt(steps) steps; K: segments of K steps).
+    memory: with remat, the bytes reverse mode may spend on stored
+    intermediates: the last steps that fit in it (``kept_steps``, worked out
+    when the loss is traced, from the batch it is traced with) are not
+    checkpointed and not recomputed. None: every step checkpointed.
     """
-    horizon = sim.dt * sim.steps
     save_every = spec.sigma_every if spec.sigma_weight else None
     if save_every is not None and sim.steps % save_every:
         raise ValueError(f"sigma_every={save_every} must divide steps={sim.steps}")
     segment = remat_segment(remat, sim.steps, save_every or 1)
+    if memory is None or not segment:
+        return _batch_loss(gm, sim, spec, segment, 0)
+
+    def loss(theta, scenarios, lam):
+        per_step = residual_bytes(gm, sim, spec, theta, scenarios, lam)
+        keep = kept_steps(memory, per_step, sim.steps, segment, save_every or 1)
+        return _batch_loss(gm, sim, spec, segment, keep)(theta, scenarios, lam)
+
+    return loss
+
+
+def _batch_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, segment: int, keep: int):
+    """make_loss's loss with the rollout's remat = segment and keep_last = keep."""
+    horizon = sim.dt * sim.steps
+    save_every = spec.sigma_every if spec.sigma_weight else None
 
     def loss(theta, scenarios, lam):
         gains = constrain(gm, theta)
@@ -199,6 +217,7 @@ def make_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, *, remat: bool | int = 
                 t_window=spec.t_window,
                 measurement_noise=sim.measurement_noise,
                 remat=segment,
+                keep_last=keep,
             )
 
         result = jax.vmap(one)(scenarios)
@@ -211,6 +230,33 @@ def make_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, *, remat: bool | int = 
     return loss
 
 
+def residual_bytes(gm: GainMap, sim: SimSpec, spec: LossSpec, theta, scenarios, lam) -> float:
+    """Bytes that reverse mode stores per step of the whole batch when nothing is
+    checkpointed: the residuals of ``jax.vjp`` over a short horizon, read from
+    their shapes (``jax.eval_shape``: traced, nothing computed), divided by its
+    steps. The few residuals outside the step loop count too, so this is a
+    slight over-estimate."""
+    n = 64 * (spec.sigma_every if spec.sigma_weight else 1)
+    short = _batch_loss(gm, sim._replace(steps=n), spec, 0, 0)
+
+    def residuals(th, scn, lam_):
+        return jax.vjp(lambda t: short(t, scn, lam_)[0], th)[1]
+
+    shapes = jax.tree.map(lambda a: jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a)),
+                          (theta, scenarios, lam))  # fmt: skip
+    vjp = jax.eval_shape(residuals, *shapes)
+    return sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree.leaves(vjp)) / n
+
+
+def kept_steps(memory: float, per_step: float, steps: int, segment: int, multiple: int = 1) -> int:
+    """The most final steps whose intermediates (``per_step`` bytes each) fit in
+    ``memory`` bytes: a multiple of the checkpoint segment and of ``multiple``
+    (the rollout's save_every), at most ``steps``."""
+    unit = math.lcm(max(segment, 1), multiple)
+    fit = int(memory // per_step) if per_step > 0 else steps
+    return min(steps, fit // unit * unit)
+
+
 __all__ = [
     "EFFORT",
     "RISKS",
@@ -221,9 +267,11 @@ __all__ = [
     "aggregate",
     "cvar",
     "effort_term",
+    "kept_steps",
     "make_loss",
     "margin_penalty",
     "remat_segment",
+    "residual_bytes",
     "per_sample_loss",
     "smooth_max",
     "start_rates",

@@ -78,7 +78,9 @@ class OptimSpec(NamedTuple):
     segments of about sqrt(steps) steps under ``jax.checkpoint``; an int K:
     segments of K steps, 1 = each step; false: none, every step's
     intermediates kept, a memory that grows with batch x steps;
-    docs/performance.md, ## Gradient)."""
+    docs/performance.md, ## Gradient); remat_memory: GiB of intermediates
+    the checkpointed gradient may keep anyway, to skip recomputing the last
+    steps that fit (0: recompute every step)."""
 
     optimizer: str = "adam"
     learning_rate: float = 0.05
@@ -97,6 +99,7 @@ class OptimSpec(NamedTuple):
     max_rejects: int = 10
     mode: str = "reverse"
     remat: bool | int = True
+    remat_memory: float = 2.0
     batch: int = 16
     fresh_samples: bool = False
     checkpoint_every: int = 10
@@ -183,18 +186,23 @@ def as_weight(lam) -> Array:
     return jnp.asarray(lam, jnp.result_type(float))
 
 
-def make_gradient(gm, sim, spec, mode: str = "reverse", remat: bool | int = True):
+def make_gradient(
+    gm, sim, spec, mode: str = "reverse", remat: bool | int = True, memory: float | None = None
+):
     """jitted ``(theta, scenarios, lam) -> (loss, grad, LossAux)``.
 
     reverse: ``jax.value_and_grad`` through the rollout, checkpointed as
     ``remat`` says (``loss.remat_segment``; true: the carry every ~sqrt(steps)
-    steps and one segment's intermediates, not every stage's); forward:
+    steps and one segment's intermediates, not every stage's), except the last
+    steps whose intermediates fit in ``memory`` bytes (``loss.make_loss``;
+    None: none kept); forward:
     ``jax.jacfwd``, one tangent per free gain (memory independent of the
     horizon; the cost grows with the number of gains).
     """
     if mode not in MODES:
         raise ConfigError("tuning.optimizer.mode", f"unknown {mode!r}", f"use one of {MODES}")
-    loss = make_loss(gm, sim, spec, remat=remat if mode == "reverse" else False)
+    reverse = mode == "reverse"
+    loss = make_loss(gm, sim, spec, remat=remat if reverse else False, memory=memory)
     if mode == "reverse":
         vg = jax.value_and_grad(loss, has_aux=True)
 

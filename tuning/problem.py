@@ -212,6 +212,7 @@ def _optim(t: dict) -> OptimSpec:
         "schedule": SCHEDULES,
         "mode": MODES,
         "remat": None,  # checked by _remat: true, false or a segment length
+        "remat_memory": _NONNEG,
         "learning_rate": _POS,
         "b1": Field(False, bound=">= 0"),
         "b2": Field(False, bound=">= 0"),
@@ -380,15 +381,17 @@ def datasets(problem: Problem, data: DataSpec):
 
 
 def objective(problem: Problem, loss: LossSpec, optim: OptimSpec | None = None):
-    """(value_and_grad, evaluate): the jitted gradient ``optim`` asks for (its mode
-    and remat; default ``OptimSpec()``'s) and the forward loss."""
+    """(value_and_grad, evaluate): the jitted gradient ``optim`` asks for (its mode,
+    remat and remat_memory; default ``OptimSpec()``'s) and the forward loss."""
     import jax
 
     from tuning.loss import make_loss
     from tuning.optimize import make_gradient
 
     optim = OptimSpec() if optim is None else optim
-    vg = make_gradient(problem.gm, problem.sim, loss, optim.mode, optim.remat)
+    vg = make_gradient(
+        problem.gm, problem.sim, loss, optim.mode, optim.remat, optim.remat_memory * 2**30
+    )
     return vg, jax.jit(make_loss(problem.gm, problem.sim, loss))
 
 
