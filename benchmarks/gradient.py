@@ -2,6 +2,7 @@
 
     PYTHONPATH=. python benchmarks/gradient.py                    # B = 64 and 1024, 10 s at 1 ms
     PYTHONPATH=. python benchmarks/gradient.py --batches 1024 --steps 2000
+    PYTHONPATH=. python benchmarks/gradient.py --batches 1024 --memory 12   # 12 GiB kept
 
 The loss is configs/tune.toml's (GSMC, post-transient RMS + lambda effort, the
 mean over B sampled arms), at dt and steps given here. Each measurement runs in
@@ -28,19 +29,21 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("forward-only", "reverse", "forward-mode")
-# reverse-steps: a checkpoint per step (reverse's are per ~sqrt(steps) steps);
+# reverse: what `jgsmc tune` does, segments of ~sqrt(steps) steps under jax.checkpoint
+# except the last steps whose intermediates fit in --memory GiB; reverse-recompute:
+# every segment checkpointed (--memory 0); reverse-steps: a checkpoint per step;
 # reverse-noremat: no jax.checkpoint, memory grows with every stage of every step.
-EXTRA = ("reverse-steps", "reverse-noremat")
-REMAT = {"reverse": True, "reverse-steps": 1, "reverse-noremat": False}
+EXTRA = ("reverse-recompute", "reverse-steps", "reverse-noremat")
+REMAT = {"reverse": True, "reverse-recompute": True, "reverse-steps": 1, "reverse-noremat": False}
 
 
-def measure(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
+def measure(kind: str, batch: int, steps: int, dt: float, repeats: int, memory: float) -> dict:
     """One kind of evaluation in this process: compile time, median time, memory."""
     import jax
     import jax.numpy as jnp
 
     from jgsmc import config as C
-    from tuning.loss import make_loss
+    from tuning.loss import kept_steps, make_loss, remat_segment, residual_bytes
     from tuning.optimize import make_gradient
     from tuning.params import unconstrain
     from tuning.problem import build_problem, parse_tuning
@@ -63,8 +66,13 @@ def measure(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
     elif kind == "forward-mode":
         fn = make_gradient(problem.gm, problem.sim, settings.loss, "forward")
     else:
-        fn = make_gradient(problem.gm, problem.sim, settings.loss, "reverse", REMAT[kind])
+        budget = memory * 2**30 if kind == "reverse" else None
+        fn = make_gradient(problem.gm, problem.sim, settings.loss, "reverse", REMAT[kind], budget)
     args = (theta, scn, lam)
+    kept = steps if kind == "reverse-noremat" else 0
+    if kind == "reverse":
+        per_step = residual_bytes(problem.gm, problem.sim, settings.loss, *args)
+        kept = kept_steps(memory * 2**30, per_step, steps, remat_segment(True, steps))
     t = time.perf_counter()
     compiled = fn.lower(*args).compile()
     compile_s = time.perf_counter() - t
@@ -78,6 +86,8 @@ def measure(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB -> MiB on Linux
     return {
         "kind": kind,
+        "memory_gib": memory if kind == "reverse" else None,
+        "kept_steps": kept,
         "batch": batch,
         "steps": steps,
         "dt": dt,
@@ -107,7 +117,7 @@ def _interleaved(f, forward, args, repeats: int):
     return times, fwd_times
 
 
-def run_child(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dict:
+def run_child(kind: str, batch: int, steps: int, dt: float, repeats: int, memory: float) -> dict:
     cmd = [
         sys.executable,
         __file__,
@@ -121,6 +131,8 @@ def run_child(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dic
         str(dt),
         "--repeats",
         str(repeats),
+        "--memory",
+        str(memory),
     ]
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if out.returncode:
@@ -131,18 +143,22 @@ def run_child(kind: str, batch: int, steps: int, dt: float, repeats: int) -> dic
 
 def table(records: list[dict]) -> str:
     lines = [
-        "| B | steps | evaluation | median [s] | / forward | compile [s] | peak RSS [MiB] "
-        "| XLA plan [MiB] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| B | steps | evaluation | steps kept | median [s] | / forward | compile [s] "
+        "| peak RSS [MiB] | XLA plan [MiB] |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in records:
         ratio = r["ratio"]
         plan = "-" if r["xla_plan_mib"] is None else f"{r['xla_plan_mib']:.1f}"
         lines.append(
-            f"| {r['batch']} | {r['steps']} | {r['kind']} | {r['median_s']:.3g} | "
-            f"{ratio:.2f} | {r['compile_s']:.1f} | {r['peak_rss_mib']:.0f} | {plan} |"
+            f"| {r['batch']} | {r['steps']} | {_label(r)} | {r['kept_steps']} | "
+            f"{r['median_s']:.3g} | {ratio:.2f} | {r['compile_s']:.1f} | {r['peak_rss_mib']:.0f} | {plan} |"
         )
     return "\n".join(lines)
+
+
+def _label(r: dict) -> str:
+    return r["kind"] + (f" ({r['memory_gib']:g} GiB)" if r.get("memory_gib") is not None else "")
 
 
 def main(argv=None) -> int:
@@ -152,17 +168,23 @@ def main(argv=None) -> int:
     p.add_argument("--dt", type=float, default=1e-3)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--kinds", nargs="+", choices=KINDS + EXTRA, default=list(KINDS))
+    p.add_argument(
+        "--memory",
+        type=float,
+        default=2.0,
+        help="reverse: GiB of intermediates kept (remat_memory)",
+    )
     p.add_argument("--json", type=Path, help="write the records here")
     p.add_argument("--one", choices=KINDS + EXTRA, help=argparse.SUPPRESS)  # the child process
     args = p.parse_args(argv)
     if args.one:
-        rec = measure(args.one, args.batches[0], args.steps, args.dt, args.repeats)
+        rec = measure(args.one, args.batches[0], args.steps, args.dt, args.repeats, args.memory)
         print(json.dumps(rec))
         return 0
     records = []
     for batch in args.batches:
         for kind in args.kinds:
-            records.append(run_child(kind, batch, args.steps, args.dt, args.repeats))
+            records.append(run_child(kind, batch, args.steps, args.dt, args.repeats, args.memory))
             r = records[-1]
             print(f"B={batch} {kind}: {r['median_s']:.3g} s", file=sys.stderr, flush=True)
     header = (
