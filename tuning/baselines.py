@@ -37,20 +37,19 @@ def population_loss(loss: Callable) -> Callable:
     return jax.jit(jax.vmap(lambda th, scn, lam: loss(th, scn, lam)[0], in_axes=(0, None, None)))
 
 
-def gradient_cost(value_and_grad, evaluate, args, repeats: int = 5) -> float:
+def gradient_cost(value_and_grad, evaluate, args, repeats: int = 7) -> float:
     """Median time of one loss-and-gradient call over the median forward-only time
-    (both compiled first): what one gradient is worth in rollouts."""
-
-    def median_time(f):
+    (both compiled first, their calls alternated so that load from other jobs on
+    a shared machine hits both alike): what one gradient is worth in rollouts."""
+    fns, times = (value_and_grad, evaluate), ([], [])
+    for f in fns:
         jax.block_until_ready(f(*args))
-        times = []
-        for _ in range(repeats):
+    for _ in range(repeats):
+        for f, out in zip(fns, times, strict=True):
             t = time.perf_counter()
             jax.block_until_ready(f(*args))
-            times.append(time.perf_counter() - t)
-        return statistics.median(times)
-
-    return median_time(value_and_grad) / median_time(evaluate)
+            out.append(time.perf_counter() - t)
+    return statistics.median(times[0]) / statistics.median(times[1])
 
 
 def _finite_or_worst(f: np.ndarray) -> np.ndarray:

@@ -329,6 +329,9 @@ def tune(
     ckpt = Path(run_dir) / CHECKPOINT if run_dir is not None else None
     if resume and ckpt is not None and ckpt.is_file():
         loop.load(ckpt.read_text(), spec, ckpt)
+    # Compile the step rule before the clock starts (its result is discarded), so
+    # that the wall times in the history are the search's, not the compiler's.
+    jax.block_until_ready(step_fn(loop.state, 0.0, jnp.zeros_like(loop.state.theta)))
     select_on_test = spec.fresh_samples and test is not None
     lam = as_weight(lam)
     bar = tqdm(total=spec.steps, initial=loop.step, disable=not progress, desc="tune")
