@@ -152,7 +152,8 @@ def table(records: list[dict]) -> str:
         plan = "-" if r["xla_plan_mib"] is None else f"{r['xla_plan_mib']:.1f}"
         lines.append(
             f"| {r['batch']} | {r['steps']} | {_label(r)} | {r['kept_steps']} | "
-            f"{r['median_s']:.3g} | {ratio:.2f} | {r['compile_s']:.1f} | {r['peak_rss_mib']:.0f} | {plan} |"
+            f"{r['median_s']:.3g} | {ratio:.2f} | {r['compile_s']:.1f} | "
+            f"{r['peak_rss_mib']:.0f} | {plan} |"
         )
     return "\n".join(lines)
 

@@ -495,6 +495,26 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
         d = doc[name]
         assert np.isfinite(d["test"]) and d["test_median"] <= d["test_worst"]
         assert d["test"] <= d["test_worst"] and d["best"] <= d["curve"][0]["best"]
+    for name, hit in doc["within_of_best"]["0.001"].items():
+        assert hit is None or hit["wall"] <= doc[name]["wall"]
+    assert any(hit is not None for hit in doc["within_of_best"]["0.001"].values())
+
+
+def test_within_of_best_times_each_method_against_the_lowest_loss_found():
+    from tuning.compare import within_of_best
+
+    def curve(*points):
+        return [{"wall": w, "rollouts": 10 * w, "best": b} for w, b in points]
+
+    curves = {
+        "gradient": curve((1.0, 2.0), (2.0, 1.005), (3.0, 1.0005)),
+        "cma-es": curve((1.0, 1.5), (4.0, 1.009), (9.0, 1.0)),  # the lowest, 1.0, at 9 s
+    }
+    out = within_of_best(curves, tolerances=(0.01, 0.001))
+    assert out["0.01"]["gradient"]["wall"] == 2.0 and out["0.01"]["cma-es"]["wall"] == 4.0
+    assert out["0.001"]["gradient"] == {"wall": 3.0, "rollouts": 30.0}
+    assert out["0.001"]["cma-es"]["wall"] == 9.0
+    assert within_of_best({"a": curve((1.0, 2.0)), "b": curve((1.0, 1.0))})["0.01"]["a"] is None
 
 
 @pytest.mark.parametrize("module", ["tuning.compare", "tuning.pareto"])

@@ -147,8 +147,25 @@ def _summary(result, grad_curve, runs, cost, budget) -> dict:
             "rollouts": reach["rollouts"],
             "fraction_of_cma_wall": reach["wall"] / cma_wall,
         },
+        "within_of_best": within_of_best({"gradient": grad_curve, "cma-es": cma.history}),
     }
     return doc
+
+
+def within_of_best(curves: dict, tolerances=(0.01, 0.001)) -> dict:
+    """For each tolerance, when each method first came within it of the lowest
+    loss any of them found: {tol: {method: {"wall", "rollouts"} or None}}. Unlike
+    "reaches CMA-ES's final", this does not move with CMA-ES's budget once both
+    have found the same minimum."""
+    best = min(p["best"] for curve in curves.values() for p in curve)
+    out = {}
+    for tol in tolerances:
+        out[str(tol)] = {}
+        for name, curve in curves.items():
+            hit = first_reaching(curve, best * (1 + tol))
+            out[str(tol)][name] = None if hit is None else {
+                "wall": hit["wall"], "rollouts": hit["rollouts"]}  # fmt: skip
+    return out
 
 
 def comparison_figure(doc: dict):
@@ -203,6 +220,7 @@ def main(argv=None) -> int:
               f"(median {doc[k]['test_median']:.7g}, worst arm {doc[k]['test_worst']:.4g}), "
               f"{doc[k]['wall']:.1f} s")  # fmt: skip
     print(f"gradient reaches CMA-ES's final loss: {doc['gradient_reaches_cma_final']}")
+    print(f"within a tolerance of the best loss found: {doc['within_of_best']}")
     return 0
 
 
@@ -210,4 +228,10 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["comparison_figure", "first_reaching", "gradient_curve", "run_comparison"]
+__all__ = [
+    "comparison_figure",
+    "first_reaching",
+    "gradient_curve",
+    "run_comparison",
+    "within_of_best",
+]
