@@ -12,7 +12,8 @@ RK4 at dt being near its stability limit for these gains (the discrete loop,
 not the arm's), which is what docs/tuning.md measures for the 4-link arm.
 ``--rates``: instead, the loop rates x dt (``tuning.loss.start_rates``) at each
 arm's start, the largest over the training and the held-out arms, and the
-three largest held-out losses with the worst arm's boundary-layer rate.
+three largest held-out losses with the worst arm's boundary-layer rate, and
+those three arms' losses again at dt/2 and dt/4 (RK4's failure or the arm's).
 """
 
 from __future__ import annotations
@@ -100,6 +101,18 @@ def rates_report(cfg, base, args) -> None:
     losses = ", ".join(f"{x:.4g}" for x in per[worst])
     layer = rates["held-out"][worst[0], -1]
     print(f"worst held-out arms: losses {losses}; the worst's boundary layer a dt = {layer:.3f}")
+    # The same arms at finer steps: a loss that falls to the others' level there was
+    # RK4's at dt (the loop near its stability limit), one that stays is the arm's.
+    arms = jax.tree.map(lambda a: a[worst], test)
+    for k in (2, 4):
+        finer = settings._replace(dt=dt / k, steps=settings.steps * k)
+        fine = build_problem(cfg, finer)
+        _, aux = jax.jit(make_loss(fine.gm, fine.sim, finer.loss))(
+            theta, arms, jnp.asarray(settings.loss.effort_weight)
+        )
+        losses = ", ".join(f"{x:.4g}" for x in np.asarray(aux.per_sample))
+        print(f"the same arms at dt/{k}: losses {losses}")
+    print(f"held-out median: {np.median(per):.4g}")
 
 
 def main() -> None:
