@@ -129,6 +129,8 @@ def study(config: str | None, out: Path, mode: str | None = None) -> dict:
     ps = settings.pareto
     spec = settings.optim._replace(steps=ps.steps or settings.optim.steps)
     mode = mode or ps.mode
+    if mode == "vmap":  # the budget is per traced tuning, and vmap runs them all at once
+        spec = spec._replace(remat_memory=spec.remat_memory / len(ps.lambdas))
     fronts, starts, doc = {}, {}, {"mode": mode, "lambdas": list(ps.lambdas), "controllers": {}}
     for label in ps.controllers:
         problem = build_problem(cfg, settings, label)
