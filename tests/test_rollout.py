@@ -203,9 +203,10 @@ def test_remat_gives_the_same_gradient(remat):
     assert float(jnp.max(jnp.abs(g0 - g1))) <= 1e-12 * float(jnp.max(jnp.abs(g0)))
 
 
-@pytest.mark.parametrize("remat, keep", [(1, 30), (10, 40), (25, 100)])
-def test_kept_final_steps_give_the_same_gradient(remat, keep):
-    # keep_last = 100 is the whole horizon: no checkpoint at all.
+def test_kept_final_steps_give_the_same_gradient():
+    # Segments of 10 steps for the first 60, the last 40 kept (what tuning's
+    # remat_memory sets up); all kept is remat = 0 (tests/test_tuning.py).
+    remat, keep = 10, 40
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
 
     def loss(gains, remat, keep):
