@@ -43,7 +43,7 @@ def measure(kind: str, batch: int, steps: int, dt: float, repeats: int, memory: 
     import jax.numpy as jnp
 
     from jgsmc import config as C
-    from tuning.loss import kept_steps, make_loss, remat_segment, residual_bytes
+    from tuning.loss import make_loss, planned_keep
     from tuning.optimize import make_gradient
     from tuning.params import unconstrain
     from tuning.problem import build_problem, parse_tuning
@@ -71,8 +71,7 @@ def measure(kind: str, batch: int, steps: int, dt: float, repeats: int, memory: 
     args = (theta, scn, lam)
     kept = steps if kind == "reverse-noremat" else 0
     if kind == "reverse":
-        per_step = residual_bytes(problem.gm, problem.sim, settings.loss, *args)
-        kept = kept_steps(memory * 2**30, per_step, steps, remat_segment(True, steps))
+        kept = planned_keep(problem.gm, problem.sim, settings.loss, True, budget, *args)
     t = time.perf_counter()
     compiled = fn.lower(*args).compile()
     compile_s = time.perf_counter() - t

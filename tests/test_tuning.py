@@ -29,6 +29,7 @@ from tuning.loss import (
     kept_steps,
     make_loss,
     margin_penalty,
+    planned_keep,
     remat_segment,
     residual_bytes,
     smooth_max,
@@ -205,6 +206,10 @@ def test_memory_budget_keeps_the_final_steps_that_fit(pd_problem):
     assert kept_steps(1e12, per4, sim.steps, segment) == sim.steps
     assert kept_steps(0.0, per4, sim.steps, segment) == 0
     assert kept_steps(per4 * 23.5, per4, sim.steps, segment, multiple=4) == 20  # lcm(5, 4)
+    # What make_loss(..., memory=) plans for this batch: the same count; none without a budget.
+    assert planned_keep(gm, sim, spec, True, per4 * 23.5, theta, four, lam) == 20
+    assert planned_keep(gm, sim, spec, True, None, theta, four, lam) == 0
+    assert planned_keep(gm, sim, spec, False, 1e12, theta, four, lam) == 0
 
 
 def test_memory_budget_keeps_intermediates_not_the_result(pd_problem):

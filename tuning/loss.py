@@ -189,11 +189,21 @@ def make_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, *, remat: bool | int = 
         return _batch_loss(gm, sim, spec, segment, 0)
 
     def loss(theta, scenarios, lam):
-        per_step = residual_bytes(gm, sim, spec, theta, scenarios, lam)
-        keep = kept_steps(memory, per_step, sim.steps, segment, save_every or 1)
+        keep = planned_keep(gm, sim, spec, remat, memory, theta, scenarios, lam)
         return _batch_loss(gm, sim, spec, segment, keep)(theta, scenarios, lam)
 
     return loss
+
+
+def planned_keep(gm, sim: SimSpec, spec: LossSpec, remat, memory, theta, scenarios, lam) -> int:
+    """The rollout's keep_last that ``make_loss(..., remat=remat, memory=memory)``
+    uses for this batch (0 without a budget or without checkpointing)."""
+    save_every = spec.sigma_every if spec.sigma_weight else 1
+    segment = remat_segment(remat, sim.steps, save_every)
+    if memory is None or not segment:
+        return 0
+    per_step = residual_bytes(gm, sim, spec, theta, scenarios, lam)
+    return kept_steps(memory, per_step, sim.steps, segment, save_every)
 
 
 def _batch_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, segment: int, keep: int):
@@ -270,6 +280,7 @@ __all__ = [
     "kept_steps",
     "make_loss",
     "margin_penalty",
+    "planned_keep",
     "remat_segment",
     "residual_bytes",
     "per_sample_loss",

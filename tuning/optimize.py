@@ -203,7 +203,7 @@ def make_gradient(
         raise ConfigError("tuning.optimizer.mode", f"unknown {mode!r}", f"use one of {MODES}")
     reverse = mode == "reverse"
     loss = make_loss(gm, sim, spec, remat=remat if reverse else False, memory=memory)
-    if mode == "reverse":
+    if reverse:
         vg = jax.value_and_grad(loss, has_aux=True)
 
         def f(theta, scenarios, lam):
