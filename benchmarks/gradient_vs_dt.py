@@ -13,7 +13,8 @@ not the arm's), which is what docs/tuning.md measures for the 4-link arm.
 ``--rates``: instead, the loop rates x dt (``tuning.loss.start_rates``) at each
 arm's start, the largest over the training and the held-out arms, and the
 three largest held-out losses with the worst arm's boundary-layer rate, and
-those three arms' losses again at dt/2 and dt/4 (RK4's failure or the arm's).
+those three arms' losses again at dt/2 and dt/4 (RK4's failure or the arm's),
+with CMA-ES's gains, their payloads and the worst one's error over time.
 """
 
 from __future__ import annotations
@@ -113,6 +114,37 @@ def rates_report(cfg, base, args) -> None:
         losses = ", ".join(f"{x:.4g}" for x in np.asarray(aux.per_sample))
         print(f"the same arms at dt/{k}: losses {losses}")
     print(f"held-out median: {np.median(per):.4g}")
+    if args.compare and args.method != "cma-es":
+        other = jnp.asarray(point(problem, args.compare, "cma-es"))
+        _, aux = evaluate(other, arms, jnp.asarray(settings.loss.effort_weight))
+        print("CMA-ES's gains on the same arms: losses "
+              + ", ".join(f"{x:.4g}" for x in np.asarray(aux.per_sample)))  # fmt: skip
+    worst_arms(problem, gains, train(0), arms)
+
+
+def worst_arms(problem, gains, train, arms) -> None:
+    """What the worst held-out arms are (payload, disturbance amplitudes, against
+    the training arms' range) and how the worst one's error evolves: the
+    largest |e| over the joints in each second of its rollout."""
+    import jax
+    import numpy as np
+
+    from jgsmc.rollout import rollout
+
+    u, tr = arms.uncertainty, train.uncertainty
+    print(f"their payloads [kg]: {np.round(np.asarray(u.payload), 3).tolist()} "
+          f"(training arms {float(tr.payload.min()):.3f}-{float(tr.payload.max()):.3f}); "
+          f"disturbance amplitudes [N m]: {float(u.dist_amp.min()):.2f}-"
+          f"{float(u.dist_amp.max()):.2f}")  # fmt: skip
+    sim = problem.sim
+    every = max(1, int(round(0.1 / sim.dt)))  # a point every 0.1 s
+    steps = sim.steps // every * every
+    one = jax.tree.map(lambda a: a[0], arms)
+    r = rollout(sim.plant, sim.controller, gains, one, dt=sim.dt, steps=steps, save_every=every)
+    e = np.degrees(np.abs(np.asarray(r.traj.e))).max(axis=-1)
+    t = np.asarray(r.traj.t)
+    per_second = [f"{e[(t >= k) & (t < k + 1)].max():.3g}" for k in range(int(np.ceil(t[-1])))]
+    print(f"the worst arm's max |e| [deg] in each second: {', '.join(per_second)}")
 
 
 def main() -> None:
