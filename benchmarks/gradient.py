@@ -3,6 +3,7 @@
     PYTHONPATH=. python benchmarks/gradient.py                    # B = 64 and 1024, 10 s at 1 ms
     PYTHONPATH=. python benchmarks/gradient.py --batches 1024 --steps 2000
     PYTHONPATH=. python benchmarks/gradient.py --batches 1024 --memory 12   # 12 GiB kept
+    PYTHONPATH=. python benchmarks/gradient.py --batches 64 --kinds reverse-recompute --segment 500
 
 The loss is configs/tune.toml's (GSMC, post-transient RMS + lambda effort, the
 mean over B sampled arms), at dt and steps given here. Each measurement runs in
@@ -37,7 +38,9 @@ EXTRA = ("reverse-recompute", "reverse-steps", "reverse-noremat")
 REMAT = {"reverse": True, "reverse-recompute": True, "reverse-steps": 1, "reverse-noremat": False}
 
 
-def measure(kind: str, batch: int, steps: int, dt: float, repeats: int, memory: float) -> dict:
+def measure(
+    kind: str, batch: int, steps: int, dt: float, repeats: int, memory: float, segment=None
+) -> dict:
     """One kind of evaluation in this process: compile time, median time, memory."""
     import jax
     import jax.numpy as jnp
@@ -67,11 +70,12 @@ def measure(kind: str, batch: int, steps: int, dt: float, repeats: int, memory: 
         fn = make_gradient(problem.gm, problem.sim, settings.loss, "forward")
     else:
         budget = memory * 2**30 if kind == "reverse" else None
-        fn = make_gradient(problem.gm, problem.sim, settings.loss, "reverse", REMAT[kind], budget)
+        remat = segment if segment and kind in ("reverse", "reverse-recompute") else REMAT[kind]
+        fn = make_gradient(problem.gm, problem.sim, settings.loss, "reverse", remat, budget)
     args = (theta, scn, lam)
     kept = steps if kind == "reverse-noremat" else 0
     if kind == "reverse":
-        kept = planned_keep(problem.gm, problem.sim, settings.loss, True, budget, *args)
+        kept = planned_keep(problem.gm, problem.sim, settings.loss, remat, budget, *args)
     t = time.perf_counter()
     compiled = fn.lower(*args).compile()
     compile_s = time.perf_counter() - t
@@ -87,6 +91,7 @@ def measure(kind: str, batch: int, steps: int, dt: float, repeats: int, memory: 
         "kind": kind,
         "memory_gib": memory if kind == "reverse" else None,
         "kept_steps": kept,
+        "segment": segment,
         "batch": batch,
         "steps": steps,
         "dt": dt,
@@ -116,7 +121,7 @@ def _interleaved(f, forward, args, repeats: int):
     return times, fwd_times
 
 
-def run_child(kind: str, batch: int, steps: int, dt: float, repeats: int, memory: float) -> dict:
+def run_child(kind, batch, steps, dt, repeats, memory, segment=None) -> dict:
     cmd = [
         sys.executable,
         __file__,
@@ -132,7 +137,7 @@ def run_child(kind: str, batch: int, steps: int, dt: float, repeats: int, memory
         str(repeats),
         "--memory",
         str(memory),
-    ]
+    ] + (["--segment", str(segment)] if segment else [])
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if out.returncode:
         tail = out.stderr.strip().splitlines()[-1:] or ["(no output)"]
@@ -158,7 +163,9 @@ def table(records: list[dict]) -> str:
 
 
 def _label(r: dict) -> str:
-    return r["kind"] + (f" ({r['memory_gib']:g} GiB)" if r.get("memory_gib") is not None else "")
+    memory = f" ({r['memory_gib']:g} GiB)" if r.get("memory_gib") is not None else ""
+    segment = f", segments of {r['segment']}" if r.get("segment") else ""
+    return r["kind"] + memory + segment
 
 
 def main(argv=None) -> int:
@@ -174,17 +181,24 @@ def main(argv=None) -> int:
         default=2.0,
         help="reverse: GiB of intermediates kept (remat_memory)",
     )
+    p.add_argument(
+        "--segment", type=int, help="reverse, reverse-recompute: steps per checkpointed segment"
+    )
     p.add_argument("--json", type=Path, help="write the records here")
     p.add_argument("--one", choices=KINDS + EXTRA, help=argparse.SUPPRESS)  # the child process
     args = p.parse_args(argv)
     if args.one:
-        rec = measure(args.one, args.batches[0], args.steps, args.dt, args.repeats, args.memory)
+        rec = measure(
+            args.one, args.batches[0], args.steps, args.dt, args.repeats, args.memory, args.segment
+        )
         print(json.dumps(rec))
         return 0
     records = []
     for batch in args.batches:
         for kind in args.kinds:
-            records.append(run_child(kind, batch, args.steps, args.dt, args.repeats, args.memory))
+            records.append(
+                run_child(kind, batch, args.steps, args.dt, args.repeats, args.memory, args.segment)
+            )
             r = records[-1]
             print(f"B={batch} {kind}: {r['median_s']:.3g} s", file=sys.stderr, flush=True)
     header = (
