@@ -45,11 +45,11 @@ def measure(
     import jax
     import jax.numpy as jnp
 
-    from jgsmc import config as C
+    from jgsmc.app import config as C
+    from jgsmc.app.tuning import build_problem, parse_tuning
     from tuning.loss import make_loss, planned_keep
     from tuning.optimize import make_gradient
     from tuning.params import unconstrain
-    from tuning.problem import build_problem, parse_tuning
 
     cfg = C.load_config(ROOT / "configs" / "tune.toml")
     C.apply_precision(cfg)

@@ -5,7 +5,7 @@
 
 The config's tuning loss (its training batch, seed and settings) and its
 reverse-mode gradient at one point, the starting gains or a method's final
-gains from a ``tuning.compare`` run, re-evaluated at dt, dt/2 and dt/4 and at
+gains from a ``jgsmc.app.compare`` run, re-evaluated at dt, dt/2 and dt/4 and at
 horizons of 1 s, half and all of the configured one. A gradient that grows
 with the horizon at dt but not at dt/2, where dt/2 and dt/4 agree, comes from
 RK4 at dt being near its stability limit for these gains (the discrete loop,
@@ -38,9 +38,12 @@ def point(problem, compare: str | None, method: str):
         return unconstrain(problem.gm)
     start = problem.gm.unravel(problem.gm.base)
     saved = json.loads(Path(compare).read_text())[method]["gains"]
-    gains = type(start)(**{
-        k: np.asarray(saved[k], np.float64).reshape(np.shape(v)) for k, v in start._asdict().items()
-    })  # fmt: skip
+    gains = type(start)(
+        **{
+            k: np.asarray(saved[k], np.float64).reshape(np.shape(v))
+            for k, v in start._asdict().items()
+        }
+    )
     return unconstrain(problem.gm, gains)
 
 
@@ -49,8 +52,8 @@ def gradient_table(cfg, base, args) -> None:
     import jax.numpy as jnp
     import numpy as np
 
+    from jgsmc.app.tuning import build_problem, datasets
     from tuning.optimize import make_gradient
-    from tuning.problem import build_problem, datasets
 
     dt0 = args.dt or base.dt
     horizon = base.dt * base.steps
@@ -80,9 +83,9 @@ def rates_report(cfg, base, args) -> None:
     import jax.numpy as jnp
     import numpy as np
 
+    from jgsmc.app.tuning import build_problem, datasets
     from tuning.loss import make_loss, start_rates
     from tuning.params import constrain
-    from tuning.problem import build_problem, datasets
 
     dt = args.dt or base.dt
     settings = base._replace(dt=dt, steps=int(round(base.dt * base.steps / dt)))
@@ -93,8 +96,10 @@ def rates_report(cfg, base, args) -> None:
     rates = {}
     for name, arms in (("training", train(0)), ("held-out", test)):
         r = rates[name] = np.asarray(start_rates(problem.sim, gains, arms)) * dt
-        print(f"{name} arms: boundary layer a dt <= {r[:, -1].max():.3f}, "
-              f"gamma, kappa, l a dt <= {r[:, :-1].max():.3f}")  # fmt: skip
+        print(
+            f"{name} arms: boundary layer a dt <= {r[:, -1].max():.3f}, "
+            f"gamma, kappa, l a dt <= {r[:, :-1].max():.3f}"
+        )
     evaluate = jax.jit(make_loss(problem.gm, problem.sim, settings.loss))
     _, aux = evaluate(theta, test, jnp.asarray(settings.loss.effort_weight))
     per = np.asarray(aux.per_sample)
@@ -117,8 +122,10 @@ def rates_report(cfg, base, args) -> None:
     if args.compare and args.method != "cma-es":
         other = jnp.asarray(point(problem, args.compare, "cma-es"))
         _, aux = evaluate(other, arms, jnp.asarray(settings.loss.effort_weight))
-        print("CMA-ES's gains on the same arms: losses "
-              + ", ".join(f"{x:.4g}" for x in np.asarray(aux.per_sample)))  # fmt: skip
+        print(
+            "CMA-ES's gains on the same arms: losses "
+            + ", ".join(f"{x:.4g}" for x in np.asarray(aux.per_sample))
+        )
     worst_arms(problem, gains, train(0), arms)
 
 
@@ -132,15 +139,23 @@ def worst_arms(problem, gains, train, arms) -> None:
     from jgsmc.rollout import rollout
 
     u, tr = arms.uncertainty, train.uncertainty
-    print(f"their payloads [kg]: {np.round(np.asarray(u.payload), 3).tolist()} "
-          f"(training arms {float(tr.payload.min()):.3f}-{float(tr.payload.max()):.3f}); "
-          f"disturbance amplitudes [N m]: {float(u.dist_amp.min()):.2f}-"
-          f"{float(u.dist_amp.max()):.2f}")  # fmt: skip
+    print(
+        f"their payloads [kg]: {np.round(np.asarray(u.payload), 3).tolist()} "
+        f"(training arms {float(tr.payload.min()):.3f}-{float(tr.payload.max()):.3f}); "
+        f"disturbance amplitudes [N m]: {float(u.dist_amp.min()):.2f}-"
+        f"{float(u.dist_amp.max()):.2f}"
+    )
     sim = problem.sim
     every = max(1, int(round(0.1 / sim.dt)))  # a point every 0.1 s
     steps = sim.steps // every * every
     one = jax.tree.map(lambda a: a[0], arms)
-    r = rollout(sim.plant, sim.controller, gains, one, dt=sim.dt, steps=steps, save_every=every)
+    r = rollout(
+        sim.plant,
+        sim.controller,
+        gains,
+        one,
+        jgsmc.Sim(dt=sim.dt, steps=steps, save=jgsmc.SaveAt(every)),
+    )
     e = np.degrees(np.abs(np.asarray(r.traj.e))).max(axis=-1)
     t = np.asarray(r.traj.t)
     per_second = [f"{e[(t >= k) & (t < k + 1)].max():.3g}" for k in range(int(np.ceil(t[-1])))]
@@ -158,8 +173,8 @@ def main() -> None:
     )
     args = parser.parse_args()
 
-    from jgsmc import config as C
-    from tuning.problem import parse_tuning
+    from jgsmc.app import config as C
+    from jgsmc.app.tuning import parse_tuning
 
     cfg = C.load_config(Path(args.config))
     C.apply_precision(cfg)

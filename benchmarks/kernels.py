@@ -59,10 +59,10 @@ def gradient_census(batch: int, steps: int) -> None:
     import jax
     import jax.numpy as jnp
 
-    from jgsmc import config as C
+    from jgsmc.app import config as C
+    from jgsmc.app.tuning import build_problem, parse_tuning
     from tuning.loss import make_loss, remat_segment
     from tuning.params import unconstrain
-    from tuning.problem import build_problem, parse_tuning
 
     cfg = C.load_config(Path(__file__).resolve().parents[1] / "configs" / "tune.toml")
     C.apply_precision(cfg)
@@ -111,7 +111,9 @@ def main() -> None:
     batched = jax.tree.map(lambda a: jnp.broadcast_to(a, (B,) + a.shape), scn)
 
     def one(s):
-        return J.rollout(J.TWO_LINK, J.GSMC(), gains, s, dt=dt, steps=steps, save_every=None)
+        return J.rollout(
+            J.TWO_LINK, J.GSMC(), gains, s, J.Sim(dt=dt, steps=steps, save=J.SaveAt(None))
+        )
 
     ours = jax.jit(lambda s: jax.vmap(one)(s).metrics)
     true, shared, x0 = peers.parameters(jax.device_get(batched), jax.device_get(gains))

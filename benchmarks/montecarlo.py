@@ -87,8 +87,9 @@ def worker_jax(precision: str, cases, repeats: int) -> list[dict]:
         scn, batched, gains = _scenarios(batch, precision)
         if batch == 1:  # single-rollout latency: rollout itself, no vmap
             t0 = time.perf_counter()
-            lowered = J.rollout.lower(J.TWO_LINK, J.GSMC(), gains, scn, dt=DT, steps=steps,
-                                      save_every=None)  # fmt: skip
+            lowered = J.rollout.lower(
+                J.TWO_LINK, J.GSMC(), gains, scn, dt=DT, steps=steps, save_every=None
+            )
             t1 = time.perf_counter()
             compiled = lowered.compile()
             t2 = time.perf_counter()
@@ -115,8 +116,9 @@ def _evaluate(gains, batched, steps):
     import jgsmc as J
     from jgsmc import montecarlo as mc
 
-    return jax.block_until_ready(mc.evaluate(J.TWO_LINK, J.GSMC(), gains, batched, dt=DT,
-                                             steps=steps))  # fmt: skip
+    return jax.block_until_ready(
+        mc.evaluate(J.TWO_LINK, J.GSMC(), gains, batched, J.Sim(dt=DT, steps=steps))
+    )
 
 
 def worker_numba(cases, repeats: int) -> list[dict]:
@@ -132,8 +134,15 @@ def worker_numba(cases, repeats: int) -> list[dict]:
     for batch, steps in cases:
         true, shared, x0 = _peer_inputs(batch)
         row = _timed(partial(peers.numba_rk4, kernel, true, shared, x0, DT, steps), repeats)
-        out.append(row | {"B": batch, "steps": steps, "threads": numba.get_num_threads(),
-                          "compile_s": compile_s})  # fmt: skip
+        out.append(
+            row
+            | {
+                "B": batch,
+                "steps": steps,
+                "threads": numba.get_num_threads(),
+                "compile_s": compile_s,
+            }
+        )
     return out
 
 
@@ -158,13 +167,24 @@ def worker_scipy(samples: int, horizon: float) -> list[dict]:
     out = []
     for method, rtol, atol in (("RK45", 1e-6, 1e-9), ("DOP853", 1e-10, 1e-12)):
         t = time.perf_counter()
-        nfev = sum(peers.solve_ivp_rollout(true[i], shared, x0[i], horizon, rtol=rtol,
-                                           atol=atol, method=method)[1]
-                   for i in range(samples))  # fmt: skip
+        nfev = sum(
+            peers.solve_ivp_rollout(
+                true[i], shared, x0[i], horizon, rtol=rtol, atol=atol, method=method
+            )[1]
+            for i in range(samples)
+        )
         wall = time.perf_counter() - t
-        out.append({"method": method, "rtol": rtol, "samples": samples, "horizon": horizon,
-                    "wall": wall, "nfev": nfev,
-                    "equivalent_steps": samples * round(horizon / DT)})  # fmt: skip
+        out.append(
+            {
+                "method": method,
+                "rtol": rtol,
+                "samples": samples,
+                "horizon": horizon,
+                "wall": wall,
+                "nfev": nfev,
+                "equivalent_steps": samples * round(horizon / DT),
+            }
+        )
     return out
 
 
@@ -188,28 +208,47 @@ def worker_check() -> dict:
 
     import jgsmc as J
     from jgsmc import montecarlo as mc
-    from jgsmc.distributions import parse_distributions
+    from jgsmc.app.distributions import parse_distributions
 
-    dists = {"mass_offset": {"dist": "uniform", "low": -0.3, "high": 0.3},
-             "payload": {"dist": "uniform", "low": 0.0, "high": 0.5},
-             "viscous": {"dist": "uniform", "low": 0.0, "high": 0.5},
-             "coulomb": {"dist": "uniform", "low": 0.0, "high": 0.5},
-             "dist_phase": {"dist": "uniform", "low": 0.0, "high": 6.28},
-             "q0": {"dist": "normal", "std": 0.03}}  # fmt: skip
+    dists = {
+        "mass_offset": {"dist": "uniform", "low": -0.3, "high": 0.3},
+        "payload": {"dist": "uniform", "low": 0.0, "high": 0.5},
+        "viscous": {"dist": "uniform", "low": 0.0, "high": 0.5},
+        "coulomb": {"dist": "uniform", "low": 0.0, "high": 0.5},
+        "dist_phase": {"dist": "uniform", "low": 0.0, "high": 6.28},
+        "q0": {"dist": "normal", "std": 0.03},
+    }
     scn = parse_distributions(dists, J.paper_scenario()).sample(jax.random.key(0), 4)
     gains, steps = J.paper_gsmc_gains(), 1000
-    res = mc.simulate(J.TWO_LINK, J.GSMC(), gains, scn, dt=DT, steps=steps, save_every=1)
+    res = mc.simulate(J.TWO_LINK, J.GSMC(), gains, scn, J.Sim(dt=DT, steps=steps, save=J.SaveAt(1)))
     ours = np.asarray(res.traj.q)[:, :steps]  # (B, steps, 2), step-start values
     true, shared, x0 = peers.parameters(jax.device_get(scn), jax.device_get(gains))
     _, q_np = peers.numpy_rk4(true, shared, x0, DT, steps, save=True)
     _, q_nb = peers.numba_rk4(peers.numba_rk4_kernel(), true, shared, x0, DT, steps, save=True)
     t_eval = np.arange(steps) * DT
-    ivp = max(float(np.abs(peers.solve_ivp_rollout(true[i], shared, x0[i], 1.0, t_eval=t_eval,
-                                                   rtol=1e-11, atol=1e-12, method="DOP853")[0][:2].T
-                           - ours[i]).max()) for i in range(len(true)))  # fmt: skip
-    return {"numpy": float(np.abs(np.swapaxes(q_np, 0, 1) - ours).max()),
-            "numba": float(np.abs(np.swapaxes(q_nb, 0, 1) - ours).max()),
-            "solve_ivp": ivp}  # fmt: skip
+    ivp = max(
+        float(
+            np.abs(
+                peers.solve_ivp_rollout(
+                    true[i],
+                    shared,
+                    x0[i],
+                    1.0,
+                    t_eval=t_eval,
+                    rtol=1e-11,
+                    atol=1e-12,
+                    method="DOP853",
+                )[0][:2].T
+                - ours[i]
+            ).max()
+        )
+        for i in range(len(true))
+    )
+    return {
+        "numpy": float(np.abs(np.swapaxes(q_np, 0, 1) - ours).max()),
+        "numba": float(np.abs(np.swapaxes(q_nb, 0, 1) - ours).max()),
+        "solve_ivp": ivp,
+    }
 
 
 def worker(args) -> None:
@@ -234,8 +273,9 @@ def worker(args) -> None:
 # The orchestrator
 
 
-def spawn(kind: str, *, precision="float64", cases=None, repeats=3, devices=1,
-          backend: str | None = "cpu") -> dict:  # fmt: skip
+def spawn(
+    kind: str, *, precision="float64", cases=None, repeats=3, devices=1, backend: str | None = "cpu"
+) -> dict:
     """Run one worker in a fresh process. backend: JAX_PLATFORMS for it; None
     leaves JAX its default (the accelerator), since a JAX platform name such
     as 'gpu' is not always a valid JAX_PLATFORMS value."""
@@ -246,8 +286,16 @@ def spawn(kind: str, *, precision="float64", cases=None, repeats=3, devices=1,
         env["JAX_PLATFORMS"] = backend
     if devices > 1:
         env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
-    cmd = [sys.executable, __file__, "--worker", kind, "--precision", precision,
-           "--repeats", str(repeats)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        __file__,
+        "--worker",
+        kind,
+        "--precision",
+        precision,
+        "--repeats",
+        str(repeats),
+    ]
     cmd += ["--cases", json.dumps(cases)] if cases else []
     where = backend or "default backend"
     print(f"  {kind} {precision} {where} devices={devices} ...", file=sys.stderr, flush=True)
@@ -277,8 +325,9 @@ def measure_accelerator(accel: str, cases, repeats: int) -> dict:
     out = {"device": accel.split("|", 1)[1]}
     for key, precision in (("f32", "float32"), ("f64", "float64")):
         try:
-            out[key] = spawn("jax", precision=precision, cases=cases, repeats=repeats,
-                             backend=None)["result"]  # fmt: skip
+            out[key] = spawn(
+                "jax", precision=precision, cases=cases, repeats=repeats, backend=None
+            )["result"]
         except RuntimeError as e:
             out[key] = []
             out.setdefault("errors", []).append(f"{precision}: {str(e).splitlines()[-1]}")
@@ -287,10 +336,14 @@ def measure_accelerator(accel: str, cases, repeats: int) -> dict:
 
 def accelerator_table(a: dict) -> list[str]:
     f64 = {r["B"]: r for r in a["f64"]}
-    lines = ["", f"Accelerator ({a['device']}), M sample-steps/s (wall, median; target "
-             f"{ACCEL_TARGET / 1e6:.0f} M in float32):", "",
-             "| B | steps timed | jgsmc f32 | jgsmc f64 | f32 / target |",
-             "|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "",
+        f"Accelerator ({a['device']}), M sample-steps/s (wall, median; target "
+        f"{ACCEL_TARGET / 1e6:.0f} M in float32):",
+        "",
+        "| B | steps timed | jgsmc f32 | jgsmc f64 | f32 / target |",
+        "|---|---|---|---|---|",
+    ]
     f32 = {r["B"]: r for r in a["f32"]}
     for b in sorted(set(f32) | set(f64)):
         r = f32.get(b) or f64[b]
@@ -308,17 +361,19 @@ def measure(cases, repeats: int) -> dict:
         "check": spawn("check")["result"],
         "jax64": spawn("jax", precision="float64", cases=cases, repeats=repeats)["result"],
         "jax32": spawn("jax", precision="float32", cases=cases, repeats=repeats)["result"],
-        "jax64x2": spawn("jax", precision="float64", cases=cases[1:], repeats=repeats,
-                         devices=2)["result"],
-        "jax32x2": spawn("jax", precision="float32", cases=cases[1:], repeats=repeats,
-                         devices=2)["result"],
+        "jax64x2": spawn("jax", precision="float64", cases=cases[1:], repeats=repeats, devices=2)[
+            "result"
+        ],
+        "jax32x2": spawn("jax", precision="float32", cases=cases[1:], repeats=repeats, devices=2)[
+            "result"
+        ],
         "mem64": spawn("jax", precision="float64", cases=big, repeats=1)["peak_mb"],
         "mem32": spawn("jax", precision="float32", cases=big, repeats=1)["peak_mb"],
         "mem_base": spawn("jax", precision="float64", cases=[[100, 10]], repeats=1)["peak_mb"],
         "numba": spawn("numba", cases=cases, repeats=repeats)["result"],
         "numpy": spawn("numpy", cases=cases, repeats=repeats)["result"],
         "scipy": spawn("scipy")["result"],
-    }  # fmt: skip
+    }
 
 
 def rate(row: dict) -> float:
@@ -327,42 +382,61 @@ def rate(row: dict) -> float:
 
 def table(m: dict) -> str:
     """The markdown report: checks, throughput, ratios, latency, compile, memory."""
-    by = {k: {r["B"]: r for r in m[k]} for k in ("jax64", "jax32", "jax64x2", "jax32x2", "numba",
-                                                  "numpy")}  # fmt: skip
-    lines = ["Peer check, max |q_peer - q_jgsmc| over 1 s (float64, 4 sampled arms): "
-             f"NumPy {m['check']['numpy']:.1e} rad, numba {m['check']['numba']:.1e} rad "
-             f"(< 1e-9 required), solve_ivp DOP853 rtol 1e-11 {m['check']['solve_ivp']:.1e} rad "
-             "(< 1e-7 required).", "",
-             "| B | steps timed | jgsmc f64 | jgsmc f32 | jgsmc f64, 2 dev | jgsmc f32, 2 dev "
-             "| numba f64 (2 thr) | NumPy f64 | f64 / numba | f32 / numba |",
-             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    by = {
+        k: {r["B"]: r for r in m[k]}
+        for k in ("jax64", "jax32", "jax64x2", "jax32x2", "numba", "numpy")
+    }
+    lines = [
+        "Peer check, max |q_peer - q_jgsmc| over 1 s (float64, 4 sampled arms): "
+        f"NumPy {m['check']['numpy']:.1e} rad, numba {m['check']['numba']:.1e} rad "
+        f"(< 1e-9 required), solve_ivp DOP853 rtol 1e-11 {m['check']['solve_ivp']:.1e} rad "
+        "(< 1e-7 required).",
+        "",
+        "| B | steps timed | jgsmc f64 | jgsmc f32 | jgsmc f64, 2 dev | jgsmc f32, 2 dev "
+        "| numba f64 (2 thr) | NumPy f64 | f64 / numba | f32 / numba |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for b in sorted(by["jax64"]):
         best64 = max(rate(by[k][b]) for k in ("jax64", "jax64x2") if b in by[k])
         best32 = max(rate(by[k][b]) for k in ("jax32", "jax32x2") if b in by[k])
         nb = rate(by["numba"][b])
-        cells = [_msps(by[k][b]) if b in by[k] else "-" for k in
-                 ("jax64", "jax32", "jax64x2", "jax32x2", "numba", "numpy")]  # fmt: skip
-        lines.append(f"| {b} | {by['jax64'][b]['steps']} | " + " | ".join(cells)
-                     + f" | {best64 / nb:.2f} | {best32 / nb:.2f} |")  # fmt: skip
-    lines += ["", "Throughput in M sample-steps/s (wall, median). Ratios use the better of 1 and "
-              "2 devices; NumPy timed over " + ", ".join(f"{s} steps at B = {b}" for b, s in
-                                                         NUMPY_STEPS.items()) + "."]  # fmt: skip
+        cells = [
+            _msps(by[k][b]) if b in by[k] else "-"
+            for k in ("jax64", "jax32", "jax64x2", "jax32x2", "numba", "numpy")
+        ]
+        lines.append(
+            f"| {b} | {by['jax64'][b]['steps']} | "
+            + " | ".join(cells)
+            + f" | {best64 / nb:.2f} | {best32 / nb:.2f} |"
+        )
+    lines += [
+        "",
+        "Throughput in M sample-steps/s (wall, median). Ratios use the better of 1 and "
+        "2 devices; NumPy timed over "
+        + ", ".join(f"{s} steps at B = {b}" for b, s in NUMPY_STEPS.items())
+        + ".",
+    ]
     lines += ["", *efficiency(by), ""]
     for s in m["scipy"]:
-        lines.append(f"solve_ivp {s['method']} rtol {s['rtol']:g}: {s['samples']} samples x "
-                     f"{s['horizon']:g} s in {s['wall']:.2f} s = "
-                     f"{s['equivalent_steps'] / s['wall'] / 1e6:.4f} M equivalent 1 ms "
-                     f"sample-steps/s ({s['nfev']} evaluations), per sample.")  # fmt: skip
+        lines.append(
+            f"solve_ivp {s['method']} rtol {s['rtol']:g}: {s['samples']} samples x "
+            f"{s['horizon']:g} s in {s['wall']:.2f} s = "
+            f"{s['equivalent_steps'] / s['wall'] / 1e6:.4f} M equivalent 1 ms "
+            f"sample-steps/s ({s['nfev']} evaluations), per sample."
+        )
     one64, one_nb = by["jax64"][1], by["numba"][1]
-    lines += ["", f"Single rollout (B = 1, {one64['steps']} steps, float64): jgsmc "
-              f"{one64['wall'] * 1e3:.1f} ms, numba {one_nb['wall'] * 1e3:.1f} ms "
-              f"(ratio {one64['wall'] / one_nb['wall']:.2f}; target <= 4). Compile: trace "
-              f"{one64['trace_s']:.2f} s + XLA {one64['compile_s']:.2f} s float64, "
-              f"{by['jax32'][1]['trace_s']:.2f} + {by['jax32'][1]['compile_s']:.2f} s float32 "
-              f"(target < 5 s); numba {one_nb['compile_s']:.1f} s.",
-              f"Peak memory (ru_maxrss of the whole process) evaluating B = 10 000: "
-              f"{m['mem64']:.0f} MB float64, {m['mem32']:.0f} MB float32 (target < 2 GB); "
-              f"the same process at B = 100 x 10 steps: {m['mem_base']:.0f} MB."]  # fmt: skip
+    lines += [
+        "",
+        f"Single rollout (B = 1, {one64['steps']} steps, float64): jgsmc "
+        f"{one64['wall'] * 1e3:.1f} ms, numba {one_nb['wall'] * 1e3:.1f} ms "
+        f"(ratio {one64['wall'] / one_nb['wall']:.2f}; target <= 4). Compile: trace "
+        f"{one64['trace_s']:.2f} s + XLA {one64['compile_s']:.2f} s float64, "
+        f"{by['jax32'][1]['trace_s']:.2f} + {by['jax32'][1]['compile_s']:.2f} s float32 "
+        f"(target < 5 s); numba {one_nb['compile_s']:.1f} s.",
+        f"Peak memory (ru_maxrss of the whole process) evaluating B = 10 000: "
+        f"{m['mem64']:.0f} MB float64, {m['mem32']:.0f} MB float32 (target < 2 GB); "
+        f"the same process at B = 100 x 10 steps: {m['mem_base']:.0f} MB.",
+    ]
     if m.get("accelerator"):
         lines += accelerator_table(m["accelerator"])
     else:
@@ -374,15 +448,20 @@ def efficiency(by: dict) -> list[str]:
     """Sample-steps per CPU-second (process CPU time, all threads): on a loaded
     machine wall time measures the scheduler as much as the code; this does not."""
     keys = ("jax64", "jax32", "jax64x2", "jax32x2", "numba", "numpy")
-    lines = ["Efficiency, M sample-steps per CPU-second (all threads) and, in brackets, the "
-             "cores each got on average (CPU / wall time):", "",
-             "| B | jgsmc f64 | jgsmc f32 | jgsmc f64, 2 dev | jgsmc f32, 2 dev | numba f64 "
-             "| NumPy f64 | f64 / numba | f32 / numba |",
-             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "Efficiency, M sample-steps per CPU-second (all threads) and, in brackets, the "
+        "cores each got on average (CPU / wall time):",
+        "",
+        "| B | jgsmc f64 | jgsmc f32 | jgsmc f64, 2 dev | jgsmc f32, 2 dev | numba f64 "
+        "| NumPy f64 | f64 / numba | f32 / numba |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for b in sorted(by["jax64"]):
         eff = {k: by[k][b]["B"] * by[k][b]["steps"] / by[k][b]["cpu"] for k in keys if b in by[k]}
-        cells = [f"{eff[k] / 1e6:.3f} ({by[k][b]['cpu'] / by[k][b]['wall']:.2f})" if k in eff
-                 else "-" for k in keys]  # fmt: skip
+        cells = [
+            f"{eff[k] / 1e6:.3f} ({by[k][b]['cpu'] / by[k][b]['wall']:.2f})" if k in eff else "-"
+            for k in keys
+        ]
         r64 = max(eff[k] for k in ("jax64", "jax64x2") if k in eff) / eff["numba"]
         r32 = max(eff[k] for k in ("jax32", "jax32x2") if k in eff) / eff["numba"]
         lines.append(f"| {b} | " + " | ".join(cells) + f" | {r64:.2f} | {r32:.2f} |")
@@ -402,8 +481,10 @@ def machine() -> str:
         model = platform.processor()
     import jax
 
-    return (f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-            f"jax {jax.__version__}, {datetime.date.today().isoformat()}")  # fmt: skip
+    return (
+        f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"jax {jax.__version__}, {datetime.date.today().isoformat()}"
+    )
 
 
 def write_docs(report: str, command: str) -> None:
@@ -424,10 +505,17 @@ def main() -> None:
     p.add_argument("--write-docs", action="store_true")
     p.add_argument("--json", help="also write the raw measurements here")
     p.add_argument("--from-json", help="re-render the report of a saved --json run")
-    p.add_argument("--accelerator", choices=("auto", "none"), default="auto",
-                   help="'auto': add GPU rows where JAX finds one; 'none': CPU only")  # fmt: skip
-    p.add_argument("--only-accelerator", action="store_true",
-                   help="skip the CPU rows (a GPU-only run; not for --write-docs)")  # fmt: skip
+    p.add_argument(
+        "--accelerator",
+        choices=("auto", "none"),
+        default="auto",
+        help="'auto': add GPU rows where JAX finds one; 'none': CPU only",
+    )
+    p.add_argument(
+        "--only-accelerator",
+        action="store_true",
+        help="skip the CPU rows (a GPU-only run; not for --write-docs)",
+    )
     p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--precision", default="float64", help=argparse.SUPPRESS)
     p.add_argument("--cases", help=argparse.SUPPRESS)

@@ -94,8 +94,10 @@ def main() -> None:
             jax.block_until_ready(fn(g0))
             times[name].append(time.perf_counter() - t)
     g, f = statistics.median(times["grad"]), statistics.median(times["fwd"])
-    print(f"per-scalar GSMC loop, B = {args.batch}, {args.steps} steps, remat {args.remat}: "
-          f"forward {f:.3f} s, loss and gradient {g:.3f} s, ratio {g / f:.2f}")  # fmt: skip
+    print(
+        f"per-scalar GSMC loop, B = {args.batch}, {args.steps} steps, remat {args.remat}: "
+        f"forward {f:.3f} s, loss and gradient {g:.3f} s, ratio {g / f:.2f}"
+    )
 
 
 if __name__ == "__main__":

@@ -25,14 +25,61 @@ import numpy as np
 
 # Per-sample parameters: the true arm (constant part, after offsets and payload)
 # and the uncertainty's time-varying terms, one row per sample.
-TRUE = ("m1", "m2", "l1", "c1", "c2", "i1", "i2", "g",
-        "ma1", "ma2", "mw1", "mw2", "mp1", "mp2",
-        "fa1", "fa2", "fw1", "fw2", "fp1", "fp2",
-        "bv1", "bv2", "bc1", "bc2", "cv")  # fmt: skip
+TRUE = (
+    "m1",
+    "m2",
+    "l1",
+    "c1",
+    "c2",
+    "i1",
+    "i2",
+    "g",
+    "ma1",
+    "ma2",
+    "mw1",
+    "mw2",
+    "mp1",
+    "mp2",
+    "fa1",
+    "fa2",
+    "fw1",
+    "fw2",
+    "fp1",
+    "fp2",
+    "bv1",
+    "bv2",
+    "bc1",
+    "bc2",
+    "cv",
+)
 # Shared by every sample: nominal model, reference, GSMC gains.
-SHARED = ("nm1", "nm2", "nl1", "nc1", "nc2", "ni1", "ni2", "ng",
-          "ra1", "ra2", "rw1", "rw2", "rp1", "rp2", "ro1", "ro2",
-          "gam1", "gam2", "kap1", "kap2", "l1g", "l2g", "rho1", "rho2", "zeta")  # fmt: skip
+SHARED = (
+    "nm1",
+    "nm2",
+    "nl1",
+    "nc1",
+    "nc2",
+    "ni1",
+    "ni2",
+    "ng",
+    "ra1",
+    "ra2",
+    "rw1",
+    "rw2",
+    "rp1",
+    "rp2",
+    "ro1",
+    "ro2",
+    "gam1",
+    "gam2",
+    "kap1",
+    "kap2",
+    "l1g",
+    "l2g",
+    "rho1",
+    "rho2",
+    "zeta",
+)
 
 
 def parameters(scenarios, gains) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -45,20 +92,48 @@ def parameters(scenarios, gains) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     p = jax.vmap(static_true_params)(scenarios)
     u, nom, ref = scenarios.uncertainty, scenarios.nominal, scenarios.reference
     a = lambda x: np.asarray(x, np.float64)  # noqa: E731
-    cols = [a(p.mass[:, 0]), a(p.mass[:, 1]), a(p.length[:, 0]), a(p.com[:, 0]), a(p.com[:, 1]),
-            a(p.inertia[:, 0]), a(p.inertia[:, 1]), a(p.gravity)]  # fmt: skip
-    for f in (u.mod_amp, u.mod_freq, u.mod_phase, u.dist_amp, u.dist_freq, u.dist_phase,
-              u.viscous, u.coulomb):  # fmt: skip
+    cols = [
+        a(p.mass[:, 0]),
+        a(p.mass[:, 1]),
+        a(p.length[:, 0]),
+        a(p.com[:, 0]),
+        a(p.com[:, 1]),
+        a(p.inertia[:, 0]),
+        a(p.inertia[:, 1]),
+        a(p.gravity),
+    ]
+    for f in (
+        u.mod_amp,
+        u.mod_freq,
+        u.mod_phase,
+        u.dist_amp,
+        u.dist_freq,
+        u.dist_phase,
+        u.viscous,
+        u.coulomb,
+    ):
         cols += [a(f[:, 0]), a(f[:, 1])]
     cols.append(a(u.coulomb_vel))
     true = np.stack(cols, axis=1)
     first = lambda x: a(x)[0]  # noqa: E731 - shared leaves are the same for every sample
-    shared = np.concatenate([
-        first(nom.mass), first(nom.length)[:1], first(nom.com), first(nom.inertia),
-        first(nom.gravity)[None], first(ref.amplitude), first(ref.frequency), first(ref.phase),
-        first(ref.offset), a(gains.gamma), a(gains.kappa), a(gains.l), a(gains.rho),
-        a(gains.zeta)[None],
-    ])  # fmt: skip
+    shared = np.concatenate(
+        [
+            first(nom.mass),
+            first(nom.length)[:1],
+            first(nom.com),
+            first(nom.inertia),
+            first(nom.gravity)[None],
+            first(ref.amplitude),
+            first(ref.frequency),
+            first(ref.phase),
+            first(ref.offset),
+            a(gains.gamma),
+            a(gains.kappa),
+            a(gains.l),
+            a(gains.rho),
+            a(gains.zeta)[None],
+        ]
+    )
     q0, dq0 = a(scenarios.q0), a(scenarios.dq0)
     x0 = np.concatenate([q0, dq0, q0, dq0], axis=1)  # the auxiliary arm starts on the real one
     return true, shared, x0
@@ -121,8 +196,10 @@ def _rk4(f, t, x, dt, p, s):
     k2 = f(t + 0.5 * dt, [a + 0.5 * dt * b for a, b in zip(x, k1, strict=True)], p, s)
     k3 = f(t + 0.5 * dt, [a + 0.5 * dt * b for a, b in zip(x, k2, strict=True)], p, s)
     k4 = f(t + dt, [a + dt * b for a, b in zip(x, k3, strict=True)], p, s)
-    return [a + dt * (b1 + 2 * b2 + 2 * b3 + b4) / 6
-            for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]  # fmt: skip
+    return [
+        a + dt * (b1 + 2 * b2 + 2 * b3 + b4) / 6
+        for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
+    ]
 
 
 # ---------------------------------------------------------------------------
@@ -159,8 +236,16 @@ def numba_rk4_kernel():
     @jit
     def axpy(x, a, k):
         # The state as a tuple of 8 floats: no heap allocation inside the loop.
-        return (x[0] + a * k[0], x[1] + a * k[1], x[2] + a * k[2], x[3] + a * k[3],
-                x[4] + a * k[4], x[5] + a * k[5], x[6] + a * k[6], x[7] + a * k[7])  # fmt: skip
+        return (
+            x[0] + a * k[0],
+            x[1] + a * k[1],
+            x[2] + a * k[2],
+            x[3] + a * k[3],
+            x[4] + a * k[4],
+            x[5] + a * k[5],
+            x[6] + a * k[6],
+            x[7] + a * k[7],
+        )
 
     @jit
     def step(t, x, dt, p, s):
@@ -199,14 +284,14 @@ def numba_rk4(kernel, true, shared, x0, dt: float, steps: int, save: bool = Fals
 # (a) scipy solve_ivp, one sample at a time
 
 
-def solve_ivp_rollout(true_row, shared, x0_row, t_end: float, t_eval=None, rtol=1e-6,
-                      atol=1e-9, method="RK45"):  # fmt: skip
+def solve_ivp_rollout(
+    true_row, shared, x0_row, t_end: float, t_eval=None, rtol=1e-6, atol=1e-9, method="RK45"
+):
     """One sample's state at ``t_eval`` (8, len(t_eval)) by adaptive ``solve_ivp``."""
     from scipy.integrate import solve_ivp
 
     def fun(t, y):
         return field(t, y, true_row, shared)
 
-    sol = solve_ivp(fun, (0.0, t_end), x0_row, method=method, t_eval=t_eval, rtol=rtol,
-                    atol=atol)  # fmt: skip
+    sol = solve_ivp(fun, (0.0, t_end), x0_row, method=method, t_eval=t_eval, rtol=rtol, atol=atol)
     return sol.y, sol.nfev

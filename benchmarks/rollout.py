@@ -46,7 +46,9 @@ def time_law(ctrl, gains, scn, steps, repeats, save_every):
     import jgsmc as J
 
     def run():
-        r = J.rollout(J.TWO_LINK, ctrl, gains, scn, dt=1e-3, steps=steps, save_every=save_every)
+        r = J.rollout(
+            J.TWO_LINK, ctrl, gains, scn, J.Sim(dt=1e-3, steps=steps, save=J.SaveAt(save_every))
+        )
         return jax.block_until_ready(r)
 
     t0 = time.perf_counter()
@@ -75,8 +77,10 @@ def main(argv=None):
     dtype = jnp.float64 if args.precision == "float64" else jnp.float32
     scn = cast(J.paper_scenario(), dtype)
     save_every = args.save_every or None
-    print(f"# rollout benchmark: {args.steps} steps of 1 ms, {args.precision}, "
-          f"save_every={save_every}, {args.repeats} repeats")  # fmt: skip
+    print(
+        f"# rollout benchmark: {args.steps} steps of 1 ms, {args.precision}, "
+        f"save_every={save_every}, {args.repeats} repeats"
+    )
     cpu = platform.processor() or platform.machine()
     print(f"# jax {jax.__version__}, {jax.devices()[0].platform}, {cpu}")
     print("| law | compile [s] | median run [ms] | min run [ms] | us / step | x passive |")
@@ -85,8 +89,11 @@ def main(argv=None):
     for name, (ctrl, gains) in laws().items():
         c, med, best = time_law(ctrl, cast(gains, dtype), scn, args.steps, args.repeats, save_every)
         peer = med if peer is None else peer
-        print(f"| {name} | {c:.2f} | {1e3 * med:.1f} | {1e3 * best:.1f} | "
-              f"{1e6 * med / args.steps:.2f} | {med / peer:.2f} |", flush=True)  # fmt: skip
+        print(
+            f"| {name} | {c:.2f} | {1e3 * med:.1f} | {1e3 * best:.1f} | "
+            f"{1e6 * med / args.steps:.2f} | {med / peer:.2f} |",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -22,21 +22,60 @@ from jgsmc.controllers import (
     paper_ideal_gains,
     paper_robust_gains,
     paper_smc_gains,
-)  # fmt: skip
+)
 from jgsmc.metrics import Metrics
 from jgsmc.plants import PLANAR, TWO_LINK, ArmParams, Plant, add_payload, paper_arm
 from jgsmc.reference import Quintic, RefPoint, Sinusoid, paper_reference
 from jgsmc.rollout import Result, SimState, Trajectory, rollout
 from jgsmc.scenario import Scenario, Uncertainty, no_uncertainty, paper_scenario, paper_uncertainty
+from jgsmc.sim import Checkpoint, Control, SaveAt, Sim, Solver
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "GSMC", "PLANAR", "SMC", "TWO_LINK", "ArmParams", "ComputedTorquePD", "GSMCGains", "Ideal",
-    "IdealGains", "Metrics", "PDGains", "Plant", "Quintic", "RefPoint", "Result", "Robust",
-    "RobustGains", "SMCGains", "Scenario", "SimState", "Sinusoid", "Trajectory", "Uncertainty",
-    "add_payload", "controllers", "default_pd_gains", "dynamics", "no_uncertainty", "paper_arm",
-    "paper_gsmc_gains", "paper_ideal_gains", "paper_reference", "paper_robust_gains",
-    "paper_scenario", "paper_smc_gains", "paper_uncertainty", "plants", "reference", "rollout",
+    "GSMC",
+    "PLANAR",
+    "SMC",
+    "TWO_LINK",
+    "ArmParams",
+    "Checkpoint",
+    "ComputedTorquePD",
+    "Control",
+    "GSMCGains",
+    "Ideal",
+    "IdealGains",
+    "Metrics",
+    "PDGains",
+    "Plant",
+    "Quintic",
+    "RefPoint",
+    "Result",
+    "Robust",
+    "RobustGains",
+    "SMCGains",
+    "SaveAt",
+    "Scenario",
+    "Sim",
+    "SimState",
+    "Sinusoid",
+    "Solver",
+    "Trajectory",
+    "Uncertainty",
+    "add_payload",
+    "controllers",
+    "default_pd_gains",
+    "dynamics",
+    "no_uncertainty",
+    "paper_arm",
+    "paper_gsmc_gains",
+    "paper_ideal_gains",
+    "paper_reference",
+    "paper_robust_gains",
+    "paper_scenario",
+    "paper_smc_gains",
+    "paper_uncertainty",
+    "plants",
+    "reference",
+    "rollout",
     "scenario",
-]  # fmt: skip
+]

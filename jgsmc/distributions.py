@@ -1,28 +1,21 @@
-"""Uncertainty distributions for Monte-Carlo studies: parse, validate, sample.
+"""Uncertainty distributions for Monte-Carlo studies: the data, its support, sampling.
 
-A ``[montecarlo.distributions]`` table names fields of ``jgsmc.scenario.Uncertainty``
-(plus the initial-state offsets ``q0`` and ``dq0``) and how each is spread around
-its centre, the value the configured scenario already has (the paper's Section
-4.1 model by default):
+A ``Sampler`` holds a centre ``Scenario`` and, per sampled field of
+``jgsmc.scenario.Uncertainty`` (plus the initial state ``q0`` and ``dq0``), a
+``FieldDist``: how the field spreads around its centre, the value the
+scenario already has. ``low``, ``high``, ``mean`` and ``std`` describe the
+deviation from the centre (absolute, or relative: centre (1 + x)); 'fixed'
+replaces the centre with ``value``. Sampling is a pure function of a key: the
+same key gives the same samples, and each field draws from its own sub-key, so
+adding a field leaves the others' draws unchanged.
 
-    mass_offset = { dist = "uniform", low = -0.1, high = 0.1 }        # centre + U(low, high)
-    dist_amp    = { dist = "normal", std = 0.1, relative = true }    # centre (1 + N(0, std))
-    payload     = { dist = "truncnormal", std = 0.2, low = 0, high = 0.5 }
-    noise_q     = { dist = "fixed", value = 1e-3 }                   # replaces the centre
-
-``low``, ``high``, ``mean`` and ``std`` describe the deviation from the centre
-(absolute, or relative with ``relative = true``); a number applies to every
-joint, a list gives one value per joint. A distribution whose support leaves a
-field's physical range (a mass, length or inertia that can reach zero, a
-negative payload, friction or noise level) is refused with ``ConfigError``
-before anything runs. Sampling is a pure function of a key: the same key gives
-the same samples, and each field draws from its own sub-key so adding a field
-leaves the others' draws unchanged.
+Reading these from a ``[montecarlo.distributions]`` table, with the checks
+that keep every sample physical, is the application's job
+(``jgsmc.app.distributions``).
 """
 
 from __future__ import annotations
 
-import math
 from functools import partial
 from typing import NamedTuple
 
@@ -31,10 +24,6 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from jgsmc.config import UNCERTAINTY_FIELDS
-from jgsmc.errors import ConfigError
-from jgsmc.fields import BOUNDS, Field, check_keys, vector
-from jgsmc.fields import number as check_number
 from jgsmc.scenario import Scenario, Uncertainty
 
 FIELDS = Uncertainty._fields + ("q0", "dq0")
@@ -44,15 +33,6 @@ KINDS = {
     "truncnormal": ("mean", "std", "low", "high", "relative"),
     "fixed": ("value",),
 }
-# What leaving a field's range would mean, for the error message.
-_MEANING = {
-    "mass_offset": "a non-positive mass", "length_offset": "a non-positive length",
-    "com_offset": "a centre of mass behind the joint", "inertia_offset": "a non-positive inertia",
-    "payload": "a negative payload", "mod_amp": "a mass modulated to zero or below",
-    "viscous": "friction that adds energy", "coulomb": "friction that adds energy",
-    "coulomb_vel": "a Coulomb velocity scale <= 0", "noise_q": "a negative noise level",
-    "noise_dq": "a negative noise level",
-}  # fmt: skip
 
 
 class FieldDist(NamedTuple):
@@ -78,84 +58,10 @@ class Sampler(NamedTuple):
         return sample(self, key, n)
 
 
-# ---------------------------------------------------------------------------
-# Parsing and validation
-
-
-def parse_distributions(table: dict, base: Scenario, where: str = "montecarlo.distributions"):
-    """Validate a ``[montecarlo.distributions]`` table against ``base`` -> ``Sampler``."""
-    if not isinstance(table, dict):
-        raise ConfigError(where, "is not a table", f"write it as a [{where}] table")
-    check_keys(table, FIELDS, where)
-    dists = tuple(_parse_field(name, spec, base, f"{where}.{name}") for name, spec in table.items())
-    return Sampler(base, dists)
-
-
 def centre(base: Scenario, name: str) -> np.ndarray:
     """The value a field has in the configured scenario (the distribution's centre)."""
     owner = base if name in ("q0", "dq0") else base.uncertainty
     return np.asarray(getattr(owner, name), dtype=np.float64)
-
-
-def _parse_field(name: str, spec, base: Scenario, where: str) -> FieldDist:
-    if not isinstance(spec, dict) or "dist" not in spec:
-        example = f'{name} = {{ dist = "uniform", low = -0.1, high = 0.1 }}'
-        raise ConfigError(where, "expected a table with a 'dist' key", f"write e.g. {example}")
-    kind = spec["dist"]
-    if kind not in KINDS:
-        raise ConfigError(f"{where}.dist", f"unknown {kind!r}", f"use one of {', '.join(KINDS)}")
-    check_keys(spec, ("dist",) + KINDS[kind], where, f"dist '{kind}'")
-    c = centre(base, name)
-    number = _reader(c.shape, where)
-    inf = math.inf
-    d = FieldDist(
-        field=name, kind=kind,
-        low=number(spec, "low", -inf), high=number(spec, "high", inf),
-        mean=number(spec, "mean", 0.0), std=number(spec, "std", 0.0, ">= 0"),
-        value=number(spec, "value", 0.0), relative=_flag(spec, "relative", where),
-    )  # fmt: skip
-    if kind in ("uniform", "fixed", "truncnormal"):
-        _require(spec, ("value",) if kind == "fixed" else ("low", "high"), where)
-    if kind in ("normal", "truncnormal"):
-        _require(spec, ("std",), where)
-    if kind == "uniform" and not np.all(np.isfinite(d.low) & np.isfinite(d.high)):
-        raise ConfigError(f"{where}.low", "a uniform needs finite low and high",
-                          "give finite bounds or use dist = 'normal'")  # fmt: skip
-    bad = np.flatnonzero(np.atleast_1d(d.low > d.high))
-    if bad.size:
-        j = bad[0]
-        raise ConfigError(f"{where}.low", f"{np.ravel(d.low)[j]} is above high = "
-                          f"{np.ravel(d.high)[j]}", "make low <= high")  # fmt: skip
-    _check_support(d, c, where)
-    return d
-
-
-def _reader(shape: tuple, where: str):
-    """Read a key as an array of the field's shape (a number, or a per-joint list)."""
-
-    def number(spec: dict, key: str, default: float, bound: str = "") -> np.ndarray:
-        if key not in spec:
-            return np.full(shape, default)
-        f = Field(bool(shape), bound=bound, finite=key in ("mean", "std", "value"))
-        if shape:
-            return np.asarray(vector(spec[key], f"{where}.{key}", shape[0], f))
-        return np.asarray(check_number(spec[key], f"{where}.{key}", f))
-
-    return number
-
-
-def _flag(spec: dict, key: str, where: str) -> bool:
-    v = spec.get(key, False)
-    if not isinstance(v, bool):
-        raise ConfigError(f"{where}.{key}", f"is {v!r}, expected true or false", "write true")
-    return v
-
-
-def _require(spec: dict, keys: tuple[str, ...], where: str) -> None:
-    for key in keys:
-        if key not in spec:
-            raise ConfigError(f"{where}.{key}", f"is required for dist '{spec['dist']}'",
-                              f"add {key} = ...")  # fmt: skip
 
 
 def support(d: FieldDist, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -176,23 +82,6 @@ def support(d: FieldDist, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a = np.where(c == 0, 0.0, c * (1 + np.where(c == 0, 0.0, lo)))
     b = np.where(c == 0, 0.0, c * (1 + np.where(c == 0, 0.0, hi)))
     return np.minimum(a, b), np.maximum(a, b)
-
-
-def _check_support(d: FieldDist, c: np.ndarray, where: str) -> None:
-    if d.field not in UNCERTAINTY_FIELDS or not UNCERTAINTY_FIELDS[d.field].bound:
-        return
-    bound = UNCERTAINTY_FIELDS[d.field].bound
-    lo, hi = support(d, c)
-    for x in (*np.ravel(lo), *np.ravel(hi)):
-        if not BOUNDS[bound](x):
-            raise ConfigError(where, f"{d.kind} can reach {x:g}, must stay {bound} "
-                              f"({_MEANING[d.field]})", _fix(d, bound))  # fmt: skip
-
-
-def _fix(d: FieldDist, bound: str) -> str:
-    if d.kind == "normal":
-        return f"use dist = 'truncnormal' with low/high keeping the value {bound}"
-    return f"narrow low/high so the value stays {bound}"
 
 
 # ---------------------------------------------------------------------------
@@ -268,5 +157,4 @@ def _fmt(x: np.ndarray) -> str:
     return "[" + ", ".join(f"{v:g}" for v in flat) + "]"
 
 
-__all__ = ["FIELDS", "KINDS", "FieldDist", "Sampler", "centre", "describe", "parse_distributions",
-           "sample", "support"]  # fmt: skip
+__all__ = ["FIELDS", "KINDS", "FieldDist", "Sampler", "centre", "describe", "sample", "support"]

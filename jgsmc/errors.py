@@ -1,14 +1,12 @@
-"""The one error users see for bad input: a field name, what is wrong, and the fix.
+"""Bad arguments to the kernel: a ``ValueError`` whose message names the argument.
 
-The CLI prints ``str(err)`` as a single line and exits with status 2; the
-library raises it from validation so API callers get the same message.
+The message reads ``<field>: <problem>; <fix>``, the same shape as the
+application's ``ConfigError``, which turns one into the other
+(``jgsmc.app.errors.config_errors``) when the field comes from a config.
 """
 
 
-class ConfigError(ValueError):
-    """Bad input. ``field`` is a dotted path such as ``controller[0].gains.rho``."""
-
-    def __init__(self, field: str, problem: str, fix: str = ""):
-        self.field, self.problem, self.fix = field, problem, fix
-        msg = f"{field}: {problem}"
-        super().__init__(f"{msg}; {fix}" if fix else msg)
+def invalid(field: str, problem: str, fix: str = "") -> ValueError:
+    """A ``ValueError`` reading '<field>: <problem>; <fix>'."""
+    msg = f"{field}: {problem}"
+    return ValueError(f"{msg}; {fix}" if fix else msg)

@@ -30,9 +30,13 @@ class Integrals(NamedTuple):
 def integrands(t, e, tau, d_inv_tau, t_window) -> Integrals:
     abs_e = jnp.abs(e)
     return Integrals(
-        iae=abs_e, ise=e**2, itae=t * abs_e, ise_window=jnp.where(t >= t_window, e**2, 0.0),
-        effort=jnp.sum(tau**2), uk_cost=jnp.sum(tau * d_inv_tau),
-    )  # fmt: skip
+        iae=abs_e,
+        ise=e**2,
+        itae=t * abs_e,
+        ise_window=jnp.where(t >= t_window, e**2, 0.0),
+        effort=jnp.sum(tau**2),
+        uk_cost=jnp.sum(tau * d_inv_tau),
+    )
 
 
 def zero_integrals(n: int, dtype) -> Integrals:
@@ -57,10 +61,16 @@ class StepStats(NamedTuple):
 def init_stats(n: int, dtype) -> StepStats:
     z = jnp.zeros(n, dtype)
     return StepStats(
-        max_e=z, max_e_window=z, peak_tau=z, tv_tau=z, prev_tau=z,
-        in_region=jnp.zeros((), dtype), eq16_ok=jnp.zeros((), dtype),
-        eq16_min=jnp.asarray(jnp.inf, dtype), bad_step=jnp.asarray(-1, jnp.int32),
-    )  # fmt: skip
+        max_e=z,
+        max_e_window=z,
+        peak_tau=z,
+        tv_tau=z,
+        prev_tau=z,
+        in_region=jnp.zeros((), dtype),
+        eq16_ok=jnp.zeros((), dtype),
+        eq16_min=jnp.asarray(jnp.inf, dtype),
+        bad_step=jnp.asarray(-1, jnp.int32),
+    )
 
 
 def update_stats(s: StepStats, k, t, t_window, e, tau, inside, margin, bad) -> StepStats:
@@ -109,8 +119,9 @@ class Metrics(NamedTuple):
     diverged: Array
 
 
-def summarize(ints: Integrals, stats: StepStats, e_final, horizon, t_window, steps,
-              has_surface: bool) -> Metrics:  # fmt: skip
+def summarize(
+    ints: Integrals, stats: StepStats, e_final, horizon, t_window, steps, has_surface: bool
+) -> Metrics:
     """Turn the accumulated integrals and statistics into ``Metrics``."""
     nan = jnp.full((), jnp.nan, ints.effort.dtype)
     frac = (lambda c: c / steps) if has_surface else (lambda c: nan)
@@ -120,10 +131,15 @@ def summarize(ints: Integrals, stats: StepStats, e_final, horizon, t_window, ste
         max=DEG * stats.max_e,
         max_window=DEG * stats.max_e_window,
         final=DEG * jnp.abs(e_final),
-        iae=DEG * ints.iae, ise=DEG**2 * ints.ise, itae=DEG * ints.itae,
-        effort=ints.effort, uk_cost=ints.uk_cost,
-        peak_tau=stats.peak_tau, chattering=stats.tv_tau / horizon,
-        sigma_in_zeta=frac(stats.in_region), eq16_held=frac(stats.eq16_ok),
+        iae=DEG * ints.iae,
+        ise=DEG**2 * ints.ise,
+        itae=DEG * ints.itae,
+        effort=ints.effort,
+        uk_cost=ints.uk_cost,
+        peak_tau=stats.peak_tau,
+        chattering=stats.tv_tau / horizon,
+        sigma_in_zeta=frac(stats.in_region),
+        eq16_held=frac(stats.eq16_ok),
         eq16_margin=stats.eq16_min if has_surface else nan,
         diverged=stats.bad_step >= 0,
-    )  # fmt: skip
+    )

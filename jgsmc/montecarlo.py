@@ -29,11 +29,24 @@ from jax.sharding import PartitionSpec as P
 
 from jgsmc.metrics import Metrics
 from jgsmc.rollout import Result, rollout
+from jgsmc.sim import SaveAt, Sim, check_sim
 
 AXIS = "batch"
 # Metrics every law defines; the rest are NaN by design for laws without a GSMC surface.
-DEFINED = ("rms", "rms_window", "max", "max_window", "final", "iae", "ise", "itae", "effort",
-           "uk_cost", "peak_tau", "chattering")  # fmt: skip
+DEFINED = (
+    "rms",
+    "rms_window",
+    "max",
+    "max_window",
+    "final",
+    "iae",
+    "ise",
+    "itae",
+    "effort",
+    "uk_cost",
+    "peak_tau",
+    "chattering",
+)
 HIGHER_IS_BETTER = ("sigma_in_zeta", "eq16_held", "eq16_margin")
 PERCENTILES = (5, 50, 95, 99)
 
@@ -53,73 +66,77 @@ def batch_sharding(devices=None) -> NamedSharding:
     return NamedSharding(batch_mesh(devices), P(AXIS))
 
 
-def simulate(plant, controller, gains, scenarios, *, dt, steps: int, chunk_size: int | None = None,
-             devices=None, save_every: int | None = None, hold: bool = False, t_window=0.0,
-             measurement_noise: bool = False, method: str = "rk4",
-             blowup=1e6) -> Result:  # fmt: skip
-    """``rollout`` for every sample of ``scenarios``; every leaf of the ``Result``
-    gains a leading sample axis. chunk_size: samples in flight at once over all
-    devices (None: the whole batch); devices: the devices to split the samples
-    over (None: ``jax.devices()``). Other options as ``rollout`` (save_every
-    defaults to None here: no trajectory)."""
+def simulate(
+    plant, controller, gains, scenarios, sim: Sim, *, chunk_size: int | None = None, devices=None
+) -> Result:
+    """``rollout`` for every sample of ``scenarios``.
+
+    Args:
+        plant, controller, gains: as ``rollout``.
+        scenarios: a batched ``Scenario`` (every leaf with a leading sample axis).
+        sim: the ``Sim`` of every rollout.
+        chunk_size: samples in flight at once over all devices (None: the
+            whole batch).
+        devices: the devices to split the samples over (None: ``jax.devices()``).
+
+    Returns:
+        A ``Result`` whose every leaf has a leading sample axis.
+    """
     devices = tuple(jax.devices() if devices is None else devices)
-    # Every option passed explicitly: jit's cache tells an omitted default from a
-    # passed one, and the CLI and API callers must share one compiled program.
-    return _simulate(plant, controller, gains, scenarios, dt=dt, steps=steps,
-                     chunk_size=chunk_size, devices=devices, save_every=save_every, hold=hold,
-                     t_window=t_window, measurement_noise=measurement_noise, method=method,
-                     blowup=blowup)  # fmt: skip
+    check_sim(sim)
+    static = sim._replace(dt=None, t_window=None, blowup=None)
+    args = (jnp.asarray(sim.dt), jnp.asarray(sim.t_window), jnp.asarray(sim.blowup))
+    return _simulate(plant, controller, static, chunk_size, devices, gains, scenarios, *args)
 
 
-@partial(
-    jax.jit,
-    static_argnames=("plant", "controller", "steps", "chunk_size", "devices", "save_every", "hold",
-                     "measurement_noise", "method"),
-)  # fmt: skip
-def _simulate(plant, controller, gains, scenarios, *, dt, steps, chunk_size, devices, save_every,
-              hold, t_window, measurement_noise, method, blowup) -> Result:  # fmt: skip
+@partial(jax.jit, static_argnums=(0, 1, 2, 3, 4))
+def _simulate(
+    plant, controller, static, chunk_size, devices, gains, scenarios, dt, t_window, blowup
+) -> Result:
     size = batch_size(scenarios)
     n_dev = len(devices)
     pad = -size % n_dev
     per_device = (size + pad) // n_dev
     batch = None if chunk_size is None else max(1, -(-chunk_size // n_dev))
     batch = None if batch is not None and batch >= per_device else batch
-    options = dict(steps=steps, save_every=save_every, hold=hold,
-                   measurement_noise=measurement_noise, method=method)  # fmt: skip
 
     def run(scn, gains, dt, t_window, blowup):
+        sim = static._replace(dt=dt, t_window=t_window, blowup=blowup)
+
         def one(s):
-            return rollout(plant, controller, gains, s, dt=dt, t_window=t_window, blowup=blowup,
-                           **options)  # fmt: skip
+            return rollout(plant, controller, gains, s, sim)
 
         return jax.vmap(one)(scn) if batch is None else jax.lax.map(one, scn, batch_size=batch)
 
     if n_dev > 1:
         # check_vma=False: the rollout's scan starts from constants (zeros) that
         # become per-sample values; the replication checker would reject that carry.
-        run = jax.shard_map(run, mesh=batch_mesh(devices), in_specs=(P(AXIS), P(), P(), P(), P()),
-                            out_specs=P(AXIS), check_vma=False)  # fmt: skip
+        run = jax.shard_map(
+            run,
+            mesh=batch_mesh(devices),
+            in_specs=(P(AXIS), P(), P(), P(), P()),
+            out_specs=P(AXIS),
+            check_vma=False,
+        )
     # Padding repeats sample 0: a real arm, so the padded rows cannot fail or cost more.
-    padded = jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[:1], pad, axis=0)]),
-                          scenarios)  # fmt: skip
-    args = (jnp.asarray(dt), jnp.asarray(t_window), jnp.asarray(blowup))
-    out = run(padded, gains, *args)
+    padded = jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[:1], pad, axis=0)]), scenarios)
+    out = run(padded, gains, dt, t_window, blowup)
     return jax.tree.map(lambda a: a[:size], out)
 
 
-def evaluate(plant, controller, gains, scenarios, *, dt, steps: int, **options) -> Metrics:
-    """Per-sample ``Metrics`` (leading sample axis); options as ``simulate``, no trajectory."""
-    options.pop("save_every", None)
-    return simulate(plant, controller, gains, scenarios, dt=dt, steps=steps, save_every=None,
-                    **options).metrics  # fmt: skip
+def evaluate(plant, controller, gains, scenarios, sim: Sim, **options) -> Metrics:
+    """Per-sample ``Metrics`` (leading sample axis); ``sim`` without a trajectory;
+    options as ``simulate``."""
+    sim = sim._replace(save=SaveAt(None))
+    return simulate(plant, controller, gains, scenarios, sim, **options).metrics
 
 
-def sample_and_evaluate(plant, controller, gains, sampler, key, n: int, *, dt, steps: int,
-                        **options) -> Metrics:  # fmt: skip
+def sample_and_evaluate(
+    plant, controller, gains, sampler, key, n: int, sim: Sim, **options
+) -> Metrics:
     """``evaluate`` on ``n`` samples drawn from a ``jgsmc.distributions.Sampler`` with
     ``key``; inside a user's ``jit`` (n static) the key may be traced."""
-    scenarios = sampler.sample(key, n)
-    return evaluate(plant, controller, gains, scenarios, dt=dt, steps=steps, **options)
+    return evaluate(plant, controller, gains, sampler.sample(key, n), sim, **options)
 
 
 # ---------------------------------------------------------------------------
@@ -182,15 +199,22 @@ def exceedance(cols: dict[str, np.ndarray], bad: np.ndarray, metric: str, value:
     beyond = np.any(x < value if below else x > value, axis=1) & ~bad
     n, n_good = bad.size, int((~bad).sum())
     return {
-        "metric": metric, "value": value, "direction": "below" if below else "above",
-        "count": int(beyond.sum()), "bad": int(bad.sum()),
+        "metric": metric,
+        "value": value,
+        "direction": "below" if below else "above",
+        "count": int(beyond.sum()),
+        "bad": int(bad.sum()),
         "p_exceed": float((beyond.sum() + bad.sum()) / n),
         "p_exceed_finite": float(beyond.sum() / n_good) if n_good else None,
-    }  # fmt: skip
+    }
 
 
-def summarize(cols: dict[str, np.ndarray], params: dict[str, np.ndarray], tolerances=(),
-              max_listed: int = 1000) -> dict:  # fmt: skip
+def summarize(
+    cols: dict[str, np.ndarray],
+    params: dict[str, np.ndarray],
+    tolerances=(),
+    max_listed: int = 1000,
+) -> dict:
     """Statistics per metric (with the worst sample's parameters), tolerance
     exceedance, and the bad samples listed with their parameters.
 
@@ -210,14 +234,23 @@ def summarize(cols: dict[str, np.ndarray], params: dict[str, np.ndarray], tolera
         if s.get("worst_sample") is not None:
             s["worst_params"] = row(s["worst_sample"])
         metrics[name] = s
-    listed = [{"sample": int(i), "diverged": bool(cols["diverged"][i]),
-               "diverged_time": _float(cols.get("diverged_time"), i), "params": row(i)}
-              for i in np.flatnonzero(bad)[:max_listed]]  # fmt: skip
+    listed = [
+        {
+            "sample": int(i),
+            "diverged": bool(cols["diverged"][i]),
+            "diverged_time": _float(cols.get("diverged_time"), i),
+            "params": row(i),
+        }
+        for i in np.flatnonzero(bad)[:max_listed]
+    ]
     return {
-        "samples": int(bad.size), "good": int((~bad).sum()), "bad": int(bad.sum()),
-        "bad_samples": listed, "metrics": metrics,
+        "samples": int(bad.size),
+        "good": int((~bad).sum()),
+        "bad": int(bad.sum()),
+        "bad_samples": listed,
+        "metrics": metrics,
         "tolerances": [exceedance(cols, bad, m, v) for m, v in tolerances],
-    }  # fmt: skip
+    }
 
 
 def paired_wins(cols: dict[str, dict], bad: dict[str, np.ndarray], column: str) -> dict:
@@ -240,6 +273,17 @@ def _float(col, i):
     return None if col is None else float(col[i])
 
 
-__all__ = ["batch_mesh", "batch_sharding", "batch_size", "bad_samples", "evaluate", "exceedance",
-           "metric_columns", "paired_wins", "sample_and_evaluate", "simulate", "statistics",
-           "summarize"]  # fmt: skip
+__all__ = [
+    "batch_mesh",
+    "batch_sharding",
+    "batch_size",
+    "bad_samples",
+    "evaluate",
+    "exceedance",
+    "metric_columns",
+    "paired_wins",
+    "sample_and_evaluate",
+    "simulate",
+    "statistics",
+    "summarize",
+]

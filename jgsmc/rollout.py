@@ -27,9 +27,10 @@ from jgsmc.metrics import (
     summarize,
     update_stats,
     zero_integrals,
-)  # fmt: skip
+)
 from jgsmc.plants.base import Plant
 from jgsmc.scenario import Scenario, external_torque, modulate_masses, static_true_params
+from jgsmc.sim import Sim, check_sim
 
 
 class SimState(NamedTuple):
@@ -115,77 +116,60 @@ def _measurement_noise(scn: Scenario, k, n, dtype):
     return z[0] * scn.uncertainty.noise_q, z[1] * scn.uncertainty.noise_dq
 
 
-@partial(
-    jax.jit,
-    static_argnames=(
-        "plant", "controller", "steps", "save_every", "hold", "measurement_noise",
-        "remat", "keep_last", "method", "unroll",
-    ),
-)  # fmt: skip
-def rollout(
-    plant: Plant,
-    controller,
-    gains,
-    scenario: Scenario,
-    *,
-    dt,
-    steps: int,
-    save_every: int | None = 1,
-    hold: bool = False,
-    t_window=0.0,
-    measurement_noise: bool = False,
-    remat: int = 0,
-    keep_last: int = 0,
-    method: str = "rk4",
-    blowup=1e6,
-    unroll: int = 1,
-) -> Result:
-    """Simulate the closed loop for ``steps`` fixed steps of size ``dt``.
+def rollout(plant: Plant, controller, gains, scenario: Scenario, sim: Sim) -> Result:
+    """Simulate the closed loop for ``sim.steps`` fixed steps of ``sim.dt``.
 
-    plant: the true arm's model (static); controller: a law from
-    ``jgsmc.controllers`` (static; it carries its own nominal model);
-    gains: that law's gains pytree; scenario: a ``Scenario`` pytree.
-    save_every: keep every k-th step in ``Result.traj`` (must divide steps),
-    or None to keep no trajectory. hold: evaluate the control once per step
-    and hold it (digital control) instead of at every RK4 stage. t_window:
-    start of the window for the ``*_window`` metrics. remat: steps per
-    ``jax.checkpoint`` segment for reverse mode. 0 (False): none, every stage
-    intermediate of every step is kept; 1 (True): each step, only the carry
-    per step is kept and each step is recomputed once; K > 1 (must divide
-    steps, and save_every must divide K): the carry every K steps plus one
-    segment's intermediates, the segment recomputed once. keep_last (with
-    remat >= 1; a multiple of remat and of save_every): the last keep_last
-    steps are not checkpointed, their intermediates are kept from the forward
-    pass and never recomputed, so a gradient spends memory in proportion to
-    keep_last to save that share of the recomputation. method: 'rk4' or
-    'euler'. unroll: steps per loop iteration given to ``lax.scan`` (trades
-    compile time for run time).
+    Jitted: ``plant``, ``controller`` and ``sim``'s structure are static;
+    ``sim.dt``, ``sim.t_window`` and ``sim.blowup`` are traced, so changing
+    them does not recompile. Time is ``k dt`` from the step index, never
+    accumulated.
+
+    Args:
+        plant: the true arm's model (a ``Plant``).
+        controller: a law from ``jgsmc.controllers`` (it carries its own
+            nominal model).
+        gains: that law's gains pytree.
+        scenario: a ``Scenario`` pytree (nominal arm, uncertainty, reference,
+            initial state).
+        sim: a ``Sim``: step, steps, window and the option groups.
+
+    Returns:
+        A ``Result``: the decimated ``Trajectory`` (None with
+        ``SaveAt(every=None)``), ``Metrics``, the final ``SimState``, and the
+        divergence flag and time.
     """
-    if save_every is not None and (save_every < 1 or steps % save_every):
-        raise ValueError(f"save_every: {save_every} must be >= 1 and divide steps={steps}")
-    _check_remat(int(remat), int(keep_last), steps, save_every)
+    check_sim(sim)
+    static = sim._replace(dt=None, t_window=None, blowup=None)
+    return _rollout(plant, controller, static, gains, scenario, sim.dt, sim.t_window, sim.blowup)
+
+
+@partial(jax.jit, static_argnums=(0, 1, 2))
+def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blowup) -> Result:
+    steps, save_every = static.steps, static.save.every
+    noisy, hold = static.control.measurement_noise, static.control.held
     dtype = jnp.result_type(scenario.q0)
     n = scenario.q0.shape[-1]
     dt = jnp.asarray(dt, dtype)
     p_static = static_true_params(scenario)
-    stepper = STEPPERS[method]
+    stepper = STEPPERS[static.solver.method]
     field = partial(_vector_field, plant, controller, gains, scenario, p_static, t_window)
 
     def step(carry, k):
         x, stats = carry
         t = k * dt
-        noise = _measurement_noise(scenario, k, n, dtype) if measurement_noise else None
+        noise = _measurement_noise(scenario, k, n, dtype) if noisy else None
         held = field(noise, None, t, x)[1][0] if hold else None
         x_new, (_, aux) = stepper(partial(field, noise, held), t, x, dt)
-        stats = update_stats(stats, k, t, t_window, aux.e, aux.tau, aux.inside, aux.margin,
-                             _is_bad(x_new, blowup))  # fmt: skip
+        bad = _is_bad(x_new, blowup)
+        stats = update_stats(stats, k, t, t_window, aux.e, aux.tau, aux.inside, aux.margin, bad)
         return (x_new, stats), (t, x.q, x.dq, aux)
 
     ctrl0 = controller.init(gains, scenario.nominal, 0.0, scenario.q0, scenario.dq0)
     x0 = SimState(scenario.q0, scenario.dq0, ctrl0, zero_integrals(n, dtype))
     carry0 = (x0, init_stats(n, dtype))
+    ck = static.checkpoint
     (x_final, stats), traj = _scan_steps(
-        step, carry0, steps, save_every, unroll, int(remat), int(keep_last)
+        step, carry0, steps, save_every, static.solver.unroll, int(ck.segment), int(ck.keep_last)
     )
 
     # The end point: one more field evaluation, for the trajectory and the stats.
@@ -195,27 +179,12 @@ def rollout(
         max_e=jnp.maximum(stats.max_e, jnp.abs(aux_end.e)),
         max_e_window=jnp.maximum(stats.max_e_window, jnp.abs(aux_end.e)),
     )
-    metrics = summarize(
-        x_final.cost, stats, aux_end.e, t_end, t_window, steps,
-        has_surface=hasattr(controller, "diagnostics"),
-    )  # fmt: skip
+    has_surface = hasattr(controller, "diagnostics")
+    metrics = summarize(x_final.cost, stats, aux_end.e, t_end, t_window, steps, has_surface)
     if traj is not None:
         traj = _to_trajectory(traj, t_end, x_final, aux_end)
     diverged_time = jnp.where(stats.bad_step >= 0, (stats.bad_step + 1) * dt, jnp.nan)
     return Result(traj, metrics, x_final, metrics.diverged, diverged_time)
-
-
-def _check_remat(remat: int, keep_last: int, steps: int, save_every: int | None) -> None:
-    if remat < 0 or (remat > 1 and steps % remat):
-        raise ValueError(f"remat: {remat} must be 0, 1 or a divisor of steps={steps}")
-    if remat > 1 and save_every is not None and remat % save_every:
-        raise ValueError(f"remat: {remat} must be a multiple of save_every={save_every}")
-    if not 0 <= keep_last <= steps or keep_last % max(remat, 1):
-        raise ValueError(
-            f"keep_last: {keep_last} must be a multiple of remat={remat} in [0, {steps}]"
-        )
-    if save_every is not None and keep_last % save_every:
-        raise ValueError(f"keep_last: {keep_last} must be a multiple of save_every={save_every}")
 
 
 def _scan_steps(step, carry0, steps, save_every, unroll, remat, keep_last=0):
@@ -286,10 +255,14 @@ def _to_trajectory(traj, t_end, x_final: SimState, aux_end: StepAux) -> Trajecto
         return jnp.concatenate([a, b[None]], axis=0)
 
     return Trajectory(
-        t=cat(t, t_end), q=cat(q, x_final.q), dq=cat(dq, x_final.dq),
-        q_ref=cat(aux.q_ref, aux_end.q_ref), e=cat(aux.e, aux_end.e),
-        tau=cat(aux.tau, aux_end.tau), surface=cat(aux.surface, aux_end.surface),
-    )  # fmt: skip
+        t=cat(t, t_end),
+        q=cat(q, x_final.q),
+        dq=cat(dq, x_final.dq),
+        q_ref=cat(aux.q_ref, aux_end.q_ref),
+        e=cat(aux.e, aux_end.e),
+        tau=cat(aux.tau, aux_end.tau),
+        surface=cat(aux.surface, aux_end.surface),
+    )
 
 
-__all__ = ["Result", "SimState", "StepStats", "Trajectory", "Metrics", "ControlOutput", "rollout"]
+__all__ = ["ControlOutput", "Metrics", "Result", "SimState", "StepStats", "Trajectory", "rollout"]

@@ -78,11 +78,23 @@ def no_uncertainty(n: int) -> Uncertainty:
     """The true arm equals the nominal one; nothing disturbs it."""
     z = jnp.zeros(n)
     return Uncertainty(
-        mass_offset=z, length_offset=z, com_offset=z, inertia_offset=z,
-        payload=jnp.zeros(()), mod_amp=z, mod_freq=z, mod_phase=z,
-        dist_amp=z, dist_freq=z, dist_phase=z, viscous=z, coulomb=z,
-        coulomb_vel=jnp.array(0.01, dtype=float), noise_q=z, noise_dq=z,
-    )  # fmt: skip
+        mass_offset=z,
+        length_offset=z,
+        com_offset=z,
+        inertia_offset=z,
+        payload=jnp.zeros(()),
+        mod_amp=z,
+        mod_freq=z,
+        mod_phase=z,
+        dist_amp=z,
+        dist_freq=z,
+        dist_phase=z,
+        viscous=z,
+        coulomb=z,
+        coulomb_vel=jnp.array(0.01, dtype=float),
+        noise_q=z,
+        noise_dq=z,
+    )
 
 
 def paper_uncertainty() -> Uncertainty:
@@ -141,7 +153,15 @@ def external_torque(scn: Scenario, t: Array, dq: Array) -> Array:
 
 
 __all__ = [
-    "Quintic", "Scenario", "Sinusoid", "Uncertainty", "external_torque", "modulate_masses",
+    "Quintic",
+    "Scenario",
+    "Sinusoid",
+    "Uncertainty",
+    "external_torque",
+    "modulate_masses",
     "no_uncertainty",
-    "paper_scenario", "paper_uncertainty", "static_true_params", "true_params",
-]  # fmt: skip
+    "paper_scenario",
+    "paper_uncertainty",
+    "static_true_params",
+    "true_params",
+]

@@ -18,15 +18,29 @@ import numpy as np
 import pytest
 
 import jgsmc
-from jgsmc import cli
-from jgsmc import config as C
+from jgsmc.app import cli, simulate
+from jgsmc.app import config as C
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = (ROOT / "configs" / "paper.toml").read_text()
-FILES = ["metrics.json", "metrics.csv", "metrics.md", "config.resolved.toml", "trajectories.npz",
-         "overview.png"] + [f"fig{k}_{kind}_joint{j}.png" for k, kind, j in
-                            [(1, "tracking", 1), (2, "tracking", 2), (3, "error", 1),
-                             (4, "error", 2), (5, "torque", 1), (6, "torque", 2)]]  # fmt: skip
+FILES = [
+    "metrics.json",
+    "metrics.csv",
+    "metrics.md",
+    "config.resolved.toml",
+    "trajectories.npz",
+    "overview.png",
+] + [
+    f"fig{k}_{kind}_joint{j}.png"
+    for k, kind, j in [
+        (1, "tracking", 1),
+        (2, "tracking", 2),
+        (3, "error", 1),
+        (4, "error", 2),
+        (5, "torque", 1),
+        (6, "torque", 2),
+    ]
+]
 
 
 def short_paper(controllers: int) -> str:
@@ -60,21 +74,31 @@ def test_simulate_writes_every_file(run):
 
 
 def direct_rollout(controller, gains):
-    return jgsmc.rollout(jgsmc.TWO_LINK, controller, gains, jgsmc.paper_scenario(), dt=0.001,
-                         steps=500, save_every=10, t_window=0.25)  # fmt: skip
+    return jgsmc.rollout(
+        jgsmc.TWO_LINK,
+        controller,
+        gains,
+        jgsmc.paper_scenario(),
+        jgsmc.Sim(dt=0.001, steps=500, t_window=0.25, save=jgsmc.SaveAt(10)),
+    )
 
 
 def test_metrics_equal_a_direct_rollout(run):
     cfg, out = run
     doc = json.loads((out / "metrics.json").read_text())
     assert list(doc["controllers"]) == ["GSMC", "SMC"]
-    # GSMC from the kernels' own paper constructors, independent of jgsmc.config
+    # GSMC from the kernels' own paper constructors, independent of jgsmc.app.config
     # (their weakly typed scalars cost one more compile); SMC from the config builders.
     gsmc = direct_rollout(jgsmc.GSMC(smoothing="sat"), jgsmc.paper_gsmc_gains())
     c = C.load_config(cfg)
     smc = C.build_controllers(c)[1]
-    smc_result = jgsmc.rollout(C.build_plant(c), smc.controller, smc.gains, C.build_scenario(c),
-                               dt=0.001, steps=500, save_every=10, t_window=0.25)  # fmt: skip
+    smc_result = jgsmc.rollout(
+        C.build_plant(c),
+        smc.controller,
+        smc.gains,
+        C.build_scenario(c),
+        jgsmc.Sim(dt=0.001, steps=500, t_window=0.25, save=jgsmc.SaveAt(10)),
+    )
     for name, result in {"GSMC": gsmc, "SMC": smc_result}.items():
         got = doc["controllers"][name]
         assert got["diverged"] is False and got["diverged_time"] is None
@@ -162,11 +186,17 @@ def test_version(capsys):
     assert capsys.readouterr().out.strip() == f"jgsmc {jgsmc.__version__}"
 
 
-def test_missing_plugin_is_not_available(monkeypatch, capsys):
-    monkeypatch.setitem(cli.PLUGINS, "tune", ("tuning.no_such_module", "tune gains"))
-    assert cli.main(["tune", "--steps", "3"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "not available" in err
+@pytest.mark.parametrize("command", sorted(cli.COMMANDS))
+def test_every_command_explains_its_options_and_exit_codes(command, capsys):
+    assert cli.main([command, "--help"]) == 0
+    out = capsys.readouterr().out
+    assert f"usage: jgsmc {command}" in out and "130" in out and "bad input" in out
+
+
+def test_top_level_help_lists_commands_and_exit_codes(capsys):
+    assert cli.main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert all(name in out for name in cli.COMMANDS) and "exit status" in out
 
 
 def test_plugin_gets_its_arguments_lazily(monkeypatch):
@@ -174,10 +204,10 @@ def test_plugin_gets_its_arguments_lazily(monkeypatch):
     fake.add_arguments = lambda p: p.add_argument("--samples", type=int)
     fake.run = lambda args: 40 + args.samples
     monkeypatch.setitem(sys.modules, "fake_montecarlo_cli", fake)
-    monkeypatch.setitem(cli.PLUGINS, "montecarlo", ("fake_montecarlo_cli", "Monte-Carlo"))
+    monkeypatch.setitem(cli.COMMANDS, "montecarlo", ("fake_montecarlo_cli", "Monte-Carlo"))
     assert cli.main(["montecarlo", "--samples", "2"]) == 42
     # Another command never imports the plugin.
-    monkeypatch.setitem(cli.PLUGINS, "montecarlo", ("no_such_module_at_all", "Monte-Carlo"))
+    monkeypatch.setitem(cli.COMMANDS, "montecarlo", ("no_such_module_at_all", "Monte-Carlo"))
     assert cli.main(["--version"]) == 0
 
 
@@ -188,7 +218,7 @@ def test_interrupt_exits_130_and_leaves_nothing(where, run, tmp_path, monkeypatc
     def interrupt(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, where, interrupt)
+    monkeypatch.setattr(simulate, where, interrupt)
     out = tmp_path / "out"
     assert cli.main(["simulate", str(cfg), "--out", str(out)]) == 130
     assert list(tmp_path.iterdir()) == []
@@ -220,7 +250,7 @@ def test_module_runs_as_a_subprocess(run, tmp_path):
     cfg = write(tmp_path / "one.toml", short_paper(1))
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "jgsmc.cli", "simulate", str(cfg), "--out", str(out)]
+    cmd = [sys.executable, "-m", "jgsmc.app.cli", "simulate", str(cfg), "--out", str(out)]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert sorted(p.name for p in out.iterdir()) == sorted(FILES)
@@ -231,19 +261,19 @@ def test_module_runs_as_a_subprocess(run, tmp_path):
 
 
 def test_figures_redraw_from_a_run_for_chosen_controllers(run, tmp_path):
-    from jgsmc import plots
+    from jgsmc.app import plots
 
     _, out = run
-    assert plots.main([str(out), "--only", "SMC", "--out", str(tmp_path)]) == 0
+    assert cli.main(["plot", str(out), "--only", "SMC", "--out", str(tmp_path)]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         f for f in FILES if f.endswith(".png")
     )
 
 
 def test_report_rebuilds_the_tables_from_metrics_json(run, capsys):
-    from jgsmc import report
+    from jgsmc.app import report
 
     _, out = run
     for fmt, name in (("markdown", "metrics.md"), ("csv", "metrics.csv")):
-        assert report.main([str(out), "--format", fmt]) == 0
+        assert cli.main(["report", str(out), "--format", fmt]) == 0
         assert capsys.readouterr().out == (out / name).read_text()

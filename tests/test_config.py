@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 import jgsmc
-from jgsmc import config as C
+import jgsmc as J
+from jgsmc.app import config as C
+from jgsmc.app.errors import ConfigError
 from jgsmc.controllers import LAWS
-from jgsmc.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -77,8 +78,10 @@ BAD = {
     "unknown top-level key": (_set("simulaton", {}), "simulaton"),
     "unknown simulation key": (_set("simulation", {"dtt": 0.001}), "simulation.dtt"),
     "unknown gain": (_set("controller.0.gains.rhoo", 1.0), "controller[0].gains.rhoo"),
-    "unknown uncertainty key": (_set("scenario.uncertainty", {"mass_ofset": [0.1, 0.1]}),
-                                "scenario.uncertainty.mass_ofset"),
+    "unknown uncertainty key": (
+        _set("scenario.uncertainty", {"mass_ofset": [0.1, 0.1]}),
+        "scenario.uncertainty.mass_ofset",
+    ),
     "option of another law": (_set("controller.1.smoothing", "sat"), "controller[1].smoothing"),
     "dt as string": (_set("simulation", {"dt": "0.001"}), "simulation.dt"),
     "dt as bool": (_set("simulation", {"dt": True}), "simulation.dt"),
@@ -86,8 +89,10 @@ BAD = {
     "scalar gain as list": (_set("controller.1.gains.eta", [1.0, 2.0]), "controller[1].gains.eta"),
     "short list": (_set("plant.length", [0.3]), "plant.length"),
     "long gain list": (_set("controller.0.gains.rho", [1.0, 2.0, 3.0]), "controller[0].gains.rho"),
-    "negative rho entry": (_set("controller.0.gains.rho", [100.0, -1.0]),
-                           "controller[0].gains.rho"),
+    "negative rho entry": (
+        _set("controller.0.gains.rho", [100.0, -1.0]),
+        "controller[0].gains.rho",
+    ),
     "zero zeta": (_set("controller.0.gains.zeta", 0.0), "controller[0].gains.zeta"),
     "negative kappa": (_set("controller.0.gains.kappa", [-1.0, 5.0]), "controller[0].gains.kappa"),
     "zero gain, printed form": (_set("controller.1.gains.eta", 0), "controller[1].gains.eta"),
@@ -97,12 +102,16 @@ BAD = {
     "zero dt": (_set("simulation", {"dt": 0.0}), "simulation.dt"),
     "negative dt": (_set("simulation", {"dt": -0.001}), "simulation.dt"),
     "fractional steps": (_set("simulation", {"horizon": 0.5005}), "simulation.horizon"),
-    "save_every not dividing": (_set("simulation", {"horizon": 0.5, "save_every": 7}),
-                                "simulation.save_every"),
+    "save_every not dividing": (
+        _set("simulation", {"horizon": 0.5, "save_every": 7}),
+        "simulation.save_every",
+    ),
     "save_every zero": (_set("simulation", {"save_every": 0}), "simulation.save_every"),
     "save_every float": (_set("simulation", {"save_every": 10.0}), "simulation.save_every"),
-    "t_window at horizon": (_set("simulation", {"horizon": 1.0, "t_window": 1.0}),
-                            "simulation.t_window"),
+    "t_window at horizon": (
+        _set("simulation", {"horizon": 1.0, "t_window": 1.0}),
+        "simulation.t_window",
+    ),
     "unknown control mode": (_set("simulation", {"control": "sampled"}), "simulation.control"),
     "unknown law": (_set("controller.0.law", "gsmcc"), "controller[0].law"),
     "unknown smoothing": (_set("controller.0.smoothing", "sign"), "controller[0].smoothing"),
@@ -119,13 +128,16 @@ BAD = {
     "missing scenario": (_set("scenario", DELETE), "scenario"),
     "controller as a table": (_set("controller", {"law": "gsmc"}), "controller"),
     "no controller": (_set("controller", DELETE), "controller"),
-    "quintic without duration": (_set("scenario.reference", {"kind": "quintic", "start": 0.0,
-                                                             "goal": 1.0}),
-                                 "scenario.reference.duration"),
+    "quintic without duration": (
+        _set("scenario.reference", {"kind": "quintic", "start": 0.0, "goal": 1.0}),
+        "scenario.reference.duration",
+    ),
     "seed negative": (_set("scenario.seed", -1), "scenario.seed"),
-    "mass modulation >= 1": (_set("scenario.uncertainty", {"mod_amp": 1.0}),
-                             "scenario.uncertainty.mod_amp"),
-}  # fmt: skip
+    "mass modulation >= 1": (
+        _set("scenario.uncertainty", {"mod_amp": 1.0}),
+        "scenario.uncertainty.mod_amp",
+    ),
+}
 
 
 @pytest.mark.parametrize("case", list(BAD))
@@ -166,17 +178,26 @@ def test_unparsable_file_names_the_path_and_line(tmp_path):
 def test_defaults_fill_in():
     raw = C.config_from_dict(base()).raw
     assert raw["precision"] == "float64"
-    assert raw["simulation"] == {"dt": 0.001, "horizon": 10.0, "save_every": 10,
-                                 "control": "continuous", "t_window": 5.0}  # fmt: skip
+    assert raw["simulation"] == {
+        "dt": 0.001,
+        "horizon": 10.0,
+        "save_every": 10,
+        "control": "continuous",
+        "t_window": 5.0,
+    }
     assert raw["plant"]["model"] == "two_link"
     assert raw["plant"]["com"] == [0.15, 0.134]
     assert raw["plant"]["gravity"] == 9.81
     scn = raw["scenario"]
     assert scn["dq0"] == [0.0, 0.0] and scn["tau_max"] == [math.inf, math.inf]
     assert scn["seed"] == 0
-    assert scn["reference"] == {"kind": "sinusoid", "amplitude": [math.pi / 18] * 2,
-                                "frequency": [1.0, 1.0], "phase": [0.0, 0.0],
-                                "offset": [0.0, 0.0]}  # fmt: skip
+    assert scn["reference"] == {
+        "kind": "sinusoid",
+        "amplitude": [math.pi / 18] * 2,
+        "frequency": [1.0, 1.0],
+        "phase": [0.0, 0.0],
+        "offset": [0.0, 0.0],
+    }
     unc = scn["uncertainty"]
     assert set(unc) == set(jgsmc.Uncertainty._fields)
     assert unc["coulomb_vel"] == 0.01 and unc["payload"] == 0.0 and unc["mod_amp"] == [0.0, 0.0]
@@ -189,7 +210,8 @@ def test_simulation_spec_counts_steps():
     doc = base()
     doc["simulation"] = {"dt": 0.002, "horizon": 0.5, "save_every": 5, "control": "held"}
     sim = C.config_from_dict(doc).simulation
-    assert sim == C.SimulationSpec(0.002, 0.5, 250, 5, True, 0.25)
+    expected = J.Sim(0.002, 250, 0.25, save=J.SaveAt(5), control=J.Control("held"))
+    assert sim == expected and sim.horizon == 0.5
 
 
 def test_resolved_config_round_trips():
@@ -213,14 +235,18 @@ def test_controllers_toml_loads_back_identically():
 
 
 def test_gains_to_dict_keeps_shapes():
-    assert C.gains_to_dict(jgsmc.paper_smc_gains()) == {"C": [10.0, 10.0], "K": [15.0, 5.0],
-                                                        "eta": 50.0, "phi": 1.0}  # fmt: skip
+    assert C.gains_to_dict(jgsmc.paper_smc_gains()) == {
+        "C": [10.0, 10.0],
+        "K": [15.0, 5.0],
+        "eta": 50.0,
+        "phi": 1.0,
+    }
 
 
 def test_schemas_cover_the_kernels():
     for law, (_, gains_cls) in LAWS.items():
         if gains_cls._fields:
-            assert law in C.GAIN_FIELDS, f"add law '{law}' to jgsmc.config.GAIN_FIELDS"
+            assert law in C.GAIN_FIELDS, f"add law '{law}' to jgsmc.app.config.GAIN_FIELDS"
             assert tuple(C.GAIN_FIELDS[law]) == gains_cls._fields
     assert tuple(C.UNCERTAINTY_FIELDS) == jgsmc.Uncertainty._fields
     assert tuple(C._PLANT) == jgsmc.ArmParams._fields
@@ -246,7 +272,7 @@ def test_paper_toml_is_the_papers_scenario_and_gains():
     assert_trees_equal(gsmc.gains, jgsmc.paper_gsmc_gains())
     assert_trees_equal(smc.gains, jgsmc.paper_smc_gains())
     assert_trees_equal(robust.gains, jgsmc.paper_robust_gains())
-    assert cfg.simulation == C.SimulationSpec(0.001, 10.0, 10000, 10, False, 5.0)
+    assert cfg.simulation == J.Sim(0.001, 10000, 5.0, save=J.SaveAt(10))
 
 
 def test_reproduction_toml_is_paper_toml_plus_variants():
@@ -295,8 +321,12 @@ def test_float64_without_x64_is_a_config_error():
 
 def test_planar_model_takes_n_links():
     doc = base()
-    doc["plant"] = {"model": "planar", "mass": [1.0, 1.0, 1.0], "length": [0.3, 0.3, 0.3],
-                    "inertia": [0.01, 0.01, 0.01]}  # fmt: skip
+    doc["plant"] = {
+        "model": "planar",
+        "mass": [1.0, 1.0, 1.0],
+        "length": [0.3, 0.3, 0.3],
+        "inertia": [0.01, 0.01, 0.01],
+    }
     doc["scenario"] = {"q0": [0.0, 0.0, 0.0], "reference": {"kind": "sinusoid", "amplitude": 0.1}}
     doc["controller"] = [{"law": "ctc_pd", "gains": {"kp": 100.0, "kd": 20.0}}]
     cfg = C.config_from_dict(doc)

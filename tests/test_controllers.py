@@ -18,7 +18,7 @@ NOMINAL = J.paper_scenario()._replace(uncertainty=no_uncertainty(2))
 
 def run(ctrl, gains, scn=NOMINAL, steps=10_000, save_every=10, **kw):
     return J.rollout(
-        J.TWO_LINK, ctrl, gains, scn, dt=1e-3, steps=steps, save_every=save_every, **kw
+        J.TWO_LINK, ctrl, gains, scn, J.Sim(dt=1e-3, steps=steps, save=J.SaveAt(save_every), **kw)
     )
 
 
@@ -145,8 +145,18 @@ def test_torque_limits_are_respected():
 def test_held_control_converges_to_continuous_at_first_order():
     # One program per mode (steps is static, dt is not): compare at t = 0.25 s.
     def traj_q(hold, dt):
-        r = J.rollout(J.TWO_LINK, J.SMC(), J.paper_smc_gains(), J.paper_scenario(), dt=dt,
-                      steps=500, save_every=1, hold=hold)  # fmt: skip
+        r = J.rollout(
+            J.TWO_LINK,
+            J.SMC(),
+            J.paper_smc_gains(),
+            J.paper_scenario(),
+            J.Sim(
+                dt=dt,
+                steps=500,
+                save=J.SaveAt(1),
+                control=J.Control(mode=("held" if hold else "continuous")),
+            ),
+        )
         return np.asarray(r.traj.q)
 
     cont = traj_q(False, 1 / 2000)[500]

@@ -5,8 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jgsmc.distributions import FIELDS, parse_distributions, sample
-from jgsmc.errors import ConfigError
+from jgsmc.app.errors import ConfigError
+from jgsmc.app.distributions import parse_distributions
+from jgsmc.distributions import FIELDS, sample
 from jgsmc.scenario import paper_scenario
 
 TWO_PI = 2 * np.pi
@@ -20,10 +21,22 @@ SPEC = {
     "q0": {"dist": "normal", "std": 0.01},
     # Every other field of the scenario, so each is sampled at least once.
     "coulomb_vel": {"dist": "truncnormal", "mean": 0.07, "std": 0.0, "low": 0.0, "high": 0.05},
-    **{name: {"dist": "uniform", "low": 0.0, "high": 0.01} for name in (
-        "length_offset", "com_offset", "mod_amp", "mod_freq", "mod_phase", "dist_freq",
-        "viscous", "coulomb", "noise_dq", "dq0")},
-}  # fmt: skip
+    **{
+        name: {"dist": "uniform", "low": 0.0, "high": 0.01}
+        for name in (
+            "length_offset",
+            "com_offset",
+            "mod_amp",
+            "mod_freq",
+            "mod_phase",
+            "dist_freq",
+            "viscous",
+            "coulomb",
+            "noise_dq",
+            "dq0",
+        )
+    },
+}
 
 
 N = 2000  # one sample size throughout: eager ops compile once per shape
@@ -79,8 +92,7 @@ def test_normal_offsets_have_the_configured_spread(drawn):
 
 
 def test_a_field_draws_from_its_own_key_so_others_do_not_change(drawn):
-    fewer = parse_distributions({k: v for k, v in SPEC.items() if k != "viscous"},
-                                paper_scenario())  # fmt: skip
+    fewer = parse_distributions({k: v for k, v in SPEC.items() if k != "viscous"}, paper_scenario())
     b = jax.device_get(sample(fewer, jax.random.key(1), N))
     np.testing.assert_array_equal(drawn.uncertainty.mass_offset, b.uncertainty.mass_offset)
     np.testing.assert_array_equal(drawn.q0, b.q0)
@@ -98,12 +110,21 @@ def test_every_scenario_field_is_sampled_and_zero_std_truncnormal_is_its_clipped
 
 BAD = [
     ({"mass_offset": {"dist": "normal", "std": 0.1}}, "mass_offset", "non-positive mass"),
-    ({"length_offset": {"dist": "uniform", "low": -1.2, "high": 0.0}}, "length_offset",
-     "non-positive length"),
-    ({"inertia_offset": {"dist": "uniform", "low": -1.0, "high": 0.0}}, "inertia_offset",
-     "non-positive inertia"),
-    ({"mass_offset": {"dist": "uniform", "low": 0.2, "high": -0.2}}, "mass_offset.low",
-     "above high"),
+    (
+        {"length_offset": {"dist": "uniform", "low": -1.2, "high": 0.0}},
+        "length_offset",
+        "non-positive length",
+    ),
+    (
+        {"inertia_offset": {"dist": "uniform", "low": -1.0, "high": 0.0}},
+        "inertia_offset",
+        "non-positive inertia",
+    ),
+    (
+        {"mass_offset": {"dist": "uniform", "low": 0.2, "high": -0.2}},
+        "mass_offset.low",
+        "above high",
+    ),
     ({"dist_amp": {"dist": "normal", "std": -0.1}}, "dist_amp.std", "must be >= 0"),
     ({"payload": {"dist": "uniform", "low": -0.1, "high": 0.5}}, "payload", "negative payload"),
     ({"viscous": {"dist": "normal", "std": 0.1}}, "viscous", "adds energy"),
@@ -112,14 +133,23 @@ BAD = [
     ({"mass": {"dist": "uniform", "low": 0, "high": 1}}, "distributions.mass", "unknown key"),
     ({"mass_offset": {"dist": "beta"}}, "mass_offset.dist", "unknown 'beta'"),
     ({"mass_offset": {"dist": "uniform", "low": -0.1}}, "mass_offset.high", "required"),
-    ({"mass_offset": {"dist": "uniform", "low": -0.1, "high": 0.1, "std": 1}},
-     "mass_offset.std", "unknown key"),
-    ({"mass_offset": {"dist": "uniform", "low": [-0.1] * 3, "high": 0.1}}, "mass_offset.low",
-     "expected 2"),
-    ({"payload": {"dist": "uniform", "low": [0, 0], "high": 0.1}}, "payload.low",
-     "expected a number"),
+    (
+        {"mass_offset": {"dist": "uniform", "low": -0.1, "high": 0.1, "std": 1}},
+        "mass_offset.std",
+        "unknown key",
+    ),
+    (
+        {"mass_offset": {"dist": "uniform", "low": [-0.1] * 3, "high": 0.1}},
+        "mass_offset.low",
+        "expected 2",
+    ),
+    (
+        {"payload": {"dist": "uniform", "low": [0, 0], "high": 0.1}},
+        "payload.low",
+        "expected a number",
+    ),
     ({"mass_offset": 0.1}, "mass_offset", "'dist' key"),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize("table, field, problem", BAD, ids=[b[1] for b in BAD])

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 import jgsmc as J
-from jgsmc import config as C
 from jgsmc import montecarlo as mc
-from jgsmc.cli import main
-from jgsmc.distributions import parse_distributions
-from jgsmc.montecarlo_cli import _sigterm_as_interrupt
+from jgsmc.app import config as C
+from jgsmc.app.cli import main
+from jgsmc.app.distributions import parse_distributions
+from jgsmc.app.montecarlo import _sigterm_as_interrupt
 
 ROOT = Path(__file__).resolve().parents[1]
 # B, STEPS and save_every match the command's chunks below, so the compiled GSMC
@@ -45,8 +45,20 @@ def gsmc(tmp_path_factory):
 
 def _evaluate(gsmc, scn, **options):
     spec = gsmc[1]
-    res = mc.simulate(J.TWO_LINK, spec.controller, spec.gains, scn, dt=DT, steps=STEPS,
-                      save_every=50, t_window=0.1, measurement_noise=True, **options)  # fmt: skip
+    res = mc.simulate(
+        J.TWO_LINK,
+        spec.controller,
+        spec.gains,
+        scn,
+        J.Sim(
+            dt=DT,
+            steps=STEPS,
+            t_window=0.1,
+            save=J.SaveAt(50),
+            control=J.Control(measurement_noise=True),
+        ),
+        **options,
+    )
     return res.metrics
 
 
@@ -82,9 +94,15 @@ def test_sampling_and_evaluating_inside_a_user_jit_equals_the_eager_study(gsmc, 
 
     @jax.jit
     def study(key):
-        return mc.sample_and_evaluate(J.TWO_LINK, spec.controller, spec.gains, sampler, key, B,
-                                      dt=DT, steps=STEPS, t_window=0.1,
-                                      measurement_noise=True)  # fmt: skip
+        return mc.sample_and_evaluate(
+            J.TWO_LINK,
+            spec.controller,
+            spec.gains,
+            sampler,
+            key,
+            B,
+            J.Sim(dt=DT, steps=STEPS, t_window=0.1, control=J.Control(measurement_noise=True)),
+        )
 
     assert _max_rel_diff(study(jax.random.key(0)), metrics) <= 1e-12
 
@@ -116,18 +134,17 @@ SHARDED = textwrap.dedent("""
     os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
     import jax
     jax.config.update("jax_enable_x64", True)
-    sys.path.insert(0, sys.argv[1])
     import numpy as np
     import jgsmc as J
     from jgsmc import montecarlo as mc
-    from jgsmc.distributions import parse_distributions
+    from jgsmc.app.distributions import parse_distributions
     assert len(jax.devices()) == 4
     dists = {"mass_offset": {"dist": "uniform", "low": -0.3, "high": 0.3},
              "noise_q": {"dist": "fixed", "value": 1e-3}}
     scn = parse_distributions(dists, J.paper_scenario()).sample(jax.random.key(0), 6)
     run = lambda devices: jax.device_get(mc.evaluate(
-        J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), scn, dt=1e-3, steps=200,
-        measurement_noise=True, devices=devices))
+        J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), scn,
+        J.Sim(1e-3, 200, control=J.Control(measurement_noise=True)), devices=devices))
     one, four = run(jax.devices()[:1]), run(None)  # 6 samples: padded to 8 on 4 devices
     worst = 0.0
     for a, b in zip(one, four):
@@ -140,8 +157,13 @@ SHARDED = textwrap.dedent("""
 
 def test_sharded_over_4_host_devices_equals_one_device():
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    out = subprocess.run([sys.executable, "-c", SHARDED, str(ROOT)], env=env,
-                         capture_output=True, text=True, timeout=600)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", SHARDED, str(ROOT)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     words = out.stdout.split()
     assert words[words.index("shape") + 1 : words.index("max_rel_diff")] == ["(6,", "2)"]
@@ -168,11 +190,19 @@ def _config(tmp_path: Path, dists=None, **montecarlo) -> Path:
     head = "[[controller]]".join(head.split("[[controller]]")[:3])  # GSMC, SMC: two compiles
     options = {"samples": 10, "seed": 3, "chunk_size": 4, "save_every": 50, **montecarlo}
     lines = [f"{k} = {json.dumps(v)}" for k, v in options.items()]
-    dists = [f"{k} = {{ {', '.join(f'{a} = {json.dumps(b)}' for a, b in v.items())} }}"
-             for k, v in (DISTS if dists is None else dists).items()]  # fmt: skip
+    dists = [
+        f"{k} = {{ {', '.join(f'{a} = {json.dumps(b)}' for a, b in v.items())} }}"
+        for k, v in (DISTS if dists is None else dists).items()
+    ]
     path = tmp_path / "mc.toml"
-    path.write_text(head + "[montecarlo]\n" + "\n".join(lines) + "\n\n[montecarlo.distributions]\n"
-                    + "\n".join(dists) + "\n")  # fmt: skip
+    path.write_text(
+        head
+        + "[montecarlo]\n"
+        + "\n".join(lines)
+        + "\n\n[montecarlo.distributions]\n"
+        + "\n".join(dists)
+        + "\n"
+    )
     return path
 
 
@@ -186,8 +216,16 @@ def uninterrupted(tmp_path_factory):
 
 def test_study_writes_every_result_for_every_controller(uninterrupted):
     out = uninterrupted
-    for name in ("manifest.json", "config.resolved.toml", "samples.npz", "metrics.csv",
-                 "summary.json", "summary.md", "bands.png", "ecdf.png"):  # fmt: skip
+    for name in (
+        "manifest.json",
+        "config.resolved.toml",
+        "samples.npz",
+        "metrics.csv",
+        "summary.json",
+        "summary.md",
+        "bands.png",
+        "ecdf.png",
+    ):
         assert (out / name).stat().st_size > 0, name
     rows = (out / "metrics.csv").read_text().splitlines()
     assert len(rows) == 1 + 10 * 2 and rows[0].startswith("sample,controller,bad,rms_j1")
@@ -226,12 +264,17 @@ def test_existing_results_are_refused_without_force(uninterrupted, tmp_path, cap
     assert "--force" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("dists, field", [
-    ({"mass_offset": {"dist": "normal", "std": 0.1}}, "montecarlo.distributions.mass_offset"),
-    ({"payload": {"dist": "uniform", "low": 0.5, "high": 0.1}},
-     "montecarlo.distributions.payload.low"),
-    ({"viscous": {"dist": "normal", "std": -1.0}}, "montecarlo.distributions.viscous.std"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "dists, field",
+    [
+        ({"mass_offset": {"dist": "normal", "std": 0.1}}, "montecarlo.distributions.mass_offset"),
+        (
+            {"payload": {"dist": "uniform", "low": 0.5, "high": 0.1}},
+            "montecarlo.distributions.payload.low",
+        ),
+        ({"viscous": {"dist": "normal", "std": -1.0}}, "montecarlo.distributions.viscous.std"),
+    ],
+)
 def test_bad_distribution_exits_2_before_anything_runs(tmp_path, capsys, dists, field):
     out = tmp_path / "never"
     assert main(["montecarlo", str(_config(tmp_path, dists)), "--out", str(out)]) == 2
@@ -241,10 +284,14 @@ def test_bad_distribution_exits_2_before_anything_runs(tmp_path, capsys, dists, 
 
 
 def test_bad_montecarlo_options_exit_2(tmp_path, capsys):
-    for options, field in [({"samples": 0}, "montecarlo.samples"),
-                           ({"save_every": 7}, "montecarlo.save_every"),
-                           ({"headline": ["rmss"]}, "montecarlo.headline[0]"),
-                           ({"controllers": ["PID"]}, "montecarlo.controllers")]:  # fmt: skip
-        assert main(["montecarlo", str(_config(tmp_path, **options)), "--out",
-                     str(tmp_path / "x")]) == 2  # fmt: skip
+    for options, field in [
+        ({"samples": 0}, "montecarlo.samples"),
+        ({"save_every": 7}, "montecarlo.save_every"),
+        ({"headline": ["rmss"]}, "montecarlo.headline[0]"),
+        ({"controllers": ["PID"]}, "montecarlo.controllers"),
+    ]:
+        assert (
+            main(["montecarlo", str(_config(tmp_path, **options)), "--out", str(tmp_path / "x")])
+            == 2
+        )
         assert field in capsys.readouterr().err

@@ -20,8 +20,13 @@ GSMC_TANH = J.GSMC(smoothing="tanh")
 
 def q_at_one_second(n, method="rk4"):
     """q(1 s) with dt = 1/n, from one compiled program (3200 saved steps, dt traced)."""
-    r = J.rollout(J.TWO_LINK, GSMC_TANH, J.paper_gsmc_gains(), J.paper_scenario(), dt=1.0 / n,
-                  steps=3200, save_every=1, method=method)  # fmt: skip
+    r = J.rollout(
+        J.TWO_LINK,
+        GSMC_TANH,
+        J.paper_gsmc_gains(),
+        J.paper_scenario(),
+        J.Sim(dt=1.0 / n, steps=3200, save=J.SaveAt(1), solver=J.Solver(method=method)),
+    )
     assert abs(float(r.traj.t[n]) - 1.0) < 1e-12
     return np.asarray(r.traj.q[n])
 
@@ -74,7 +79,7 @@ def _scipy_reference(scn, controller, gains, t_end):
 def test_agrees_with_scipy_dop853_on_closed_loop():
     scn, gains, t_end = J.paper_scenario(), J.paper_gsmc_gains(), 2.0
     sol, unravel = _scipy_reference(scn, J.GSMC(), gains, t_end)
-    r = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=2000, save_every=10)
+    r = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, J.Sim(dt=1e-3, steps=2000, save=J.SaveAt(10)))
     q_ref = np.stack([np.asarray(unravel(jnp.asarray(sol.sol(t))).q) for t in np.asarray(r.traj.t)])
     assert np.max(np.abs(q_ref - np.asarray(r.traj.q))) < 1e-7
     # The metric integrals ride in the same state and agree too.
@@ -84,7 +89,7 @@ def test_agrees_with_scipy_dop853_on_closed_loop():
 
 def test_energy_conserved_without_input():
     scn = J.paper_scenario()._replace(uncertainty=no_uncertainty(2), q0=jnp.array([0.3, 0.5]))
-    r = J.rollout(J.TWO_LINK, Passive(), (), scn, dt=1e-3, steps=10_000, save_every=10)
+    r = J.rollout(J.TWO_LINK, Passive(), (), scn, J.Sim(dt=1e-3, steps=10_000, save=J.SaveAt(10)))
     p = scn.nominal
     energy = jax.vmap(partial(dynamics.total_energy, J.TWO_LINK, p))(r.traj.q, r.traj.dq)
     scale = float(jnp.max(jnp.abs(energy)))
@@ -96,9 +101,9 @@ def test_energy_conserved_without_input():
 def test_save_every_decimates_the_same_trajectory():
     kw = dict(dt=1e-3, steps=400)
     gains, scn = J.paper_gsmc_gains(), J.paper_scenario()
-    full = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, save_every=1, **kw)
-    dec = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, save_every=20, **kw)
-    none = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, save_every=None, **kw)
+    full = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, J.Sim(save=J.SaveAt(1), **kw))
+    dec = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, J.Sim(save=J.SaveAt(20), **kw))
+    none = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, J.Sim(save=J.SaveAt(None), **kw))
     assert full.traj.t.shape == (401,) and dec.traj.t.shape == (21,) and none.traj is None
     for a, b in zip(jax.tree.leaves(full.traj), jax.tree.leaves(dec.traj), strict=True):
         assert np.max(np.abs(np.asarray(a)[::20] - np.asarray(b))) < 1e-15
@@ -107,15 +112,13 @@ def test_save_every_decimates_the_same_trajectory():
 
 
 def test_save_every_must_divide_steps():
-    with pytest.raises(ValueError, match="save_every"):
+    with pytest.raises(ValueError, match="SaveAt.every: 7 must be >= 1 and divide steps=100"):
         J.rollout(
             J.TWO_LINK,
             J.GSMC(),
             J.paper_gsmc_gains(),
             J.paper_scenario(),
-            dt=1e-3,
-            steps=100,
-            save_every=7,
+            J.Sim(dt=1e-3, steps=100, save=J.SaveAt(7)),
         )
 
 
@@ -125,10 +128,7 @@ def test_metrics_integrals_match_trajectory_quadrature():
         J.SMC(),
         J.paper_smc_gains(),
         J.paper_scenario(),
-        dt=1e-3,
-        steps=2000,
-        save_every=1,
-        t_window=1.0,
+        J.Sim(dt=1e-3, steps=2000, t_window=1.0, save=J.SaveAt(1)),
     )
     e, tau, t = np.asarray(r.traj.e), np.asarray(r.traj.tau), np.asarray(r.traj.t)
     deg = 180 / np.pi
@@ -152,9 +152,7 @@ def test_divergence_is_flagged_not_hidden():
         J.GSMC(smoothing="linear"),
         gains,
         J.paper_scenario(),
-        dt=1e-3,
-        steps=3000,
-        save_every=None,
+        J.Sim(dt=1e-3, steps=3000, save=J.SaveAt(None)),
     )
     assert bool(r.diverged) and bool(r.metrics.diverged)
     assert 0.0 < float(r.diverged_time) < 3.0
@@ -163,15 +161,15 @@ def test_divergence_is_flagged_not_hidden():
         J.GSMC(),
         J.paper_gsmc_gains(),
         J.paper_scenario(),
-        dt=1e-3,
-        steps=3000,
-        save_every=None,
+        J.Sim(dt=1e-3, steps=3000, save=J.SaveAt(None)),
     )
     assert not bool(ok.diverged) and np.isnan(float(ok.diverged_time))
 
 
 def _loss(gains, scn, steps=1000):
-    r = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=steps, save_every=None)
+    r = J.rollout(
+        J.TWO_LINK, J.GSMC(), gains, scn, J.Sim(dt=1e-3, steps=steps, save=J.SaveAt(None))
+    )
     return jnp.sum(r.final.cost.ise) + 1e-5 * r.final.cost.effort
 
 
@@ -194,7 +192,11 @@ def test_remat_gives_the_same_gradient(remat):
 
     def loss(gains, remat):
         r = J.rollout(
-            J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=100, save_every=None, remat=remat
+            J.TWO_LINK,
+            J.GSMC(),
+            gains,
+            scn,
+            J.Sim(dt=1e-3, steps=100, save=J.SaveAt(None), checkpoint=J.Checkpoint(segment=remat)),
         )
         return jnp.sum(r.final.cost.ise)
 
@@ -211,9 +213,17 @@ def test_kept_final_steps_give_the_same_gradient():
 
     def loss(gains, remat, keep):
         r = J.rollout(
-            J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=100, save_every=None,
-            remat=remat, keep_last=keep,
-        )  # fmt: skip
+            J.TWO_LINK,
+            J.GSMC(),
+            gains,
+            scn,
+            J.Sim(
+                dt=1e-3,
+                steps=100,
+                save=J.SaveAt(None),
+                checkpoint=J.Checkpoint(segment=remat, keep_last=keep),
+            ),
+        )
         return jnp.sum(r.final.cost.ise)
 
     g0 = ravel_pytree(jax.grad(loss)(gains, 0, 0))[0]
@@ -223,9 +233,12 @@ def test_kept_final_steps_give_the_same_gradient():
 
 def test_segmented_rollout_keeps_the_same_trajectory():
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
-    run = partial(J.rollout, J.TWO_LINK, J.GSMC(), gains, scn, dt=1e-3, steps=100, save_every=5)
-    plain = run(remat=0)
-    for segmented in (run(remat=20), run(remat=20, keep_last=40)):
+    def run(segment, keep_last=0):
+        sim = J.Sim(1e-3, 100, save=J.SaveAt(5), checkpoint=J.Checkpoint(segment, keep_last))
+        return J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, sim)
+
+    plain = run(0)
+    for segmented in (run(20), run(20, keep_last=40)):
         assert segmented.traj.q.shape == plain.traj.q.shape == (21, 2)
         np.testing.assert_array_equal(np.asarray(segmented.traj.q), np.asarray(plain.traj.q))
         np.testing.assert_array_equal(np.asarray(segmented.traj.tau), np.asarray(plain.traj.tau))
@@ -234,20 +247,28 @@ def test_segmented_rollout_keeps_the_same_trajectory():
 @pytest.mark.parametrize(
     "remat, save_every, keep, match",
     [
-        (30, None, 0, "divisor of steps=100"),
+        (30, None, 0, "Checkpoint.segment: 30 must be 0, 1 or a divisor of 100"),
         (-1, None, 0, "divisor"),
-        (10, 4, 0, "multiple of save_every"),
-        (10, None, 15, r"keep_last: 15 must be a multiple of remat=10 in \[0, 100\]"),
+        (10, 4, 0, "multiple of SaveAt.every=4"),
+        (10, None, 15, r"keep_last: 15 must be a multiple of segment=10 in \[0, 100\]"),
         (10, None, 110, "keep_last: 110 must be a multiple"),
-        (1, 4, 10, "keep_last: 10 must be a multiple of save_every=4"),
+        (1, 4, 10, "keep_last: 10 must be a multiple of SaveAt.every=4"),
     ],
 )
 def test_bad_remat_segment_is_refused(remat, save_every, keep, match):
     with pytest.raises(ValueError, match=match):
         J.rollout(
-            J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(),
-            dt=1e-3, steps=100, save_every=save_every, remat=remat, keep_last=keep,
-        )  # fmt: skip
+            J.TWO_LINK,
+            J.GSMC(),
+            J.paper_gsmc_gains(),
+            J.paper_scenario(),
+            J.Sim(
+                dt=1e-3,
+                steps=100,
+                save=J.SaveAt(save_every),
+                checkpoint=J.Checkpoint(segment=remat, keep_last=keep),
+            ),
+        )
 
 
 def test_vmap_over_uncertainty_samples_matches_loop():
@@ -259,7 +280,11 @@ def test_vmap_over_uncertainty_samples_matches_loop():
     run = jax.vmap(
         lambda s: (
             J.rollout(
-                J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), s, dt=1e-3, steps=1000, save_every=None
+                J.TWO_LINK,
+                J.GSMC(),
+                J.paper_gsmc_gains(),
+                s,
+                J.Sim(dt=1e-3, steps=1000, save=J.SaveAt(None)),
             ).metrics.rms
         )
     )
@@ -268,7 +293,11 @@ def test_vmap_over_uncertainty_samples_matches_loop():
     for i, a in enumerate(amps):
         s = base._replace(uncertainty=base.uncertainty._replace(dist_amp=jnp.full(2, a)))
         one = J.rollout(
-            J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), s, dt=1e-3, steps=1000, save_every=None
+            J.TWO_LINK,
+            J.GSMC(),
+            J.paper_gsmc_gains(),
+            s,
+            J.Sim(dt=1e-3, steps=1000, save=J.SaveAt(None)),
         ).metrics.rms
         np.testing.assert_allclose(rms[i], one, rtol=1e-12)
     assert np.ptp(rms[:, 1]) > 1e-3  # the samples really differ
@@ -278,18 +307,26 @@ def test_float32_rollout_runs_and_is_close_to_float64():
     scn64 = J.paper_scenario()
     scn32 = jax.tree.map(lambda x: x.astype(jnp.float32) if x.dtype == jnp.float64 else x, scn64)
     g32 = jax.tree.map(lambda x: x.astype(jnp.float32), J.paper_gsmc_gains())
-    r32 = J.rollout(J.TWO_LINK, J.GSMC(), g32, scn32, dt=1e-3, steps=1000, save_every=None)
+    r32 = J.rollout(
+        J.TWO_LINK, J.GSMC(), g32, scn32, J.Sim(dt=1e-3, steps=1000, save=J.SaveAt(None))
+    )
     r64 = J.rollout(
-        J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), scn64, dt=1e-3, steps=1000, save_every=None
+        J.TWO_LINK,
+        J.GSMC(),
+        J.paper_gsmc_gains(),
+        scn64,
+        J.Sim(dt=1e-3, steps=1000, save=J.SaveAt(None)),
     )
     assert r32.final.q.dtype == jnp.float32
     assert float(jnp.max(jnp.abs(r32.final.q - r64.final.q))) < 1e-4
 
 
 def test_planar_plant_reproduces_the_closed_form_rollout():
-    kw = dict(dt=1e-3, steps=1000, save_every=None)
-    a = J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), **kw)
-    b = J.rollout(J.PLANAR, J.GSMC(plant=J.PLANAR), J.paper_gsmc_gains(), J.paper_scenario(), **kw)
+    kw = dict(dt=1e-3, steps=1000, save=J.SaveAt(None))
+    a = J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), J.Sim(**kw))
+    b = J.rollout(
+        J.PLANAR, J.GSMC(plant=J.PLANAR), J.paper_gsmc_gains(), J.paper_scenario(), J.Sim(**kw)
+    )
     assert float(jnp.max(jnp.abs(a.final.q - b.final.q))) < 1e-12
 
 
@@ -334,10 +371,7 @@ def test_three_link_arm_tracks_with_gsmc():
         J.GSMC(plant=J.PLANAR),
         gains,
         scn,
-        dt=1e-3,
-        steps=4000,
-        save_every=None,
-        t_window=3.0,
+        J.Sim(dt=1e-3, steps=4000, t_window=3.0, save=J.SaveAt(None)),
     )
     assert not bool(r.diverged)
     assert float(jnp.max(r.metrics.max_window)) < 0.5  # degrees, after the move

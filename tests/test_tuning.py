@@ -17,21 +17,22 @@ import optax
 import pytest
 
 import jgsmc as J
-from jgsmc import config as C
-from jgsmc.cli import main as jgsmc_main
-from jgsmc.distributions import parse_distributions
-from jgsmc.errors import ConfigError
+from jgsmc.app import config as C
+from jgsmc.app.cli import main as jgsmc_main
+from jgsmc.app.distributions import parse_distributions
+from jgsmc.app.errors import ConfigError
+from jgsmc.app.tuning import parse_tuning
+from jgsmc.checkpoint import kept_steps
+from jgsmc.checkpoint import residual_bytes as checkpoint_residual_bytes
 from tuning import baselines
 from tuning.loss import (
     LossSpec,
-    SimSpec,
+    Task,
     cvar,
-    kept_steps,
     make_loss,
     margin_penalty,
-    planned_keep,
+    planned_checkpoint,
     remat_segment,
-    residual_bytes,
     smooth_max,
     start_rates,
 )
@@ -46,9 +47,29 @@ from tuning.optimize import (
 )
 from tuning.params import constrain, gain_map, unconstrain
 from tuning.pareto import sweep_sequential, sweep_vmap
-from tuning.problem import parse_tuning
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def residual_bytes(task, gm, spec, theta, scenarios, lam):
+    """Bytes per step the loss's reverse mode stores (``jgsmc.checkpoint``)."""
+
+    def loss_of_sim(s):
+        return lambda *a: make_loss(task._replace(sim=s), gm, spec)(*a)[0]
+
+    return checkpoint_residual_bytes(loss_of_sim, task.sim, theta, scenarios, lam)
+
+
+class Store:
+    """What ``tune``'s on_checkpoint callback was last given (a run folder's file)."""
+
+    def __init__(self):
+        self.text = None
+
+    def __call__(self, text):
+        self.text = text
+
+
 DT, STEPS = 0.004, 50  # 0.2 s
 SAMPLER = parse_distributions(
     {
@@ -126,9 +147,9 @@ def test_frozen_entries_unchanged_after_an_optimiser_step():
     ],
 )
 def test_bad_parameter_settings_name_their_field(kwargs, field):
-    with pytest.raises(ConfigError) as err:
+    with pytest.raises(ValueError) as err:
         gain_map(J.paper_gsmc_gains(), **kwargs)
-    assert err.value.field == field
+    assert str(err.value).startswith(f"{field}: ")
 
 
 # ---------------------------------------------------------------------------
@@ -153,18 +174,24 @@ def test_cvar_and_smooth_max_bracket_mean_and_max():
 @pytest.fixture(scope="module")
 def gsmc_problem():
     gm = gain_map(J.paper_gsmc_gains(), bounds={"zeta": (0.05, 5.0)})
-    sim = SimSpec(J.TWO_LINK, J.GSMC(), DT, STEPS)
+    sim = Task(J.TWO_LINK, J.GSMC(), J.Sim(DT, STEPS))
     # margin 0.1 at 4 ms: the boundary layer's loop (about 160/s here) is over it, so
     # the margin penalty is active and its gradient checked too.
-    spec = LossSpec(effort="uk", effort_weight=1e-2, risk="smoothmax", temperature=0.5,
-                    margin_weight=1e-2, margin=0.1)  # fmt: skip
+    spec = LossSpec(
+        effort="uk",
+        effort_weight=1e-2,
+        risk="smoothmax",
+        temperature=0.5,
+        margin_weight=1e-2,
+        margin=0.1,
+    )
     return gm, sim, spec, batch(7, 3)
 
 
 @pytest.mark.parametrize("mode", ["reverse", "forward"])
 def test_gradient_matches_central_differences(gsmc_problem, mode):
     gm, sim, spec, scn = gsmc_problem
-    vg = make_gradient(gm, sim, spec, mode)
+    vg = make_gradient(sim, gm, spec, mode)
     theta = jnp.asarray(unconstrain(gm)) + 0.05  # off the round starting values
     lam = jnp.asarray(spec.effort_weight)
     value, grad, _ = vg(theta, scn, lam)
@@ -186,10 +213,10 @@ def test_gradient_matches_central_differences(gsmc_problem, mode):
 @pytest.fixture(scope="module")
 def pd_problem():
     gm = gain_map(J.default_pd_gains())
-    sim = SimSpec(J.TWO_LINK, J.ComputedTorquePD(), DT, STEPS)
+    sim = Task(J.TWO_LINK, J.ComputedTorquePD(), J.Sim(DT, STEPS))
     spec = LossSpec(effort_weight=1e-4)
-    vg = make_gradient(gm, sim, spec, "reverse")
-    evaluate = jax.jit(make_loss(gm, sim, spec))
+    vg = make_gradient(sim, gm, spec, "reverse")
+    evaluate = jax.jit(make_loss(sim, gm, spec))
     return gm, sim, spec, vg, evaluate
 
 
@@ -197,34 +224,36 @@ def test_memory_budget_keeps_the_final_steps_that_fit(pd_problem):
     gm, sim, spec, vg, _ = pd_problem
     theta, lam = jnp.asarray(unconstrain(gm)) + 0.1, jnp.asarray(1e-4)
     two, four = batch(0, 2), batch(0, 4)
-    per2 = residual_bytes(gm, sim, spec, theta, two, lam)
-    per4 = residual_bytes(gm, sim, spec, theta, four, lam)
+    per2 = residual_bytes(sim, gm, spec, theta, two, lam)
+    per4 = residual_bytes(sim, gm, spec, theta, four, lam)
     # Per step and linear in the batch: what the vjp stores does not depend on the horizon.
     assert per2 > 0 and per4 / per2 == pytest.approx(2.0, rel=0.02)
-    segment = remat_segment(True, sim.steps)
-    assert kept_steps(per4 * 23.5, per4, sim.steps, segment) == 20  # 23 steps fit, 5 per segment
-    assert kept_steps(1e12, per4, sim.steps, segment) == sim.steps
-    assert kept_steps(0.0, per4, sim.steps, segment) == 0
-    assert kept_steps(per4 * 23.5, per4, sim.steps, segment, multiple=4) == 20  # lcm(5, 4)
+    segment = remat_segment(True, sim.sim.steps)
+    assert (
+        kept_steps(per4 * 23.5, per4, sim.sim.steps, segment) == 20
+    )  # 23 steps fit, 5 per segment
+    assert kept_steps(1e12, per4, sim.sim.steps, segment) == sim.sim.steps
+    assert kept_steps(0.0, per4, sim.sim.steps, segment) == 0
+    assert kept_steps(per4 * 23.5, per4, sim.sim.steps, segment, multiple=4) == 20  # lcm(5, 4)
     # What make_loss(..., memory=) plans for this batch: the same count; none without a budget.
-    assert planned_keep(gm, sim, spec, True, per4 * 23.5, theta, four, lam) == 20
-    assert planned_keep(gm, sim, spec, True, None, theta, four, lam) == 0
-    assert planned_keep(gm, sim, spec, False, 1e12, theta, four, lam) == 0
+    assert planned_checkpoint(sim, gm, spec, True, per4 * 23.5, theta, four, lam).keep_last == 20
+    assert planned_checkpoint(sim, gm, spec, True, None, theta, four, lam).keep_last == 0
+    assert planned_checkpoint(sim, gm, spec, False, 1e12, theta, four, lam).keep_last == 0
 
 
 def test_memory_budget_keeps_intermediates_not_the_result(pd_problem):
     # (Part of the steps kept: tests/test_rollout.py's keep_last tests.)
     gm, sim, spec, vg, _ = pd_problem
     theta, scn, lam = jnp.asarray(unconstrain(gm)) + 0.1, batch(0, 4), jnp.asarray(1e-4)
-    per = residual_bytes(gm, sim, spec, theta, scn, lam)
-    kept = make_gradient(gm, sim, spec, "reverse", True, 1e12)  # all 50 steps fit: remat=False
+    per = residual_bytes(sim, gm, spec, theta, scn, lam)
+    kept = make_gradient(sim, gm, spec, "reverse", True, 1e12)  # all 50 steps fit: remat=False
 
     def temp(fn):
         return fn.lower(theta, scn, lam).compile().memory_analysis().temp_size_in_bytes
 
     # XLA's plan grows by about the estimate; the value and gradient do not change.
     grown = temp(kept) - temp(vg)
-    assert 0.5 * per * sim.steps <= grown <= 1.2 * per * sim.steps
+    assert 0.5 * per * sim.sim.steps <= grown <= 1.2 * per * sim.sim.steps
     (value, grad, _), (value_k, grad_k, _) = vg(theta, scn, lam), kept(theta, scn, lam)
     assert float(value_k) == pytest.approx(float(value), rel=1e-14)
     np.testing.assert_allclose(np.asarray(grad_k), np.asarray(grad), rtol=1e-11, atol=0)
@@ -287,16 +316,17 @@ def test_lbfgs_loss_falls_and_resumes_to_the_same_point(pd_problem, tmp_path):
     opts = OptimSpec(optimizer="lbfgs", learning_rate=1.0, steps=6, checkpoint_every=2)
     train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
     args = dict(train=train, lam=spec.effort_weight)
-    full = tune(vg, evaluate, unconstrain(gm), opts, run_dir=tmp_path / "a", **args)
+    full = tune(vg, evaluate, unconstrain(gm), opts, **args)
     assert full.best_loss < 0.8 * full.history[0]["loss"]
 
     def interrupt(rec):
         if rec["step"] == 3:
             raise KeyboardInterrupt
 
+    saved = Store()
     with pytest.raises(KeyboardInterrupt):
-        tune(vg, evaluate, unconstrain(gm), opts, run_dir=tmp_path / "b", on_step=interrupt, **args)
-    resumed = tune(vg, evaluate, unconstrain(gm), opts, run_dir=tmp_path / "b", resume=True, **args)
+        tune(vg, evaluate, unconstrain(gm), opts, on_step=interrupt, on_checkpoint=saved, **args)
+    resumed = tune(vg, evaluate, unconstrain(gm), opts, resume_from=saved.text, **args)
     np.testing.assert_array_equal(resumed.state.theta, full.state.theta)
 
 
@@ -350,46 +380,39 @@ def test_resume_equals_uninterrupted(pd_problem, tmp_path):
     )
     train = training_batches(SAMPLE, jax.random.key(3), 2, fresh=True)
     args = dict(train=train, test=batch(1), lam=spec.effort_weight)
-    full = tune(vg, evaluate, unconstrain(gm), opts, run_dir=tmp_path / "a", **args)
+    full = tune(vg, evaluate, unconstrain(gm), opts, **args)
 
     def interrupt(rec):
         if rec["step"] == 3:
             raise KeyboardInterrupt
 
+    saved = Store()
     with pytest.raises(KeyboardInterrupt):
-        tune(vg, evaluate, unconstrain(gm), opts, run_dir=tmp_path / "b", on_step=interrupt, **args)
-    done = json.loads((tmp_path / "b" / "checkpoint.json").read_text())
+        tune(vg, evaluate, unconstrain(gm), opts, on_step=interrupt, on_checkpoint=saved, **args)
+    done = json.loads(saved.text)
     assert done["step"] == 2  # the interrupted run had checkpointed after step 2 only
-    resumed = tune(vg, evaluate, unconstrain(gm), opts, run_dir=tmp_path / "b", resume=True, **args)
+    resumed = tune(vg, evaluate, unconstrain(gm), opts, resume_from=saved.text, **args)
     np.testing.assert_array_equal(resumed.best_theta, full.best_theta)
     np.testing.assert_array_equal(resumed.state.theta, full.state.theta)
     assert [h["loss"] for h in resumed.history] == [h["loss"] for h in full.history]
     assert [t["loss"] for t in resumed.tests] == [t["loss"] for t in full.tests]
 
 
-def test_resume_refuses_other_settings(pd_problem, tmp_path):
+def test_resume_refuses_other_settings(pd_problem):
     gm, _, spec, vg, evaluate = pd_problem
     train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
-    first = tune(vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, run_dir=tmp_path)
-    with pytest.raises(ConfigError, match="other \\[tuning\\] settings"):
-        tune(
-            vg,
-            evaluate,
-            unconstrain(gm),
-            OptimSpec(steps=2),
-            train=train,
-            run_dir=tmp_path,
-            resume=True,
-        )
+    saved = Store()
+    first = tune(
+        vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, on_checkpoint=saved
+    )
+    with pytest.raises(ValueError, match="other optimiser settings"):
+        tune(vg, evaluate, unconstrain(gm), OptimSpec(steps=2), train=train, resume_from=saved.text)
     # A checkpoint from before a setting existed resumes with that setting's default.
-    path = tmp_path / "checkpoint.json"
-    doc = json.loads(path.read_text())
+    doc = json.loads(saved.text)
     del doc["spec"]["remat"]
-    path.write_text(json.dumps(doc))
     again = tune(
-        vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, run_dir=tmp_path,
-        resume=True,
-    )  # fmt: skip
+        vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, resume_from=json.dumps(doc)
+    )
     assert again.best_loss == first.best_loss and len(again.history) == len(first.history)
 
 
@@ -399,7 +422,7 @@ def test_resume_refuses_other_settings(pd_problem, tmp_path):
 
 def test_baselines_spend_the_budget_and_improve(pd_problem):
     gm, sim, spec, _, _ = pd_problem
-    many = baselines.population_loss(make_loss(gm, sim, spec))
+    many = baselines.population_loss(make_loss(sim, gm, spec))
     theta0, scn, lam = jnp.asarray(unconstrain(gm)), batch(0), jnp.asarray(spec.effort_weight)
     start = float(many(jnp.tile(theta0, (4, 1)), scn, lam)[0])  # the populations' shape
     for run in (
@@ -480,8 +503,8 @@ def test_tune_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
 
 
 def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tmp_path):
-    from tuning.compare import run_comparison
-    from tuning.problem import build_problem
+    from jgsmc.app.compare import run_comparison
+    from jgsmc.app.tuning import build_problem
 
     cfg = C.load_config(small_config(tmp_path, optimizer={"steps": 2}))
     settings = parse_tuning(cfg)
@@ -506,7 +529,7 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
 
 
 def test_within_of_best_times_each_method_against_the_lowest_loss_found():
-    from tuning.compare import within_of_best
+    from jgsmc.app.compare import within_of_best
 
     def curve(*points):
         return [{"wall": w, "rollouts": 10 * w, "best": b} for w, b in points]
@@ -522,14 +545,12 @@ def test_within_of_best_times_each_method_against_the_lowest_loss_found():
     assert within_of_best({"a": curve((1.0, 2.0)), "b": curve((1.0, 1.0))})["0.01"]["a"] is None
 
 
-@pytest.mark.parametrize("module", ["tuning.compare", "tuning.pareto"])
-def test_study_clis_never_overwrite_results(tmp_path, module, capsys):
-    import importlib
-
+@pytest.mark.parametrize("command", ["compare", "pareto"])
+def test_study_clis_never_overwrite_results(tmp_path, command, capsys):
     out = tmp_path / "done"
     out.mkdir()
     (out / "compare.json").write_text("{}")
-    code = importlib.import_module(module).main([str(small_config(tmp_path)), "--out", str(out)])
+    code = jgsmc_main([command, str(small_config(tmp_path)), "--out", str(out)])
     err = capsys.readouterr().err.strip()
     assert code == 2 and err.count("\n") == 0 and "--out" in err and "already holds" in err
     assert (out / "compare.json").read_text() == "{}"
@@ -539,7 +560,7 @@ def test_four_link_study_tunes_17_gains_from_a_start_inside_rk4s_limit():
     """configs/tune-4link.toml: every GSMC gain of the 4 joints free (17), and the
     starting loops inside RK4's stability limit at 2 ms on every training arm (the
     boundary layer's at most 0.97 of 2.785, as its comment says); a short loss is finite."""
-    from tuning.problem import build_problem, datasets
+    from jgsmc.app.tuning import build_problem, datasets
 
     cfg = C.load_config(ROOT / "configs" / "tune-4link.toml")
     settings = parse_tuning(cfg)
@@ -549,9 +570,9 @@ def test_four_link_study_tunes_17_gains_from_a_start_inside_rk4s_limit():
     assert problem.gm.size == 17
     train = datasets(problem, short.data)[0](0)
     gains = problem.gm.unravel(jnp.asarray(problem.gm.base))
-    rates = np.asarray(start_rates(problem.sim, gains, train)) * 0.002
+    rates = np.asarray(start_rates(problem.task, gains, train)) * 0.002
     assert rates.shape == (16, 13) and 0.9 < rates[:, -1].max() <= 0.97
-    value, _ = make_loss(problem.gm, problem.sim, short.loss)(
+    value, _ = make_loss(problem.task, problem.gm, short.loss)(
         jnp.asarray(unconstrain(problem.gm)), jax.tree.map(lambda a: a[:2], train), 1e-5
     )
     assert np.isfinite(float(value)) and float(value) > 0
@@ -589,8 +610,10 @@ def test_margin_penalty_is_zero_inside_the_margin_and_grows_outside():
     dt, margin = 0.002, 0.5
     inside = jnp.array([[0.99 * margin * limit / dt, 1.0]])
     assert float(margin_penalty(inside, dt, margin)[0]) == 0.0
-    out = [float(margin_penalty(jnp.array([[f * margin * limit / dt]]), dt, margin)[0])
-           for f in (1.1, 1.5)]  # fmt: skip
+    out = [
+        float(margin_penalty(jnp.array([[f * margin * limit / dt]]), dt, margin)[0])
+        for f in (1.1, 1.5)
+    ]
     np.testing.assert_allclose(out, [0.1**2, 0.5**2], rtol=1e-12)
 
 
@@ -603,7 +626,7 @@ def test_margin_penalty_is_zero_inside_the_margin_and_grows_outside():
     ],
 )
 def test_bad_margin_settings_name_their_field(tmp_path, loss, law, field):
-    from tuning.problem import build_problem
+    from jgsmc.app.tuning import build_problem
 
     doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
     doc["tuning"]["loss"] |= loss

@@ -1,13 +1,15 @@
 """Gradient-based gain tuning through the jitted rollout (``jgsmc tune``).
 
-Rooms: ``params`` (gains <-> unconstrained vector), ``loss`` (the objective and
-risk measures), ``optimize`` (the guarded, checkpointed optax loop),
-``baselines`` (CMA-ES and random search at an equal budget), ``pareto``
-(sweeps over the effort weight), ``problem`` (the ``[tuning]`` config section),
-``report`` and ``cli`` (the run folder). Importing it flips no JAX flag.
+The tuning maths, pure JAX like the simulator kernel: ``params`` (gains <->
+unconstrained vector), ``loss`` (the objective and risk measures),
+``optimize`` (the guarded, resumable optax loop), ``baselines`` (CMA-ES and
+random search at an equal budget), ``pareto`` (sweeps over the effort
+weight). The ``[tuning]`` config section, run folders, reports and the
+``jgsmc tune | compare | pareto`` commands are the application's
+(``jgsmc.app``). Importing it flips no JAX flag.
 """
 
-from tuning.loss import LossSpec, SimSpec, make_loss
+from tuning.loss import LossSpec, Task, make_loss
 from tuning.optimize import OptimSpec, make_gradient, tune
 from tuning.params import GainMap, constrain, gain_map, unconstrain
 
@@ -15,7 +17,7 @@ __all__ = [
     "GainMap",
     "LossSpec",
     "OptimSpec",
-    "SimSpec",
+    "Task",
     "constrain",
     "gain_map",
     "make_gradient",

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jgsmc.errors import ConfigError
+from jgsmc.errors import invalid
 
 
 class SearchResult(NamedTuple):
@@ -91,7 +91,7 @@ def cma_es(
     try:
         import cma
     except ImportError:
-        raise ConfigError(
+        raise invalid(
             "tuning.baseline",
             "CMA-ES needs the 'cma' package",
             "pip install 'jgsmc[cma]' (or pip install cma)",

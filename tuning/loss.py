@@ -23,16 +23,17 @@ instead of descending a finite but meaningless number.
 from __future__ import annotations
 
 import math
-from fractions import Fraction
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jax import Array
 
+from jgsmc import checkpoint
 from jgsmc.integrators import REAL_AXIS_LIMIT
 from jgsmc.rollout import rollout
 from jgsmc.scenario import static_true_params
+from jgsmc.sim import Checkpoint, SaveAt, Sim
 from tuning.params import GainMap, constrain
 
 TRACKING = ("rms", "ise")
@@ -60,15 +61,17 @@ class LossSpec(NamedTuple):
     temperature: float = 1.0
 
 
-class SimSpec(NamedTuple):
-    """The rollout's static setup: plant and controller (static), step and count."""
+class Task(NamedTuple):
+    """What is tuned: the true arm's model, the law (static) and how to simulate it.
+
+    ``sim`` is the ``jgsmc.Sim`` of every rollout in the loss; the loss sets its
+    ``t_window`` (``LossSpec.t_window``), its ``SaveAt`` (a trajectory only for
+    the sigma penalty) and its ``Checkpoint``.
+    """
 
     plant: object
     controller: object
-    dt: float
-    steps: int
-    hold: bool = False
-    measurement_noise: bool = False
+    sim: Sim
 
 
 class LossAux(NamedTuple):
@@ -128,12 +131,12 @@ def margin_penalty(rates: Array, dt, margin) -> Array:
     return jnp.sum(jax.nn.relu(excess) ** 2, axis=-1)
 
 
-def start_rates(sim: SimSpec, gains, scenarios) -> Array:
+def start_rates(task: Task, gains, scenarios) -> Array:
     """The law's loop rates (``loop_rates``) with each sample's true mass matrix at q0, (B, k)."""
 
     def one(scn):
-        d_true = sim.plant.mass_matrix(static_true_params(scn), scn.q0)
-        return sim.controller.loop_rates(gains, d_true)
+        d_true = task.plant.mass_matrix(static_true_params(scn), scn.q0)
+        return task.controller.loop_rates(gains, d_true)
 
     return jax.vmap(one)(scenarios)
 
@@ -154,117 +157,87 @@ def per_sample_loss(result, gains, spec: LossSpec, horizon, lam) -> tuple[Array,
 
 
 def remat_segment(remat: bool | int, steps: int, multiple: int = 1) -> int:
-    """The rollout's ``remat`` (steps per checkpointed segment) for a tuning
-    setting: false -> 0 (none), true -> the divisor of steps nearest
-    sqrt(steps) that is a multiple of ``multiple`` (the rollout's save_every),
-    so that the stored carries and one segment's intermediates both grow as
-    sqrt(steps), the fastest checkpointing measured (docs/performance.md);
-    an int K -> K."""
+    """The ``Checkpoint.segment`` of a tuning setting: false -> 0 (none), true ->
+    ``jgsmc.checkpoint.segment_near_sqrt`` (a multiple of ``multiple``, the
+    rollout's save interval), an int K -> K."""
     if isinstance(remat, bool):
-        if not remat:
-            return 0
-        fits = [k for k in range(multiple, steps + 1, multiple) if steps % k == 0]
-        # Distance to sqrt(steps) as the exact ratio max/min of k^2 and steps; ties -> smaller k.
-        return min(fits, key=lambda k: (Fraction(max(k * k, steps), min(k * k, steps)), k))
+        return checkpoint.segment_near_sqrt(steps, multiple) if remat else 0
     return int(remat)
 
 
-def make_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, *, remat: bool | int = False, memory=None):
+def loss_sim(task: Task, spec: LossSpec, segment: int = 0, keep: int = 0) -> Sim:
+    """The ``Sim`` of the loss's rollouts: the task's, with the loss's window, a
+    trajectory only for the sigma penalty, and the checkpointing."""
+    every = spec.sigma_every if spec.sigma_weight else None
+    if every is not None and task.sim.steps % every:
+        raise ValueError(f"sigma_every: {every} must divide steps={task.sim.steps}")
+    return task.sim._replace(
+        t_window=spec.t_window, save=SaveAt(every), checkpoint=Checkpoint(segment, keep)
+    )
+
+
+def make_loss(task: Task, gm: GainMap, spec: LossSpec, *, remat: bool | int = False, memory=None):
     """``loss(theta, scenarios, lam) -> (value, LossAux)``: the batch's risk measure.
 
-    scenarios: a batched ``Scenario`` (leading axis B); lam: the effort weight
-    (an argument, so a Pareto sweep can vmap over it). Pure; jit it yourself.
-    remat: reverse-mode checkpointing, as ``remat_segment`` reads it (false:
-    none; true: segments of about sqrt(steps) steps; K: segments of K steps).
-    memory: with remat, the bytes reverse mode may spend on stored
-    intermediates: the last steps that fit in it (``kept_steps``, worked out
-    when the loss is traced, from the batch it is traced with) are not
-    checkpointed and not recomputed. None: every step checkpointed.
+    Pure; jit it yourself.
+
+    Args:
+        task: the ``Task`` (plant, law, simulation).
+        gm: the ``GainMap`` from theta to the law's gains.
+        spec: the ``LossSpec``.
+        remat: reverse-mode checkpointing, as ``remat_segment`` reads it (false:
+            none; true: segments of about sqrt(steps) steps; K: segments of K).
+        memory: with remat, the bytes reverse mode may spend on stored
+            intermediates: the last steps that fit (``jgsmc.checkpoint.plan``,
+            worked out when the loss is traced, for the batch it is traced
+            with) are not checkpointed and not recomputed. None: none kept.
+
+    Returns:
+        The loss; ``scenarios`` is a batched ``Scenario`` (leading axis B) and
+        ``lam`` the effort weight (an argument, so a Pareto sweep can vmap it).
     """
-    save_every = spec.sigma_every if spec.sigma_weight else None
-    if save_every is not None and sim.steps % save_every:
-        raise ValueError(f"sigma_every={save_every} must divide steps={sim.steps}")
-    segment = remat_segment(remat, sim.steps, save_every or 1)
+    sim = loss_sim(task, spec)
+    segment = remat_segment(remat, sim.steps, sim.save.every or 1)
     if memory is None or not segment:
-        return _batch_loss(gm, sim, spec, segment, 0)
+        return _batch_loss(task, gm, spec, sim._replace(checkpoint=Checkpoint(segment)))
 
     def loss(theta, scenarios, lam):
-        keep = planned_keep(gm, sim, spec, remat, memory, theta, scenarios, lam)
-        return _batch_loss(gm, sim, spec, segment, keep)(theta, scenarios, lam)
+        plan = planned_checkpoint(task, gm, spec, remat, memory, theta, scenarios, lam)
+        return _batch_loss(task, gm, spec, sim._replace(checkpoint=plan))(theta, scenarios, lam)
 
     return loss
 
 
-def planned_keep(gm, sim: SimSpec, spec: LossSpec, remat, memory, theta, scenarios, lam) -> int:
-    """The rollout's keep_last that ``make_loss(..., remat=remat, memory=memory)``
-    uses for this batch (0 without a budget or without checkpointing)."""
-    save_every = spec.sigma_every if spec.sigma_weight else 1
-    segment = remat_segment(remat, sim.steps, save_every)
-    if memory is None or not segment:
-        return 0
-    per_step = residual_bytes(gm, sim, spec, theta, scenarios, lam)
-    return kept_steps(memory, per_step, sim.steps, segment, save_every)
+def planned_checkpoint(task: Task, gm, spec: LossSpec, remat, memory, theta, scenarios, lam):
+    """The ``Checkpoint`` that ``make_loss(..., remat=remat, memory=memory)`` uses
+    for this batch (keep_last 0 without a budget or without checkpointing)."""
+    sim = loss_sim(task, spec)
+    segment = remat_segment(remat, sim.steps, sim.save.every or 1)
+    sim = sim._replace(checkpoint=Checkpoint(segment))
+
+    def loss_of_sim(s):
+        return lambda *a: _batch_loss(task, gm, spec, s)(*a)[0]
+
+    return checkpoint.plan(loss_of_sim, sim, memory, theta, scenarios, lam)
 
 
-def _batch_loss(gm: GainMap, sim: SimSpec, spec: LossSpec, segment: int, keep: int):
-    """make_loss's loss with the rollout's remat = segment and keep_last = keep."""
-    horizon = sim.dt * sim.steps
-    save_every = spec.sigma_every if spec.sigma_weight else None
+def _batch_loss(task: Task, gm: GainMap, spec: LossSpec, sim: Sim):
+    """make_loss's loss with every rollout run as ``sim`` says."""
 
     def loss(theta, scenarios, lam):
         gains = constrain(gm, theta)
 
         def one(scn):
-            return rollout(
-                sim.plant,
-                sim.controller,
-                gains,
-                scn,
-                dt=sim.dt,
-                steps=sim.steps,
-                save_every=save_every,
-                hold=sim.hold,
-                t_window=spec.t_window,
-                measurement_noise=sim.measurement_noise,
-                remat=segment,
-                keep_last=keep,
-            )
+            return rollout(task.plant, task.controller, gains, scn, sim)
 
         result = jax.vmap(one)(scenarios)
-        per, track, effort = per_sample_loss(result, gains, spec, horizon, lam)
+        per, track, effort = per_sample_loss(result, gains, spec, sim.horizon, lam)
         if spec.margin_weight:
-            rates = start_rates(sim, gains, scenarios)
+            rates = start_rates(task, gains, scenarios)
             per = per + spec.margin_weight * margin_penalty(rates, sim.dt, spec.margin)
         return aggregate(per, spec), LossAux(per, track, effort, jnp.sum(result.diverged))
 
     return loss
-
-
-def residual_bytes(gm: GainMap, sim: SimSpec, spec: LossSpec, theta, scenarios, lam) -> float:
-    """Bytes that reverse mode stores per step of the whole batch when nothing is
-    checkpointed: the residuals of ``jax.vjp`` over a short horizon, read from
-    their shapes (``jax.eval_shape``: traced, nothing computed), divided by its
-    steps. The few residuals outside the step loop count too, so this is a
-    slight over-estimate."""
-    n = 64 * (spec.sigma_every if spec.sigma_weight else 1)
-    short = _batch_loss(gm, sim._replace(steps=n), spec, 0, 0)
-
-    def residuals(th, scn, lam_):
-        return jax.vjp(lambda t: short(t, scn, lam_)[0], th)[1]
-
-    shapes = jax.tree.map(lambda a: jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a)),
-                          (theta, scenarios, lam))  # fmt: skip
-    vjp = jax.eval_shape(residuals, *shapes)
-    return sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree.leaves(vjp)) / n
-
-
-def kept_steps(memory: float, per_step: float, steps: int, segment: int, multiple: int = 1) -> int:
-    """The most final steps whose intermediates (``per_step`` bytes each) fit in
-    ``memory`` bytes: a multiple of the checkpoint segment and of ``multiple``
-    (the rollout's save_every), at most ``steps``."""
-    unit = math.lcm(max(segment, 1), multiple)
-    fit = int(memory // per_step) if per_step > 0 else steps
-    return min(steps, fit // unit * unit)
 
 
 __all__ = [
@@ -273,17 +246,16 @@ __all__ = [
     "TRACKING",
     "LossAux",
     "LossSpec",
-    "SimSpec",
+    "Task",
     "aggregate",
     "cvar",
     "effort_term",
-    "kept_steps",
+    "loss_sim",
     "make_loss",
     "margin_penalty",
-    "planned_keep",
-    "remat_segment",
-    "residual_bytes",
     "per_sample_loss",
+    "planned_checkpoint",
+    "remat_segment",
     "smooth_max",
     "start_rates",
     "tracking_term",

@@ -29,7 +29,6 @@ import json
 import math
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any, NamedTuple
 
 import jax
@@ -38,8 +37,7 @@ import numpy as np
 import optax
 from jax import Array
 
-from jgsmc.errors import ConfigError
-from jgsmc.runs import atomic_write
+from jgsmc.errors import invalid
 from tuning.loss import make_loss
 
 
@@ -62,7 +60,6 @@ OPTIMIZERS = {
 ADAM_FAMILY = ("adam", "adamw", "adabelief")
 SCHEDULES = ("constant", "cosine", "exponential")
 MODES = ("reverse", "forward")
-CHECKPOINT = "checkpoint.json"
 
 
 class OptimSpec(NamedTuple):
@@ -187,7 +184,7 @@ def as_weight(lam) -> Array:
 
 
 def make_gradient(
-    gm, sim, spec, mode: str = "reverse", remat: bool | int = True, memory: float | None = None
+    task, gm, spec, mode: str = "reverse", remat: bool | int = True, memory: float | None = None
 ):
     """jitted ``(theta, scenarios, lam) -> (loss, grad, LossAux)``.
 
@@ -200,9 +197,9 @@ def make_gradient(
     horizon; the cost grows with the number of gains).
     """
     if mode not in MODES:
-        raise ConfigError("tuning.optimizer.mode", f"unknown {mode!r}", f"use one of {MODES}")
+        raise invalid("tuning.optimizer.mode", f"unknown {mode!r}", f"use one of {MODES}")
     reverse = mode == "reverse"
-    loss = make_loss(gm, sim, spec, remat=remat if reverse else False, memory=memory)
+    loss = make_loss(task, gm, spec, remat=remat if reverse else False, memory=memory)
     if reverse:
         vg = jax.value_and_grad(loss, has_aux=True)
 
@@ -266,15 +263,15 @@ class _Loop:
         doc.update(spec=spec._asdict(), state=leaves, best_theta=self.best_theta.tolist())
         return json.dumps(doc, allow_nan=True)
 
-    def load(self, text: str, spec: OptimSpec, where: Path) -> None:
+    def load(self, text: str, spec: OptimSpec) -> None:
         doc = json.loads(text)
         # Settings added since the checkpoint was written take their defaults.
         written = OptimSpec()._asdict() | doc["spec"]
         if json.loads(json.dumps(written)) != json.loads(json.dumps(spec._asdict())):
-            raise ConfigError(
-                "--resume",
-                f"{where} was written with other [tuning] settings",
-                "resume with the same config, or start over with --force",
+            raise invalid(
+                "resume_from",
+                "the checkpoint was written with other optimiser settings",
+                "resume with the same settings, or start over",
             )
         template, treedef = jax.tree.flatten(self.state)
         leaves = [
@@ -305,37 +302,47 @@ def tune(
     train: Callable[[int], Any],
     test=None,
     lam=0.0,
-    run_dir: str | Path | None = None,
-    resume: bool = False,
-    progress: bool = False,
-    log: Callable[[str], None] | None = None,
+    resume_from: str | None = None,
     on_step: Callable[[dict], None] | None = None,
+    on_checkpoint: Callable[[str], None] | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> TuneResult:
     """Minimise the loss from ``theta0`` for ``spec.steps`` steps (or until early stop).
 
-    value_and_grad: from ``make_gradient``; evaluate: jitted ``(theta, scenarios,
-    lam) -> (loss, aux)`` for the test set; train: step -> batch
-    (``training_batches``); test: a held-out batch, evaluated at the start, every
-    ``test_every`` steps and at the end. The best point is the lowest training
-    loss with fixed samples, the lowest test loss with fresh ones (a noisy
-    batch would otherwise pick it). run_dir: where ``checkpoint.json`` goes.
-    """
-    from tqdm.auto import tqdm
+    The best point is the lowest training loss with fixed samples, the lowest
+    test loss with fresh ones (a noisy batch would otherwise pick it).
 
+    Args:
+        value_and_grad: from ``make_gradient``.
+        evaluate: jitted ``(theta, scenarios, lam) -> (loss, aux)``, for the test set.
+        theta0: the start (``params.unconstrain``).
+        spec: the loop's ``OptimSpec``.
+        train: step -> training batch (``training_batches``).
+        test: a held-out batch, evaluated at the start, every ``test_every``
+            accepted steps and at the end (None: none).
+        lam: the effort weight.
+        resume_from: a checkpoint's text (what ``on_checkpoint`` was given);
+            the loop continues from it exactly as if never interrupted.
+        on_step: called with each step's record (progress display).
+        on_checkpoint: called with the loop's state as JSON text every
+            ``checkpoint_every`` steps and at the end (the caller stores it).
+        log: called with a line for each rejected step.
+
+    Returns:
+        A ``TuneResult``.
+    """
     opt = make_optimizer(spec)
     guard = (spec.backoff, spec.spike, spec.regrow)
     step_fn = jax.jit(lambda s, loss, g: advance(opt, s, loss, g, *guard))
     loop = _Loop(opt, theta0)
-    ckpt = Path(run_dir) / CHECKPOINT if run_dir is not None else None
-    if resume and ckpt is not None and ckpt.is_file():
-        loop.load(ckpt.read_text(), spec, ckpt)
+    if resume_from is not None:
+        loop.load(resume_from, spec)
     # Compile the step rule before the clock starts (its result is discarded), so
     # that the wall times in the history are the search's, not the compiler's.
     jax.block_until_ready(step_fn(loop.state, 0.0, jnp.zeros_like(loop.state.theta)))
     select_on_test = spec.fresh_samples and test is not None
     lam = as_weight(lam)
-    bar = tqdm(total=spec.steps, initial=loop.step, disable=not progress, desc="tune")
-    say = log or bar.write
+    say = log or (lambda line: None)
     t0 = time.perf_counter() - loop.wall
     while loop.step < spec.steps and not loop.stopped:
         k = loop.step
@@ -376,18 +383,16 @@ def tune(
         loop.history.append(rec)
         if spec.patience and loop.since_best >= spec.patience and not loop.stopped:
             loop.stopped = f"no improvement for {loop.since_best} steps"
-        bar.update(1)
-        bar.set_postfix(loss=f"{value:.4g}", best=f"{loop.best_loss:.4g}")
+        rec["best"] = loop.best_loss
         if on_step is not None:
             on_step(rec)
-        if ckpt is not None and (loop.step % spec.checkpoint_every == 0):
-            atomic_write(ckpt, loop.to_json(spec))
-    bar.close()
+        if on_checkpoint is not None and (loop.step % spec.checkpoint_every == 0):
+            on_checkpoint(loop.to_json(spec))
     loop.stopped = loop.stopped or f"{spec.steps} steps"
     if test is not None and (not loop.tests or loop.tests[-1].get("final") is not True):
         _test(loop, evaluate, loop.best_theta, test, lam, loop.step, final=True)
-    if ckpt is not None:
-        atomic_write(ckpt, loop.to_json(spec))
+    if on_checkpoint is not None:
+        on_checkpoint(loop.to_json(spec))
     return TuneResult(
         loop.best_theta, loop.best_loss, loop.history, loop.tests, loop.stopped, loop.state
     )
@@ -428,7 +433,6 @@ def _test(loop: _Loop, evaluate, theta, test, lam, k: int, final: bool = False) 
 
 
 __all__ = [
-    "CHECKPOINT",
     "MODES",
     "OPTIMIZERS",
     "SCHEDULES",

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from jgsmc.errors import ConfigError
+from jgsmc.errors import invalid
 
 TRANSFORMS = ("log", "softplus")
 _ENTRY = re.compile(r"^(\w+)(?:\[(\d+)\])?$")
@@ -82,13 +82,11 @@ def gain_map(
 
     frozen: gain names (``kappa``) or entries (``rho[1]``) held fixed.
     bounds: name or entry -> (lower, upper); an entry's own bound wins over
-    its gain's. Raises ``ConfigError`` (fields under ``where``) for unknown
+    its gain's. Raises ``ValueError`` (fields under ``where``) for unknown
     names, empty intervals, or a starting value not strictly inside its bounds.
     """
     if transform not in TRANSFORMS:
-        raise ConfigError(
-            f"{where}.transform", f"unknown {transform!r}", f"use one of {TRANSFORMS}"
-        )
+        raise invalid(f"{where}.transform", f"unknown {transform!r}", f"use one of {TRANSFORMS}")
     flat, unravel = ravel_pytree(gains)
     names = entry_names(gains)
     base = np.asarray(flat, dtype=np.float64)
@@ -117,9 +115,7 @@ def _select(names: tuple[str, ...], keys: Iterable[str], where: str) -> np.ndarr
         ]
         if not hits:
             known = ", ".join(sorted(gains))
-            raise ConfigError(
-                where, f"unknown gain {key!r}", f"use one of {known} (or e.g. rho[1])"
-            )
+            raise invalid(where, f"unknown gain {key!r}", f"use one of {known} (or e.g. rho[1])")
         mask[hits] = True
     return mask
 
@@ -128,10 +124,10 @@ def _pair(pair, where: str) -> tuple[float, float]:
     ok = isinstance(pair, (list, tuple)) and len(pair) == 2
     ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair)
     if not ok:
-        raise ConfigError(where, f"is {pair!r}, expected [lower, upper]", "write e.g. [1.0, 500.0]")
+        raise invalid(where, f"is {pair!r}, expected [lower, upper]", "write e.g. [1.0, 500.0]")
     lo, hi = float(pair[0]), float(pair[1])
     if not (math.isfinite(lo) and lo >= 0 and hi > lo) or math.isnan(hi):
-        raise ConfigError(
+        raise invalid(
             where,
             f"[{lo}, {hi}] is not an interval 0 <= lower < upper",
             "give 0 <= lower < upper (upper may be inf)",
@@ -143,13 +139,13 @@ def _check_start(gm: GainMap, where: str) -> None:
     for i in np.flatnonzero(gm.free):
         x, lo, hi = gm.base[i], gm.lower[i], gm.upper[i]
         if not lo < x < hi:
-            raise ConfigError(
+            raise invalid(
                 f"{where}.bounds.{gm.names[i]}",
                 f"the starting value {x:g} is not strictly inside ({lo:g}, {hi:g})",
                 f"widen the bounds or freeze {gm.names[i]}",
             )
         if gm.transform == "log" and math.isfinite(hi) and lo <= 0:
-            raise ConfigError(
+            raise invalid(
                 f"{where}.bounds.{gm.names[i]}",
                 f"a bounded 'log' map needs lower > 0, got {lo:g}",
                 "give a positive lower bound or use transform = 'softplus'",

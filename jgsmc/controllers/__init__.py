@@ -35,17 +35,22 @@ def paper_ideal_gains(kappa: float = DEFAULT_KAPPA, gamma: float = PAPER_GAMMA) 
 def paper_smc_gains() -> SMCGains:
     """C = diag{10, 10}, K = diag{15, 5}, eta = 50 (Eq. 33), unit sat width (note 16)."""
     return SMCGains(
-        C=jnp.array([10.0, 10.0]), K=jnp.array([15.0, 5.0]),
-        eta=jnp.array(50.0, dtype=float), phi=jnp.array(1.0, dtype=float),
-    )  # fmt: skip
+        C=jnp.array([10.0, 10.0]),
+        K=jnp.array([15.0, 5.0]),
+        eta=jnp.array(50.0, dtype=float),
+        phi=jnp.array(1.0, dtype=float),
+    )
 
 
 def paper_robust_gains() -> RobustGains:
     """Gamma = I, Kp = diag{50, 20}, Kd = diag{12, 0.5}, sigma = 0.1, v = 2 (Eq. 34)."""
     return RobustGains(
-        Gamma=jnp.ones(2), Kp=jnp.array([50.0, 20.0]), Kd=jnp.array([12.0, 0.5]),
-        sigma=jnp.array(0.1, dtype=float), v=jnp.array(2.0, dtype=float),
-    )  # fmt: skip
+        Gamma=jnp.ones(2),
+        Kp=jnp.array([50.0, 20.0]),
+        Kd=jnp.array([12.0, 0.5]),
+        sigma=jnp.array(0.1, dtype=float),
+        v=jnp.array(2.0, dtype=float),
+    )
 
 
 def default_pd_gains() -> PDGains:
@@ -65,8 +70,25 @@ LAWS = {
 }
 
 __all__ = [
-    "GSMC", "LAWS", "SMC", "ComputedTorquePD", "ControlOutput", "GSMCGains", "GSMCState",
-    "Ideal", "IdealGains", "NoGains", "PDGains", "Passive", "Robust", "RobustGains", "SMCGains",
-    "default_pd_gains", "paper_gsmc_gains", "paper_ideal_gains", "paper_robust_gains",
-    "paper_smc_gains", "udwadia_kalaba_force",
-]  # fmt: skip
+    "GSMC",
+    "LAWS",
+    "SMC",
+    "ComputedTorquePD",
+    "ControlOutput",
+    "GSMCGains",
+    "GSMCState",
+    "Ideal",
+    "IdealGains",
+    "NoGains",
+    "PDGains",
+    "Passive",
+    "Robust",
+    "RobustGains",
+    "SMCGains",
+    "default_pd_gains",
+    "paper_gsmc_gains",
+    "paper_ideal_gains",
+    "paper_robust_gains",
+    "paper_smc_gains",
+    "udwadia_kalaba_force",
+]

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-from jgsmc.errors import ConfigError
-from jgsmc.fields import Field, check_keys, choice, integer, number, table
-from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec, SimSpec, remat_segment
+from jgsmc.app.errors import ConfigError, config_errors
+from jgsmc.app.fields import Field, check_keys, choice, integer, number, table
+from jgsmc.sim import Sim
+from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec, Task, remat_segment
 from tuning.optimize import MODES, OPTIMIZERS, SCHEDULES, OptimSpec
 from tuning.params import TRANSFORMS
 
@@ -67,11 +68,12 @@ class TuningSettings(NamedTuple):
 
 class Problem(NamedTuple):
     """One controller's tuning problem: spec (``ControllerSpec``, the start), its
-    ``GainMap``, the rollout setup, and the sampler of uncertain scenarios."""
+    ``GainMap``, the ``tuning.loss.Task`` (plant, law, simulation), and the sampler
+    of uncertain scenarios."""
 
     spec: Any
     gm: Any
-    sim: SimSpec
+    task: Task
     sampler: Any
 
 
@@ -309,44 +311,48 @@ def _baselines(t: dict) -> BaselineSpec:
 
 def _pareto(t: dict, names: list[str]) -> ParetoSpec:
     values = _read(
-        t, ParetoSpec()._asdict(), "tuning.pareto", {"mode": ("vmap", "sequential"), "steps": int}
+        t,
+        ParetoSpec()._asdict(),
+        "jgsmc.app.pareto",
+        {"mode": ("vmap", "sequential"), "steps": int},
     )
     lams = values["lambdas"]
     if not isinstance(lams, (list, tuple)) or not lams:
         raise ConfigError(
-            "tuning.pareto.lambdas",
+            "jgsmc.app.pareto.lambdas",
             "expected a non-empty list of weights",
             "write e.g. lambdas = [0.0, 1e-4, 1e-3]",
         )
-    values["lambdas"] = tuple(number(x, "tuning.pareto.lambdas", _NONNEG) for x in lams)
+    values["lambdas"] = tuple(number(x, "jgsmc.app.pareto.lambdas", _NONNEG) for x in lams)
     ctrls = values["controllers"] or names
-    values["controllers"] = tuple(choice(c, "tuning.pareto.controllers", names) for c in ctrls)
+    values["controllers"] = tuple(choice(c, "jgsmc.app.pareto.controllers", names) for c in ctrls)
     return ParetoSpec(**values)
 
 
 def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Problem:
     """The problem for ``label`` (default: ``settings.controller``); JAX from here on."""
-    from jgsmc import config as C
-    from jgsmc.distributions import parse_distributions
+    from jgsmc.app import config as C
+    from jgsmc.app.distributions import parse_distributions
     from tuning.params import gain_map
 
     label = label or settings.controller
     spec = next(s for s in C.build_controllers(cfg) if s.label == label)
-    gm = gain_map(
-        spec.gains,
-        frozen=settings.frozen if label == settings.controller else (),
-        bounds=_bounds_for(settings, spec),
-        transform=settings.transform,
-    )
+    with config_errors():
+        gm = gain_map(
+            spec.gains,
+            frozen=settings.frozen if label == settings.controller else (),
+            bounds=_bounds_for(settings, spec),
+            transform=settings.transform,
+        )
     sampler = parse_distributions(
         settings.distributions, C.build_scenario(cfg), "tuning.distributions"
     )
     noisy = C.uses_measurement_noise(cfg) or any(
         d.field in ("noise_q", "noise_dq") for d in sampler.dists
     )
-    sim = SimSpec(
-        C.build_plant(cfg), spec.controller, settings.dt, settings.steps, cfg.simulation.hold, noisy
-    )
+    control = cfg.simulation.control._replace(measurement_noise=noisy)
+    sim = Sim(settings.dt, settings.steps, control=control)
+    task = Task(C.build_plant(cfg), spec.controller, sim)
     if settings.loss.sigma_weight and "zeta" not in spec.gains._fields:
         raise ConfigError(
             "tuning.loss.sigma_weight",
@@ -359,7 +365,7 @@ def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Pr
             f"{label}'s law has no loop rates to keep inside RK4's limit",
             "set margin_weight = 0 for laws other than gsmc",
         )
-    return Problem(spec, gm, sim, sampler)
+    return Problem(spec, gm, task, sampler)
 
 
 def _bounds_for(settings: TuningSettings, spec) -> dict:
@@ -390,14 +396,14 @@ def objective(problem: Problem, loss: LossSpec, optim: OptimSpec | None = None):
 
     optim = OptimSpec() if optim is None else optim
     vg = make_gradient(
-        problem.gm, problem.sim, loss, optim.mode, optim.remat, optim.remat_memory * 2**30
+        problem.task, problem.gm, loss, optim.mode, optim.remat, optim.remat_memory * 2**30
     )
-    return vg, jax.jit(make_loss(problem.gm, problem.sim, loss))
+    return vg, jax.jit(make_loss(problem.task, problem.gm, loss))
 
 
 def solve(problem: Problem, settings: TuningSettings, *, lam=None, **options):
     """Tune ``problem`` as ``settings`` say (effort weight ``lam``, default the
-    config's); options go to ``tuning.optimize.tune`` (run_dir, resume, progress...)."""
+    config's); options go to ``tuning.optimize.tune`` (resume_from, on_step, ...)."""
     from tuning.optimize import tune
     from tuning.params import unconstrain
 

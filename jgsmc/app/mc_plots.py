@@ -1,7 +1,7 @@
 """Figures of a Monte-Carlo study: percentile bands over time and ECDFs, per controller.
 
 Plain functions of NumPy arrays; the CLI gathers the arrays from the chunk
-files. As in ``jgsmc.plots``, matplotlib's ``Figure`` is used without pyplot
+files. As in ``jgsmc.app.plots``, matplotlib's ``Figure`` is used without pyplot
 (no global backend, nothing drawn on screen) and colours follow config order.
 """
 
@@ -14,8 +14,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
-from jgsmc.plots import DPI, controller_colours
-from jgsmc.runs import atomic_write
+from jgsmc.app.plots import DPI, controller_colours
+from jgsmc.app.runs import atomic_write
 
 BAND = (5, 50, 95)
 
@@ -27,8 +27,9 @@ def percentile_bands(x: np.ndarray, good: np.ndarray) -> np.ndarray:
     return np.percentile(x[good], BAND, axis=0)
 
 
-def bands_figure(t: np.ndarray, series: dict[str, dict[str, np.ndarray]], title: str,
-                 log: tuple[str, ...] = ()) -> Figure:  # fmt: skip
+def bands_figure(
+    t: np.ndarray, series: dict[str, dict[str, np.ndarray]], title: str, log: tuple[str, ...] = ()
+) -> Figure:
     """Median and 5-95 % band over time, one panel per (quantity, joint).
 
     series: {controller: {quantity label: (3, T, n) from ``percentile_bands``}};
@@ -74,8 +75,9 @@ def ecdf_figure(columns: dict[str, dict[str, np.ndarray]], title: str) -> Figure
         for colour, (label, x) in zip(colours, per_ctrl.items(), strict=True):
             x = np.sort(x[np.isfinite(x)])
             if x.size:
-                ax.step(x, np.arange(1, x.size + 1) / x.size, where="post", color=colour,
-                        label=label)  # fmt: skip
+                ax.step(
+                    x, np.arange(1, x.size + 1) / x.size, where="post", color=colour, label=label
+                )
                 positive &= bool(x[0] > 0)
         if positive:
             ax.set_xscale("log")  # metrics of robust laws span decades

@@ -10,11 +10,14 @@ through ``atomic_write`` so that ``--resume`` can continue an interrupted run.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import sys
 from pathlib import Path
 
-from jgsmc.errors import ConfigError
+from jgsmc.app.errors import ConfigError
+
+CHECKPOINT = "checkpoint.json"
 
 
 def add_arguments(parser) -> None:
@@ -35,25 +38,27 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from jgsmc import config as C
-    from tuning.problem import build_problem, parse_tuning, solve
+    from jgsmc.app import config as C
+    from jgsmc.app.tuning import build_problem, parse_tuning, solve
 
     cfg = C.load_config(args.config or C.builtin_config_path("tune.toml"))
     settings = parse_tuning(cfg)
     out = _run_folder(args)
     C.apply_precision(cfg)
     problem = build_problem(cfg, settings)
-    from jgsmc.runs import atomic_write
+    from jgsmc.app.runs import atomic_write
 
     atomic_write(out / "config.resolved.toml", C.resolved_toml(cfg))
-    result = solve(
-        problem,
-        settings,
-        run_dir=out,
-        resume=args.resume,
-        progress=not args.quiet,
-        log=lambda s: print(f"jgsmc: warning: {s}", file=sys.stderr),
-    )
+    ckpt = out / CHECKPOINT
+    with progress_bar(settings.optim.steps, args.quiet) as on_step:
+        result = solve(
+            problem,
+            settings,
+            resume_from=ckpt.read_text() if args.resume and ckpt.is_file() else None,
+            on_step=on_step,
+            on_checkpoint=lambda text: atomic_write(ckpt, text),
+            log=lambda s: print(f"jgsmc: warning: {s}", file=sys.stderr),
+        )
     write_outputs(out, cfg, settings, problem, result)
     print(
         f"tuned {problem.spec.label}: loss {result.best_loss:.6g} ({result.stopped}); "
@@ -62,11 +67,27 @@ def run(args) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def progress_bar(steps: int, quiet: bool):
+    """An ``on_step`` callback drawing a tqdm bar on a terminal (none when piped)."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=steps, desc="tune", file=sys.stderr, disable=quiet or not sys.stderr.isatty())
+
+    def on_step(rec: dict) -> None:
+        bar.n = rec["step"] + 1
+        bar.set_postfix(loss=f"{rec['loss']:.4g}", best=f"{rec['best']:.4g}")
+
+    try:
+        yield on_step
+    finally:
+        bar.close()
+
+
 def _run_folder(args) -> Path:
     """The run folder: --resume needs one with a checkpoint; otherwise it must be new,
     empty, or replaced with --force (refused before any compute)."""
-    from jgsmc.runs import check_target, default_run_dir
-    from tuning.optimize import CHECKPOINT
+    from jgsmc.app.runs import check_target, default_run_dir
 
     if args.resume:
         if not args.out:
@@ -97,8 +118,8 @@ def tuned_spec(problem, theta):
 
 def write_outputs(out: Path, cfg, settings, problem, result) -> None:
     """Everything but the checkpoint: TOML, JSON, the report and its figures."""
-    from jgsmc import config as C
-    from jgsmc.runs import atomic_write, write_json
+    from jgsmc.app import config as C
+    from jgsmc.app.runs import atomic_write, write_json
 
     spec = tuned_spec(problem, result.best_theta)
     fragment = C.controllers_to_toml([spec])
@@ -131,7 +152,7 @@ def write_outputs(out: Path, cfg, settings, problem, result) -> None:
 def _report(cfg, settings, problem, spec, result, figures, fragment) -> str:
     import numpy as np
 
-    from tuning import report
+    from jgsmc.app import tuning_report as report
 
     t_window = _report_window(cfg, settings)
     before, after, half = _test_metrics(problem, settings, spec, t_window)
@@ -169,26 +190,18 @@ def _report_window(cfg, settings) -> float:
 def _test_metrics(problem, settings, spec, t_window):
     """Per-sample columns on the test set: the start, the tuned gains, and the tuned
     gains at half the step (a check that they do not rely on the integrator)."""
+    from jgsmc.app.tuning import datasets
+    from jgsmc.app.tuning_report import columns
     from jgsmc.montecarlo import evaluate
-    from tuning.problem import datasets
-    from tuning.report import columns
 
     _, test = datasets(problem, settings.data)
-    sim = problem.sim
+    task = problem.task
     cols = []
     for gains, halve in ((problem.spec.gains, 1), (spec.gains, 1), (spec.gains, 2)):
-        m = evaluate(
-            sim.plant,
-            sim.controller,
-            gains,
-            test,
-            dt=sim.dt / halve,
-            steps=sim.steps * halve,
-            hold=sim.hold,
-            t_window=t_window,
-            measurement_noise=sim.measurement_noise,
-            chunk_size=64,
+        sim = task.sim._replace(
+            dt=task.sim.dt / halve, steps=task.sim.steps * halve, t_window=t_window
         )
+        m = evaluate(task.plant, task.controller, gains, test, sim, chunk_size=64)
         cols.append(columns(m))
     return cols
 
@@ -197,29 +210,20 @@ def _figures(out: Path, cfg, problem, spec, result) -> list[str]:
     """loss.png, and before/after on the config's own scenario (the distribution's centre)."""
     import jax
 
-    from jgsmc import config as C
-    from jgsmc import plots
-    from jgsmc.cli import run_arrays
-    from jgsmc.mc_plots import save
+    from jgsmc.app import config as C
+    from jgsmc.app import plots
+    from jgsmc.app.mc_plots import save
+    from jgsmc.app.simulate import run_arrays
+    from jgsmc.app.tuning_report import loss_figure
     from jgsmc.rollout import rollout
-    from tuning.report import loss_figure
 
     save(loss_figure(result.history, result.tests), out / "loss.png")
     scenario, s = C.build_scenario(cfg), cfg.simulation
     runs = []
     for label, sp in (("before", problem.spec), ("after", spec)):
-        res = rollout(
-            problem.sim.plant,
-            sp.controller,
-            sp.gains,
-            scenario,
-            dt=s.dt,
-            steps=s.steps,
-            save_every=s.save_every,
-            hold=s.hold,
-            t_window=s.t_window,
-            measurement_noise=problem.sim.measurement_noise,
-        )
+        noisy = problem.task.sim.control.measurement_noise
+        sim = s._replace(control=s.control._replace(measurement_noise=noisy))
+        res = rollout(problem.task.plant, sp.controller, sp.gains, scenario, sim)
         runs.append((sp._replace(label=f"{label}: {sp.label}"), jax.device_get(res)))
     arrays = run_arrays(runs, s.t_window)
     names = ["loss.png"]

@@ -1,6 +1,6 @@
 """Gradient tuning against CMA-ES and random search: same loss, samples and budget.
 
-    python -m tuning.compare configs/tune.toml --out runs/compare
+    python -m jgsmc.app.compare configs/tune.toml --out runs/compare
 
 Gradient tuning runs ``[tuning.optimizer]`` on the fixed training batch; its
 budget in rollouts is (loss-and-gradient evaluations) x (batch) x (the measured
@@ -13,7 +13,6 @@ compare.png (best training loss so far against rollouts and against wall time).
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -22,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jgsmc.errors import ConfigError
+from jgsmc.app.errors import ConfigError
 
 
 def gradient_curve(result, batch: int, cost: float) -> list[dict]:
@@ -42,12 +41,12 @@ def first_reaching(curve: list[dict], target: float):
 
 def run_comparison(problem, settings, *, log=print) -> dict:
     """All three methods on ``problem``; the curves and the summary as a dict."""
-    from jgsmc.config import gains_to_dict
+    from jgsmc.app.config import gains_to_dict
+    from jgsmc.app.tuning import datasets, objective
     from tuning import baselines
     from tuning.loss import make_loss
     from tuning.optimize import as_weight, tune
     from tuning.params import constrain, unconstrain
-    from tuning.problem import datasets, objective
 
     vg, evaluate = objective(problem, settings.loss, settings.optim)
     train, test = datasets(problem, settings.data._replace(fresh=False))
@@ -63,7 +62,7 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     bs = settings.baselines
     cma_pop = bs.popsize or _cma_popsize(theta0.size)
     _check_budget(budget, settings, cma_pop)
-    many = baselines.population_loss(make_loss(problem.gm, problem.sim, settings.loss))
+    many = baselines.population_loss(make_loss(problem.task, problem.gm, settings.loss))
     runs = {}
     for name, fn, pop, extra in (
         (
@@ -163,8 +162,9 @@ def within_of_best(curves: dict, tolerances=(0.01, 0.001)) -> dict:
         out[str(tol)] = {}
         for name, curve in curves.items():
             hit = first_reaching(curve, best * (1 + tol))
-            out[str(tol)][name] = None if hit is None else {
-                "wall": hit["wall"], "rollouts": hit["rollouts"]}  # fmt: skip
+            out[str(tol)][name] = (
+                None if hit is None else {"wall": hit["wall"], "rollouts": hit["rollouts"]}
+            )
     return out
 
 
@@ -189,43 +189,47 @@ def comparison_figure(doc: dict):
     return fig
 
 
-def main(argv=None) -> int:
-    from jgsmc import config as C
-    from jgsmc.mc_plots import save
-    from jgsmc.runs import check_target, write_json
-    from tuning.problem import build_problem, parse_tuning
+def add_arguments(parser) -> None:
+    parser.add_argument(
+        "config",
+        nargs="?",
+        metavar="CONFIG",
+        help="TOML config with a [tuning] section (default: configs/tune.toml)",
+    )
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        default="runs/compare",
+        help="where compare.json and compare.png go (default: runs/compare)",
+    )
+    parser.add_argument("--force", action="store_true", help="replace DIR if it holds a run")
 
-    parser = argparse.ArgumentParser(prog="python -m tuning.compare", description=__doc__)
-    parser.add_argument("config", nargs="?")
-    parser.add_argument("--out", default="runs/compare")
-    parser.add_argument("--force", action="store_true", help="replace an existing --out")
-    args = parser.parse_args(argv)
+
+def run(args) -> int:
+    from jgsmc.app import config as C
+    from jgsmc.app.mc_plots import save
+    from jgsmc.app.runs import check_target, write_json
+    from jgsmc.app.tuning import build_problem, parse_tuning
+
     out = Path(args.out)
-    try:
-        check_target(out, args.force)
-        cfg = C.load_config(args.config or C.builtin_config_path("tune.toml"))
-        settings = parse_tuning(cfg)
-        C.apply_precision(cfg)
-        doc = run_comparison(
-            build_problem(cfg, settings), settings, log=lambda s: print(s, file=sys.stderr)
-        )
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    check_target(out, args.force)
+    cfg = C.load_config(args.config or C.builtin_config_path("tune.toml"))
+    settings = parse_tuning(cfg)
+    C.apply_precision(cfg)
+    problem = build_problem(cfg, settings)
+    doc = run_comparison(problem, settings, log=lambda s: print(s, file=sys.stderr))
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "compare.json", doc)
     save(comparison_figure(doc), out / "compare.png")
     for k in ("gradient", "cma-es", "random"):
-        print(f"{k}: training loss {doc[k]['best']:.7g}, test loss {doc[k]['test']:.7g} "
-              f"(median {doc[k]['test_median']:.7g}, worst arm {doc[k]['test_worst']:.4g}), "
-              f"{doc[k]['wall']:.1f} s")  # fmt: skip
+        print(
+            f"{k}: training loss {doc[k]['best']:.7g}, test loss {doc[k]['test']:.7g} "
+            f"(median {doc[k]['test_median']:.7g}, worst arm {doc[k]['test_worst']:.4g}), "
+            f"{doc[k]['wall']:.1f} s"
+        )
     print(f"gradient reaches CMA-ES's final loss: {doc['gradient_reaches_cma_final']}")
     print(f"within a tolerance of the best loss found: {doc['within_of_best']}")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
 
 
 __all__ = [

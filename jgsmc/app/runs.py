@@ -19,7 +19,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from jgsmc.errors import ConfigError
+from jgsmc.app.errors import ConfigError
 
 
 def default_run_dir(command: str, root: str | os.PathLike = "runs") -> Path:

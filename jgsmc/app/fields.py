@@ -11,7 +11,7 @@ import math
 from collections.abc import Iterable
 from typing import NamedTuple
 
-from jgsmc.errors import ConfigError
+from jgsmc.app.errors import ConfigError
 
 
 class Field(NamedTuple):
@@ -125,6 +125,13 @@ def join(where: str, key: str) -> str:
 
 
 def type_name(v) -> str:
-    names = {bool: "a boolean", str: "a string", int: "an integer", float: "a float",
-             list: "an array", dict: "a table", type(None): "missing"}  # fmt: skip
+    names = {
+        bool: "a boolean",
+        str: "a string",
+        int: "an integer",
+        float: "a float",
+        list: "an array",
+        dict: "a table",
+        type(None): "missing",
+    }
     return names.get(type(v), f"a {type(v).__name__}")

@@ -1,6 +1,6 @@
 """Figures of a run, the equivalents of the paper's Figs. 1-6, from numpy arrays.
 
-Input is the layout of a run's ``trajectories.npz`` (``jgsmc.cli.run_arrays``):
+Input is the layout of a run's ``trajectories.npz`` (``jgsmc.app.cli.run_arrays``):
 names, laws (C,), t (T,), q_ref (T, n), and q, e, tau (C, T, n) in rad and N m,
 t_window (), diverged_time (C,) (NaN if the controller did not diverge). Per joint j of n:
 fig{j} tracking, fig{n + j} tracking error, fig{2n + j} torque, so a two-link
@@ -172,25 +172,44 @@ def select(arrays: dict, names: list[str]) -> dict:
     return {k: (np.asarray(v)[index] if k in per_controller else v) for k, v in arrays.items()}
 
 
-def main(argv: list[str] | None = None) -> int:
-    """python -m jgsmc.plots RUN [--only NAME,NAME] [--out DIR]: redraw a run's figures."""
-    import argparse
+def add_arguments(parser) -> None:
+    parser.add_argument(
+        "run",
+        type=Path,
+        metavar="RUN",
+        help="a finished simulate run folder (it holds trajectories.npz)",
+    )
+    parser.add_argument(
+        "--only", metavar="NAMES", help="comma-separated controller names (default: all)"
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="where to write the figures (default: the run folder)",
+    )
 
-    parser = argparse.ArgumentParser(prog="python -m jgsmc.plots", description=main.__doc__)
-    parser.add_argument("run", type=Path, help="a run folder holding trajectories.npz")
-    parser.add_argument("--only", help="comma-separated controller names (default: all)")
-    parser.add_argument("--out", type=Path, help="where to write (default: the run folder)")
-    args = parser.parse_args(argv)
-    with np.load(args.run / "trajectories.npz") as z:
+
+def run(args) -> int:
+    """Redraw a run's figures."""
+    from jgsmc.app.errors import ConfigError
+
+    path = args.run / "trajectories.npz"
+    if not path.is_file():
+        raise ConfigError(
+            "RUN", f"{args.run} holds no trajectories.npz", "give a simulate run folder"
+        )
+    with np.load(path) as z:
         arrays = {k: z[k] for k in z.files}
     if args.only:
-        arrays = select(arrays, [s.strip() for s in args.only.split(",")])
+        names = [s.strip() for s in args.only.split(",")]
+        known = [str(n) for n in arrays["names"]]
+        for n in names:
+            if n not in known:
+                raise ConfigError("--only", f"no controller named {n!r}", f"choose from {known}")
+        arrays = select(arrays, names)
     out = args.out or args.run
     out.mkdir(parents=True, exist_ok=True)
-    for path in write_figures(out, arrays):
-        print(path)
+    for p in write_figures(out, arrays):
+        print(p)
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -61,8 +61,11 @@ def rows_from_document(doc: dict) -> list[Row]:
     """The rows of a finished run, from its metrics.json (null read back as NaN)."""
     rows = []
     for name, rec in doc["controllers"].items():
-        metrics = {k: np.asarray(np.nan if rec[k] is None else rec[k], dtype=float)
-                   for k in Metrics._fields if k != "diverged"}  # fmt: skip
+        metrics = {
+            k: np.asarray(np.nan if rec[k] is None else rec[k], dtype=float)
+            for k in Metrics._fields
+            if k != "diverged"
+        }
         t_div = math.nan if rec["diverged_time"] is None else rec["diverged_time"]
         rows.append(Row(name, rec["law"], rec["variant"], metrics, rec["diverged"], t_div))
     return rows
@@ -94,8 +97,10 @@ def terminal_table(rows: list[Row], t_window: float) -> str:
             cells += [_fmt(float(r.metrics[k][j]), f) for k, _, _, f in _PER_JOINT]
             cells += [_fmt(float(r.metrics[k]), f) if j == 0 else "" for k, _, _, f in _SCALAR]
             lines.append(cells)
-    widths = [max(len(line[i]) for line in lines if len(line) > i and len(line) > 2)
-              for i in range(len(head))]  # fmt: skip
+    widths = [
+        max(len(line[i]) for line in lines if len(line) > i and len(line) > 2)
+        for i in range(len(head))
+    ]
     out = [
         f"Post-transient window t >= {t_window:g} s; errors in deg, torques in N m, "
         "effort in N^2 m^2 s, chattering in N m/s."
@@ -133,18 +138,25 @@ def markdown_table(rows: list[Row], t_window: float, kind: str = "steady") -> st
 
 def markdown_report(rows: list[Row], t_window: float) -> str:
     """metrics.md: both markdown tables under headings."""
-    return (f"## After the transient (t >= {t_window:g} s)\n\n"
-            + markdown_table(rows, t_window, "steady")
-            + "\n## Whole run, transient included\n\n"
-            + markdown_table(rows, t_window, "transient"))  # fmt: skip
+    return (
+        f"## After the transient (t >= {t_window:g} s)\n\n"
+        + markdown_table(rows, t_window, "steady")
+        + "\n## Whole run, transient included\n\n"
+        + markdown_table(rows, t_window, "transient")
+    )
 
 
 def csv_rows(rows: list[Row]) -> list[dict]:
     """Flat records: one column per metric and joint (rms_window_j1, ...), full precision."""
     out = []
     for r in rows:
-        rec = {"name": r.name, "law": r.law, "variant": r.variant, "diverged": r.diverged,
-               "diverged_time": r.diverged_time}  # fmt: skip
+        rec = {
+            "name": r.name,
+            "law": r.law,
+            "variant": r.variant,
+            "diverged": r.diverged,
+            "diverged_time": r.diverged_time,
+        }
         for k in Metrics._fields:
             if k == "diverged":
                 continue
@@ -171,8 +183,12 @@ def metrics_document(rows: list[Row], meta: dict) -> dict:
     law, variant, diverged, diverged_time and every ``Metrics`` field (lists per joint)."""
     controllers = {}
     for r in rows:
-        rec = {"law": r.law, "variant": r.variant, "diverged": r.diverged,
-               "diverged_time": r.diverged_time}  # fmt: skip
+        rec = {
+            "law": r.law,
+            "variant": r.variant,
+            "diverged": r.diverged,
+            "diverged_time": r.diverged_time,
+        }
         for k, v in r.metrics.items():
             if k != "diverged":
                 rec[k] = v.tolist() if v.ndim else v.item()
@@ -182,25 +198,46 @@ def metrics_document(rows: list[Row], meta: dict) -> dict:
 
 UNITS = {
     "rms, rms_window, max, max_window, final": "deg (per joint)",
-    "iae": "deg s", "ise": "deg^2 s", "itae": "deg s^2",
-    "effort": "N^2 m^2 s (int ||tau||^2 dt)", "uk_cost": "int tau^T D^-1 tau dt",
-    "peak_tau": "N m (per joint)", "chattering": "N m / s (total variation of tau per second)",
+    "iae": "deg s",
+    "ise": "deg^2 s",
+    "itae": "deg s^2",
+    "effort": "N^2 m^2 s (int ||tau||^2 dt)",
+    "uk_cost": "int tau^T D^-1 tau dt",
+    "peak_tau": "N m (per joint)",
+    "chattering": "N m / s (total variation of tau per second)",
     "sigma_in_zeta, eq16_held": "fraction of steps (GSMC only, null otherwise)",
-    "eq16_margin": "smallest margin of Eq. 16 (GSMC only)", "diverged_time": "s (null if none)",
-}  # fmt: skip
+    "eq16_margin": "smallest margin of Eq. 16 (GSMC only)",
+    "diverged_time": "s (null if none)",
+}
 
 
-def main(argv: list[str] | None = None) -> int:
-    """python -m jgsmc.report RUN [--format terminal|markdown|csv]: a finished run's tables."""
-    import argparse
-    import json
+def add_arguments(parser) -> None:
     from pathlib import Path
 
-    parser = argparse.ArgumentParser(prog="python -m jgsmc.report", description=main.__doc__)
-    parser.add_argument("run", type=Path, help="a run folder holding metrics.json")
-    parser.add_argument("--format", choices=("terminal", "markdown", "csv"), default="terminal")
-    args = parser.parse_args(argv)
-    doc = json.loads((args.run / "metrics.json").read_text())
+    parser.add_argument(
+        "run",
+        type=Path,
+        metavar="RUN",
+        help="a finished simulate run folder (it holds metrics.json)",
+    )
+    parser.add_argument(
+        "--format",
+        choices=("terminal", "markdown", "csv"),
+        default="terminal",
+        help="table format (default: terminal)",
+    )
+
+
+def run(args) -> int:
+    """A finished run's tables, printed."""
+    import json
+
+    from jgsmc.app.errors import ConfigError
+
+    path = args.run / "metrics.json"
+    if not path.is_file():
+        raise ConfigError("RUN", f"{args.run} holds no metrics.json", "give a simulate run folder")
+    doc = json.loads(path.read_text())
     rows, t_window = rows_from_document(doc), doc["meta"]["t_window"]
     if args.format == "terminal":
         print(terminal_table(rows, t_window))
@@ -209,7 +246,3 @@ def main(argv: list[str] | None = None) -> int:
             markdown_report(rows, t_window) if args.format == "markdown" else to_csv(rows), end=""
         )
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,8 +1,8 @@
 """What a tuning run shows: the before/after table on the test set and the figures.
 
 Plain functions of NumPy arrays and history records (no JAX tracing). Figures use
-matplotlib's ``Figure`` without pyplot, as ``jgsmc.plots`` does; the before/after
-trajectory figures are ``jgsmc.plots``' own, with 'before' and 'after' drawn as
+matplotlib's ``Figure`` without pyplot, as ``jgsmc.app.plots`` does; the before/after
+trajectory figures are ``jgsmc.app.plots``' own, with 'before' and 'after' drawn as
 two controllers.
 """
 

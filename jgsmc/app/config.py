@@ -17,11 +17,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from jgsmc.controllers import LAWS
-from jgsmc.controllers.smc import FORMS
-from jgsmc.controllers.smoothing import SMOOTHING
-from jgsmc.errors import ConfigError
-from jgsmc.fields import (
+from jgsmc.app.errors import ConfigError
+from jgsmc.app.fields import (
     Field,
     as_list,
     check_keys,
@@ -33,30 +30,21 @@ from jgsmc.fields import (
     type_name,
     vector,
 )
+from jgsmc.controllers import LAWS
+from jgsmc.controllers.smc import FORMS
+from jgsmc.controllers.smoothing import SMOOTHING
 from jgsmc.plants import PLANTS
+from jgsmc.sim import Control, SaveAt, Sim
 
 PRECISIONS = ("float64", "float32")
-CONTROL_MODES = ("continuous", "held")
+CONTROL_MODES = ("continuous", "held")  # jgsmc.sim.CONTROL_MODES
 SECTIONS = ("precision", "simulation", "plant", "scenario", "controller")
 PASS_THROUGH = ("montecarlo", "tuning")  # owned by their commands, not validated here
-_HERE = Path(__file__).resolve().parent
+_HERE = Path(__file__).resolve().parents[1]  # the jgsmc package folder
 
 
 # ---------------------------------------------------------------------------
 # Result types
-
-
-class SimulationSpec(NamedTuple):
-    """dt [s]; horizon [s]; steps = horizon / dt; save_every [steps]; hold: the
-    control is sampled once per step and held (``rollout(hold=True)``);
-    t_window [s]: start of the post-transient window of the *_window metrics."""
-
-    dt: float
-    horizon: float
-    steps: int
-    save_every: int
-    hold: bool
-    t_window: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,7 +54,7 @@ class Config:
     path: Path | None
     raw: dict
     precision: str
-    simulation: SimulationSpec
+    simulation: Sim  # with the scenario's measurement noise switched on if it has any
     sections: dict
 
     @property
@@ -143,13 +131,18 @@ _SCALAR = Field(False, None, "> 0")
 # Shapes of each law's gains (the NamedTuples in jgsmc.controllers). All > 0,
 # except kappa: 0 is the paper's Eq. 7 exactly (reading note 6).
 GAIN_FIELDS = {
-    "gsmc": {"gamma": _VEC, "kappa": Field(True, None, ">= 0"), "l": _VEC, "rho": _VEC,
-             "zeta": _SCALAR},
+    "gsmc": {
+        "gamma": _VEC,
+        "kappa": Field(True, None, ">= 0"),
+        "l": _VEC,
+        "rho": _VEC,
+        "zeta": _SCALAR,
+    },
     "ideal": {"gamma": _VEC, "kappa": Field(True, None, ">= 0")},
     "smc": {"C": _VEC, "K": _VEC, "eta": _SCALAR, "phi": _SCALAR},
     "robust": {"Gamma": _VEC, "Kp": _VEC, "Kd": _VEC, "sigma": _SCALAR, "v": _SCALAR},
     "ctc_pd": {"kp": _VEC, "kd": _VEC},
-}  # fmt: skip
+}
 # Discrete choices a controller class may take (its dataclass fields of these names).
 _OPTIONS = {"smoothing": (tuple(SMOOTHING), "sat"), "form": (FORMS, "textbook")}
 
@@ -198,6 +191,12 @@ def config_from_dict(doc: dict, path: str | Path | None = None) -> Config:
     }
     sections = {k: doc[k] for k in PASS_THROUGH if k in doc}
     raw.update(sections)
+    noisy = any(
+        x > 0
+        for x in raw["scenario"]["uncertainty"]["noise_q"]
+        + raw["scenario"]["uncertainty"]["noise_dq"]
+    )
+    sim = sim._replace(control=sim.control._replace(measurement_noise=noisy))
     return Config(path and Path(path), raw, precision, sim, sections)
 
 
@@ -215,7 +214,7 @@ def _one_line(err: Exception) -> str:
 # Sections
 
 
-def _simulation(t: dict, where: str) -> tuple[dict, SimulationSpec]:
+def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
     check_keys(t, ("dt", "horizon", "save_every", "control", "t_window"), where)
     dt = number(t.get("dt", 0.001), f"{where}.dt", Field(False, bound="> 0"))
     horizon = number(t.get("horizon", 10.0), f"{where}.horizon", Field(False, bound="> 0"))
@@ -251,7 +250,7 @@ def _simulation(t: dict, where: str) -> tuple[dict, SimulationSpec]:
         "control": control,
         "t_window": t_window,
     }
-    return raw, SimulationSpec(dt, horizon, steps, save_every, control == "held", t_window)
+    return raw, Sim(dt, steps, t_window, save=SaveAt(save_every), control=Control(control))
 
 
 def _divisor_near(steps: int, target: int) -> int:
@@ -403,7 +402,7 @@ def _dtype(cfg: Config):
         raise ConfigError(
             "precision",
             "is float64 but JAX's x64 mode is off",
-            "call jgsmc.config.apply_precision(cfg) first or use 'float32'",
+            "call jgsmc.app.config.apply_precision(cfg) first or use 'float32'",
         )
     return jnp.float64
 
@@ -453,9 +452,8 @@ def build_controllers(cfg: Config) -> list[ControllerSpec]:
 
 
 def uses_measurement_noise(cfg: Config) -> bool:
-    """Whether ``rollout`` needs ``measurement_noise=True`` (any noise_q, noise_dq > 0)."""
-    u = cfg.raw["scenario"]["uncertainty"]
-    return any(x > 0 for x in u["noise_q"] + u["noise_dq"])
+    """Whether the rollout needs ``Control(measurement_noise=True)`` (a noise level > 0)."""
+    return cfg.simulation.control.measurement_noise
 
 
 def _array_maker(cfg: Config):

@@ -38,20 +38,33 @@ from typing import NamedTuple
 
 import numpy as np
 
-from jgsmc.errors import ConfigError
-from jgsmc.fields import check_keys, integer
+from jgsmc.app.errors import ConfigError
+from jgsmc.app.fields import check_keys, integer
 
-KEYS = ("samples", "seed", "chunk_size", "save_every", "controllers", "headline", "tolerance",
-        "measurement_noise", "distributions")  # fmt: skip
+KEYS = (
+    "samples",
+    "seed",
+    "chunk_size",
+    "save_every",
+    "controllers",
+    "headline",
+    "tolerance",
+    "measurement_noise",
+    "distributions",
+)
 DEFAULT_HEADLINE = ("max_window", "rms_window", "effort", "peak_tau")
 DEFAULT_TOLERANCE = ({"metric": "max_window", "value": 0.2},)  # deg: the paper's Fig. 10-11 claim
 DEG = 180.0 / np.pi
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("config", nargs="?", metavar="CONFIG",
-                        help="TOML config (default: configs/montecarlo.toml; with --resume, "
-                        "the run folder's config.resolved.toml)")  # fmt: skip
+    parser.add_argument(
+        "config",
+        nargs="?",
+        metavar="CONFIG",
+        help="TOML config (default: configs/montecarlo.toml; with --resume, "
+        "the run folder's config.resolved.toml)",
+    )
     parser.add_argument("--out", metavar="DIR", help="run folder (default: runs/montecarlo-<time>)")
     parser.add_argument(
         "--resume",
@@ -65,8 +78,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     """The command. 0 done; 2 bad input (ConfigError, nothing run); 130 interrupted."""
-    from jgsmc import config as C
-    from jgsmc.runs import default_run_dir
+    from jgsmc.app import config as C
+    from jgsmc.app.runs import default_run_dir
 
     if args.resume and not args.out:
         raise ConfigError("--resume", "needs the run folder", "pass --out DIR")
@@ -80,8 +93,11 @@ def run(args) -> int:
             run_chunks(study, out, manifest, max_chunks=args.max_chunks)
         except KeyboardInterrupt:
             again = f"jgsmc montecarlo --out {out} --resume"
-            print(f"jgsmc montecarlo: interrupted; finished chunks are kept in {out}; "
-                  f"complete with: {again}", file=sys.stderr)  # fmt: skip
+            print(
+                f"jgsmc montecarlo: interrupted; finished chunks are kept in {out}; "
+                f"complete with: {again}",
+                file=sys.stderr,
+            )
             return 130
     summary = write_report(study, out)
     print(summary_markdown(summary, study.headline, brief=True))
@@ -90,7 +106,7 @@ def run(args) -> int:
 
 
 def _config_path(args, out: Path):
-    from jgsmc.config import builtin_config_path
+    from jgsmc.app.config import builtin_config_path
 
     if args.config:
         return args.config
@@ -123,7 +139,7 @@ def _sigterm_as_interrupt():
 
 
 class Study(NamedTuple):
-    cfg: object  # jgsmc.config.Config
+    cfg: object  # jgsmc.app.config.Config
     plant: object
     controllers: list  # [ControllerSpec]
     sampler: object  # jgsmc.distributions.Sampler
@@ -143,8 +159,8 @@ class Study(NamedTuple):
 
 def load_study(cfg) -> Study:
     """Validate ``cfg.sections['montecarlo']`` and build everything a run needs."""
-    from jgsmc import config as C
-    from jgsmc.distributions import parse_distributions
+    from jgsmc.app import config as C
+    from jgsmc.app.distributions import parse_distributions
 
     t = cfg.sections.get("montecarlo", {})
     if not isinstance(t, dict):
@@ -158,14 +174,18 @@ def load_study(cfg) -> Study:
     sampler = parse_distributions(t.get("distributions", {}), C.build_scenario(cfg))
     controllers = _select(C.build_controllers(cfg), t.get("controllers"))
     return Study(
-        cfg=cfg, plant=C.build_plant(cfg), controllers=controllers, sampler=sampler,
+        cfg=cfg,
+        plant=C.build_plant(cfg),
+        controllers=controllers,
+        sampler=sampler,
         samples=integer(t.get("samples", 1000), "montecarlo.samples", 1),
         seed=integer(t.get("seed", 0), "montecarlo.seed", 0),
         chunk_size=integer(t.get("chunk_size", 500), "montecarlo.chunk_size", 1),
-        save_every=save_every, headline=_headline(t.get("headline", DEFAULT_HEADLINE)),
+        save_every=save_every,
+        headline=_headline(t.get("headline", DEFAULT_HEADLINE)),
         tolerances=_tolerances(t.get("tolerance", DEFAULT_TOLERANCE)),
         noise=_noise(t, sampler, cfg),
-    )  # fmt: skip
+    )
 
 
 def _divisor(steps: int, target: int) -> int:
@@ -177,12 +197,18 @@ def _select(specs: list, labels) -> list:
         return specs
     known = {s.label: s for s in specs}
     if not isinstance(labels, list) or not labels:
-        raise ConfigError("montecarlo.controllers", "expected a non-empty array of names",
-                          f"choose from {list(known)}")  # fmt: skip
+        raise ConfigError(
+            "montecarlo.controllers",
+            "expected a non-empty array of names",
+            f"choose from {list(known)}",
+        )
     for name in labels:
         if name not in known:
-            raise ConfigError("montecarlo.controllers", f"no controller named {name!r}",
-                              f"choose from {list(known)}")  # fmt: skip
+            raise ConfigError(
+                "montecarlo.controllers",
+                f"no controller named {name!r}",
+                f"choose from {list(known)}",
+            )
     return [known[name] for name in labels]
 
 
@@ -203,23 +229,32 @@ def _metric(name, where: str) -> str:
 
 def _headline(names) -> tuple[str, ...]:
     if not isinstance(names, (list, tuple)) or not names:
-        raise ConfigError("montecarlo.headline", "expected a non-empty array of metric names",
-                          'write e.g. headline = ["max_window", "effort"]')  # fmt: skip
+        raise ConfigError(
+            "montecarlo.headline",
+            "expected a non-empty array of metric names",
+            'write e.g. headline = ["max_window", "effort"]',
+        )
     return tuple(_metric(n, f"montecarlo.headline[{i}]") for i, n in enumerate(names))
 
 
 def _tolerances(items) -> tuple[tuple[str, float], ...]:
-    from jgsmc.fields import Field, check_keys, number
+    from jgsmc.app.fields import Field, check_keys, number
 
     if not isinstance(items, (list, tuple)):
-        raise ConfigError("montecarlo.tolerance", "expected an array of tables",
-                          'write tolerance = [{ metric = "max_window", value = 0.2 }]')  # fmt: skip
+        raise ConfigError(
+            "montecarlo.tolerance",
+            "expected an array of tables",
+            'write tolerance = [{ metric = "max_window", value = 0.2 }]',
+        )
     out = []
     for i, item in enumerate(items):
         where = f"montecarlo.tolerance[{i}]"
         if not isinstance(item, dict) or set(item) != {"metric", "value"}:
-            raise ConfigError(where, "expected a table with 'metric' and 'value'",
-                              '{ metric = "max_window", value = 0.2 }')  # fmt: skip
+            raise ConfigError(
+                where,
+                "expected a table with 'metric' and 'value'",
+                '{ metric = "max_window", value = 0.2 }',
+            )
         check_keys(item, ("metric", "value"), where)
         value = number(item["value"], f"{where}.value", Field(False))
         out.append((_metric(item["metric"], f"{where}.metric"), value))
@@ -227,15 +262,18 @@ def _tolerances(items) -> tuple[tuple[str, float], ...]:
 
 
 def _noise(t: dict, sampler, cfg) -> bool:
-    from jgsmc.config import uses_measurement_noise
+    from jgsmc.app.config import uses_measurement_noise
     from jgsmc.distributions import centre, support
 
     if "measurement_noise" in t:
         if not isinstance(t["measurement_noise"], bool):
             raise ConfigError("montecarlo.measurement_noise", "expected true or false", "")
         return t["measurement_noise"]
-    sampled = any(np.any(support(d, centre(sampler.base, d.field))[1] > 0)
-                  for d in sampler.dists if d.field in ("noise_q", "noise_dq"))  # fmt: skip
+    sampled = any(
+        np.any(support(d, centre(sampler.base, d.field))[1] > 0)
+        for d in sampler.dists
+        if d.field in ("noise_q", "noise_dq")
+    )
     return sampled or uses_measurement_noise(cfg)
 
 
@@ -255,21 +293,31 @@ def fingerprint(study: Study) -> str:
 
 def prepare_folder(study: Study, out: Path, *, resume: bool, force: bool) -> dict:
     """Check (or create) the run folder and its manifest; write config and samples."""
-    from jgsmc.config import resolved_toml
-    from jgsmc.runs import atomic_write, check_target, write_json
+    from jgsmc.app.config import resolved_toml
+    from jgsmc.app.runs import atomic_write, check_target, write_json
 
-    manifest = {"fingerprint": fingerprint(study), "samples": study.samples,
-                "chunk_size": study.chunk_size, "controllers": _labels(study)}  # fmt: skip
+    manifest = {
+        "fingerprint": fingerprint(study),
+        "samples": study.samples,
+        "chunk_size": study.chunk_size,
+        "controllers": _labels(study),
+    }
     path = out / "manifest.json"
     if resume and path.is_file():
         old = json.loads(path.read_text())
         if old.get("fingerprint") != manifest["fingerprint"]:
-            raise ConfigError("--resume", f"{out} holds a different study (config or version "
-                              "changed)", "rerun with the same config, or use --force")  # fmt: skip
+            raise ConfigError(
+                "--resume",
+                f"{out} holds a different study (config or version changed)",
+                "rerun with the same config, or use --force",
+            )
         return old
     if resume and out.is_dir() and any(out.iterdir()):
-        raise ConfigError("--resume", f"{out} is not a montecarlo run folder",
-                          "choose the folder of an interrupted run")  # fmt: skip
+        raise ConfigError(
+            "--resume",
+            f"{out} is not a montecarlo run folder",
+            "choose the folder of an interrupted run",
+        )
     check_target(out, force)
     if force and out.is_dir():
         shutil.rmtree(out)
@@ -300,8 +348,10 @@ def flat_leaves(tree) -> dict[str, np.ndarray]:
 
 def sampled_params(study: Study, flat: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Only the sampled fields, for the worst and bad samples' listings."""
-    names = {d.field: (d.field if d.field in ("q0", "dq0") else f"uncertainty.{d.field}")
-             for d in study.sampler.dists}  # fmt: skip
+    names = {
+        d.field: (d.field if d.field in ("q0", "dq0") else f"uncertainty.{d.field}")
+        for d in study.sampler.dists
+    }
     return {field: flat[key] for field, key in names.items()}
 
 
@@ -327,21 +377,30 @@ def run_chunks(study: Study, out: Path, manifest: dict, *, max_chunks=None, on_c
     many; on_chunk(k, index) is called after each chunk written (a test hook)."""
     from tqdm import tqdm
 
-    from jgsmc.runs import atomic_write, write_json
+    from jgsmc.app.runs import atomic_write, write_json
 
     scn = draw_samples(study)
     flat = flat_leaves(scn)
     digest = hashlib.sha256(b"".join(v.tobytes() for v in flat.values())).hexdigest()
     if manifest.setdefault("samples_sha256", digest) != digest:
-        raise ConfigError("--resume", "the samples drawn now differ from the saved ones",
-                          "rerun without --resume (with --force)")  # fmt: skip
+        raise ConfigError(
+            "--resume",
+            "the samples drawn now differ from the saved ones",
+            "rerun without --resume (with --force)",
+        )
     if not (out / "samples.npz").is_file():
         atomic_write(out / "samples.npz", _npz_bytes(flat))
         write_json(out / "manifest.json", manifest)
     todo = [(i, k) for i in range(len(study.chunks)) for k in range(len(study.controllers))]
     missing = [(i, k) for i, k in todo if not chunk_path(out, k, _labels(study)[k], i).is_file()]
-    bar = tqdm(total=len(todo), initial=len(todo) - len(missing), unit="chunk",
-               desc="montecarlo", file=sys.stderr, disable=None)  # fmt: skip
+    bar = tqdm(
+        total=len(todo),
+        initial=len(todo) - len(missing),
+        unit="chunk",
+        desc="montecarlo",
+        file=sys.stderr,
+        disable=None,
+    )
     with bar:
         for count, (i, k) in enumerate(missing):
             if max_chunks is not None and count >= max_chunks:
@@ -363,10 +422,7 @@ def compute_chunk(study: Study, spec, scn, start: int, stop: int) -> dict[str, n
     size = study.chunk_size if len(study.chunks) > 1 else stop - start
     idx = np.minimum(np.arange(start, start + size), stop - 1)
     chunk = jax.tree.map(lambda a: a[idx], scn)
-    sim = study.cfg.simulation
-    res = simulate(study.plant, spec.controller, spec.gains, chunk, dt=sim.dt, steps=sim.steps,
-                   save_every=study.save_every, hold=sim.hold, t_window=sim.t_window,
-                   measurement_noise=study.noise)  # fmt: skip
+    res = simulate(study.plant, spec.controller, spec.gains, chunk, study_sim(study))
     res = _gather(res)
     m = stop - start
     arrays = {f"metric.{k}": v[:m] for k, v in metric_columns(res.metrics).items()}
@@ -376,6 +432,16 @@ def compute_chunk(study: Study, spec, scn, start: int, stop: int) -> dict[str, n
     arrays["e_deg"] = (DEG * np.asarray(res.traj.e)[:m]).astype(np.float32)
     arrays["tau"] = np.asarray(res.traj.tau)[:m].astype(np.float32)
     return arrays
+
+
+def study_sim(study: Study):
+    """The ``Sim`` of every rollout of the study: the config's, with the study's
+    save interval and measurement noise."""
+    from jgsmc.sim import SaveAt
+
+    sim = study.cfg.simulation
+    control = sim.control._replace(measurement_noise=study.noise)
+    return sim._replace(save=SaveAt(study.save_every), control=control)
 
 
 def _gather(tree):
@@ -423,10 +489,10 @@ def headline_columns(study: Study, cols: dict[str, np.ndarray]) -> list[str]:
 
 def write_report(study: Study, out: Path) -> dict:
     """metrics.csv, summary.json, summary.md and the figures, from the chunk files."""
-    from jgsmc import mc_plots
     from jgsmc import montecarlo as mc
+    from jgsmc.app import mc_plots
+    from jgsmc.app.runs import atomic_write, write_json
     from jgsmc.distributions import describe
-    from jgsmc.runs import atomic_write, write_json
 
     data = collect(study, out)
     with np.load(out / "samples.npz") as z:
@@ -436,10 +502,11 @@ def write_report(study: Study, out: Path) -> dict:
     heads = headline_columns(study, next(iter(cols.values())))
     summary = {
         "study": _study_meta(study, [describe(d) for d in study.sampler.dists]),
-        "controllers": {label: mc.summarize(c, params, study.tolerances)
-                        for label, c in cols.items()},
+        "controllers": {
+            label: mc.summarize(c, params, study.tolerances) for label, c in cols.items()
+        },
         "paired": {h: mc.paired_wins(cols, bad, h) for h in heads} if len(cols) > 1 else {},
-    }  # fmt: skip
+    }
     write_json(out / "summary.json", summary)
     atomic_write(out / "summary.md", summary_markdown(summary, study.headline))
     atomic_write(out / "metrics.csv", metrics_csv(cols, bad))
@@ -454,13 +521,23 @@ def _study_meta(study: Study, distributions: list[str]) -> dict:
 
     sim = study.cfg.simulation
     return {
-        "config": str(study.cfg.path), "samples": study.samples, "seed": study.seed,
-        "chunk_size": study.chunk_size, "precision": study.cfg.precision, "dt": sim.dt,
-        "horizon": sim.horizon, "steps": sim.steps, "t_window": sim.t_window,
-        "hold": sim.hold, "measurement_noise": study.noise, "distributions": distributions,
-        "controllers": _labels(study), "jgsmc": __version__, "jax": jax.__version__,
+        "config": str(study.cfg.path),
+        "samples": study.samples,
+        "seed": study.seed,
+        "chunk_size": study.chunk_size,
+        "precision": study.cfg.precision,
+        "dt": sim.dt,
+        "horizon": sim.horizon,
+        "steps": sim.steps,
+        "t_window": sim.t_window,
+        "hold": sim.control.held,
+        "measurement_noise": study.noise,
+        "distributions": distributions,
+        "controllers": _labels(study),
+        "jgsmc": __version__,
+        "jax": jax.__version__,
         "devices": [str(d) for d in jax.devices()],
-    }  # fmt: skip
+    }
 
 
 def write_figures(study, out, data, cols, bad, heads, mc_plots) -> None:
@@ -504,27 +581,37 @@ def summary_markdown(summary: dict, headline: tuple[str, ...], brief: bool = Fal
     from jgsmc.montecarlo import base_name
 
     meta, ctrls = summary["study"], summary["controllers"]
-    lines = [f"# Monte-Carlo study: {meta['samples']} samples, {meta['horizon']} s at "
-             f"dt = {meta['dt']} s, {meta['precision']}", ""]  # fmt: skip
+    lines = [
+        f"# Monte-Carlo study: {meta['samples']} samples, {meta['horizon']} s at "
+        f"dt = {meta['dt']} s, {meta['precision']}",
+        "",
+    ]
     if not brief:
         lines += ["Distributions (around the configured scenario):", ""]
         lines += [f"- {d}" for d in meta["distributions"]] or ["- none (every sample the same)"]
         lines += [""]
     stats = ("mean", "std", "p5", "p50", "p95", "p99", "worst")
-    lines += ["| controller | metric | " + " | ".join(stats) + " | good |",
-              "|---" * (len(stats) + 3) + "|"]  # fmt: skip
+    lines += [
+        "| controller | metric | " + " | ".join(stats) + " | good |",
+        "|---" * (len(stats) + 3) + "|",
+    ]
     for label, s in ctrls.items():
         for col, st in s["metrics"].items():
             if base_name(col) in headline:
                 cells = " | ".join(_num(st.get(k)) for k in stats)
                 lines.append(f"| {label} | {col} | {cells} | {st['n']} |")
-    lines += ["", "| controller | tolerance | P(beyond), bad as beyond | P(beyond), good only "
-              "| bad |", "|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        "| controller | tolerance | P(beyond), bad as beyond | P(beyond), good only | bad |",
+        "|---|---|---|---|---|",
+    ]
     for label, s in ctrls.items():
         for tol in s["tolerances"]:
             what = f"{tol['metric']} {'>' if tol['direction'] == 'above' else '<'} {tol['value']:g}"
-            lines.append(f"| {label} | {what} | {_num(tol['p_exceed'])} | "
-                         f"{_num(tol['p_exceed_finite'])} | {tol['bad']} |")  # fmt: skip
+            lines.append(
+                f"| {label} | {what} | {_num(tol['p_exceed'])} | "
+                f"{_num(tol['p_exceed_finite'])} | {tol['bad']} |"
+            )
     if summary["paired"] and not brief:
         lines += ["", "Paired comparison, P(first better than second) on the same samples:", ""]
         lines += ["| metric | pair | P |", "|---|---|---|"]
@@ -537,12 +624,16 @@ def summary_markdown(summary: dict, headline: tuple[str, ...], brief: bool = Fal
 def _bad_lines(ctrls: dict, brief: bool) -> list[str]:
     lines = []
     for label, s in ctrls.items():
-        lines.append(f"- {label}: {s['bad']} of {s['samples']} samples diverged or non-finite"
-                     + (" (listed in summary.json)" if s["bad"] else ""))  # fmt: skip
+        lines.append(
+            f"- {label}: {s['bad']} of {s['samples']} samples diverged or non-finite"
+            + (" (listed in summary.json)" if s["bad"] else "")
+        )
         if not brief:
             for b in s["bad_samples"][:20]:
-                lines.append(f"  - sample {b['sample']}: diverged at t = {_num(b['diverged_time'])}"
-                             f" s, {json.dumps(b['params'])}")  # fmt: skip
+                lines.append(
+                    f"  - sample {b['sample']}: diverged at t = {_num(b['diverged_time'])}"
+                    f" s, {json.dumps(b['params'])}"
+                )
     return lines
 
 

@@ -1,0 +1,3 @@
+from jgsmc.app.cli import main
+
+raise SystemExit(main())

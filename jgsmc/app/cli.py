@@ -1,0 +1,87 @@
+"""The ``jgsmc`` command: one entry, one subcommand per job.
+
+    jgsmc simulate | montecarlo | tune | compare | pareto | report | plot
+
+Each subcommand lives in its own module of ``jgsmc.app`` with
+``add_arguments(parser)`` and ``run(args) -> int``; a module is imported only
+when its command is chosen, so ``jgsmc --help`` and bad input answer fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from jgsmc import __version__
+from jgsmc.app.errors import ConfigError
+
+# command -> (module, one-line help)
+COMMANDS = {
+    "simulate": ("jgsmc.app.simulate", "simulate each controller of a config and write a run"),
+    "montecarlo": ("jgsmc.app.montecarlo", "Monte-Carlo robustness study over sampled scenarios"),
+    "tune": ("jgsmc.app.tune", "tune one controller's gains by gradient descent"),
+    "compare": ("jgsmc.app.compare", "gradient tuning against CMA-ES and random search"),
+    "pareto": ("jgsmc.app.pareto", "Pareto front of tracking against effort"),
+    "report": ("jgsmc.app.report", "print a finished simulate run's tables"),
+    "plot": ("jgsmc.app.plots", "redraw a finished simulate run's figures"),
+}
+DESCRIPTION = "Simulate, stress-test and tune sliding-mode controllers of robot manipulators."
+EPILOG = """exit status:
+  0    done
+  2    bad input: one line on stderr naming the field and the fix; nothing written
+  130  interrupted (Ctrl-C or SIGTERM): what was kept and how to resume is printed
+
+Run 'jgsmc COMMAND --help' for a command's options."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        args = build_parser(argv).parse_args(argv)
+        if args._command is None:
+            print(
+                "jgsmc: error: choose a command: " + ", ".join(COMMANDS) + "; see jgsmc --help",
+                file=sys.stderr,
+            )
+            return 2
+        return int(args._command(args) or 0)
+    except SystemExit as e:  # argparse: --help, --version (0) and usage errors (2)
+        return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+    except ConfigError as e:
+        print(f"jgsmc: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("jgsmc: interrupted", file=sys.stderr)
+        return 130
+
+
+def build_parser(argv: list[str]) -> argparse.ArgumentParser:
+    """The parser; a command's options are added only when argv names it."""
+    parser = argparse.ArgumentParser(
+        prog="jgsmc",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"jgsmc {__version__}")
+    parser.set_defaults(_command=None)
+    sub = parser.add_subparsers(title="commands", metavar="COMMAND")
+    chosen = next((a for a in argv if not a.startswith("-")), None)
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(
+            name,
+            help=help_text,
+            description=help_text,
+            epilog=EPILOG,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        if name == chosen:
+            command = importlib.import_module(module)
+            command.add_arguments(p)
+            p.set_defaults(_command=command.run)
+    return parser
+
+
+if __name__ == "__main__":
+    sys.exit(main())

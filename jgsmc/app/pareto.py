@@ -1,0 +1,161 @@
+"""Pareto fronts of tracking against effort: one tuning per effort weight lambda.
+
+'vmap' runs every lambda's tuning at once: the loss-and-gradient and the
+guarded step (``tuning.optimize.advance``) are vmapped over (theta, lambda), so
+each lane follows exactly the rule of a single ``tune`` (no checkpoints or
+early stopping: a sweep is short). 'sequential' calls ``tune`` once per lambda.
+Each tuned point is then judged on the held-out test set: mean tracking term
+and mean effort, the two axes of the front.
+
+    python -m jgsmc.app.pareto configs/tune.toml --out runs/pareto
+
+writes pareto.json and pareto.png (every [tuning.pareto] controller on one plot).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from tuning.pareto import front, sweep_sequential, sweep_vmap
+
+
+def front_figure(fronts: dict, starts: dict, tracking_label: str):
+    """Every controller's front on one plot (effort on x, tracking on y), start marked."""
+    from matplotlib.figure import Figure
+
+    from jgsmc.app.plots import controller_colours
+
+    fig = Figure(figsize=(6.4, 4.4), layout="constrained")
+    ax = fig.add_subplot()
+    for (name, pts), c in zip(fronts.items(), controller_colours(len(fronts)), strict=True):
+        pts = sorted(pts, key=lambda p: p.effort)
+        ax.plot(
+            [p.effort for p in pts], [p.tracking for p in pts], "o-", color=c, label=f"{name} tuned"
+        )
+        for p in pts:
+            ax.annotate(
+                f"λ={p.lam:g}",
+                (p.effort, p.tracking),
+                fontsize=6,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
+        s = starts[name]
+        ax.plot([s[1]], [s[0]], "*", ms=11, color=c, mec="k", label=f"{name} start (paper)")
+    ax.set_xlabel("effort ∫‖τ‖² dt, test-set mean [N² m² s]", fontsize=9)
+    ax.set_ylabel(tracking_label, fontsize=9)
+    ax.set_yscale("log")
+    ax.grid(True, lw=0.4, alpha=0.5, which="both")
+    ax.legend(fontsize=7)
+    return fig
+
+
+def study(config: str | None, out: Path, mode: str | None = None) -> dict:
+    """The sweep of ``[tuning.pareto]`` for each of its controllers; writes out/."""
+    from jgsmc.app import config as C
+    from jgsmc.app.mc_plots import save
+    from jgsmc.app.runs import write_json
+    from jgsmc.app.tuning import build_problem, datasets, objective, parse_tuning
+    from tuning.params import unconstrain
+
+    cfg = C.load_config(config or C.builtin_config_path("tune.toml"))
+    settings = parse_tuning(cfg)
+    C.apply_precision(cfg)
+    ps = settings.pareto
+    spec = settings.optim._replace(steps=ps.steps or settings.optim.steps)
+    mode = mode or ps.mode
+    if mode == "vmap":  # the budget is per traced tuning, and vmap runs them all at once
+        spec = spec._replace(remat_memory=spec.remat_memory / len(ps.lambdas))
+    fronts, starts, doc = {}, {}, {"mode": mode, "lambdas": list(ps.lambdas), "controllers": {}}
+    for label in ps.controllers:
+        problem = build_problem(cfg, settings, label)
+        vg, evaluate = objective(problem, settings.loss, spec)
+        train, test = datasets(problem, settings.data)
+        theta0 = unconstrain(problem.gm)
+        t0 = time.perf_counter()
+        if mode == "vmap":
+            thetas, losses = sweep_vmap(vg, theta0, ps.lambdas, spec, train)
+        else:
+            thetas, losses = sweep_sequential(vg, evaluate, theta0, ps.lambdas, spec, train)
+        wall = time.perf_counter() - t0
+        fronts[label] = front(evaluate, thetas, losses, ps.lambdas, test)
+        _, aux = evaluate(jnp.asarray(theta0), test, 0.0)
+        starts[label] = (float(jnp.mean(aux.tracking)), float(jnp.mean(aux.effort)))
+        doc["controllers"][label] = _controller_doc(problem, fronts[label], starts[label], wall)
+        print(f"{label}: {len(ps.lambdas)} tunings in {wall:.0f} s", file=sys.stderr)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "pareto.json", doc)
+    save(front_figure(fronts, starts, _tracking_label(settings)), out / "pareto.png")
+    return doc
+
+
+def _controller_doc(problem, points, start, wall) -> dict:
+    from jgsmc.app.config import gains_to_dict
+    from tuning.params import constrain
+
+    def gains(theta):
+        return gains_to_dict(jax.device_get(constrain(problem.gm, theta)))
+
+    rows = [
+        {
+            "lambda": p.lam,
+            "train_loss": p.train_loss,
+            "tracking": p.tracking,
+            "effort": p.effort,
+            "gains": gains(p.theta),
+        }
+        for p in points
+    ]
+    return {
+        "law": problem.spec.law,
+        "wall_s": wall,
+        "start": {"tracking": start[0], "effort": start[1]},
+        "points": rows,
+    }
+
+
+def _tracking_label(settings) -> str:
+    ls = settings.loss
+    after = f", t ≥ {ls.t_window:g} s" if ls.t_window else ""
+    unit = "RMS error [deg]" if ls.tracking == "rms" else "ISE [deg² s]"
+    return f"tracking: test-set mean {unit}{after}"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument(
+        "config",
+        nargs="?",
+        metavar="CONFIG",
+        help="TOML config with a [tuning] section (default: configs/tune.toml)",
+    )
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        default="runs/pareto",
+        help="where pareto.json and pareto.png go (default: runs/pareto)",
+    )
+    parser.add_argument("--force", action="store_true", help="replace DIR if it holds a run")
+    parser.add_argument(
+        "--mode",
+        choices=("vmap", "sequential"),
+        help="all effort weights at once, or one after another (default: [tuning.pareto] mode)",
+    )
+
+
+def run(args) -> int:
+    from jgsmc.app.runs import check_target
+
+    out = Path(args.out)
+    check_target(out, args.force)
+    doc = study(args.config, out, args.mode)
+    print(json.dumps({k: v["points"][0]["tracking"] for k, v in doc["controllers"].items()}))
+    return 0
+
+
+__all__ = ["front_figure", "study"]

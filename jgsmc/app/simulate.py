@@ -1,0 +1,125 @@
+"""``jgsmc simulate [CONFIG] [--out DIR] [--force]``: one rollout per controller.
+
+load -> validate -> build -> one rollout per controller -> write the run
+folder: metrics.json/.csv/.md, config.resolved.toml, trajectories.npz and the
+figures (the paper's Figs. 1-6 for the built-in configs/paper.toml).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from jgsmc import __version__
+
+TRAJECTORY_FIELDS = ("q", "dq", "e", "tau", "surface")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument(
+        "config",
+        nargs="?",
+        metavar="CONFIG",
+        help="TOML config (default: the built-in configs/paper.toml)",
+    )
+    parser.add_argument("--out", metavar="DIR", help="run folder (default: runs/simulate-<time>)")
+    parser.add_argument("--force", action="store_true", help="replace DIR if it holds a run")
+
+
+def run(args) -> int:
+    from jgsmc.app import config as C
+    from jgsmc.app.runs import check_target, default_run_dir, staged_run_dir
+
+    cfg = C.load_config(args.config)
+    out = Path(args.out) if args.out else default_run_dir("simulate")
+    check_target(out, args.force)  # refuse before minutes of simulation, not after
+    C.apply_precision(cfg)
+    runs = run_controllers(cfg)
+    rows = [_row(spec, res) for spec, res in runs]
+    with staged_run_dir(out, args.force) as stage:
+        write_run(stage, cfg, runs, rows)
+    _print_summary(rows, cfg, out)
+    return 0
+
+
+def run_controllers(cfg) -> list:
+    """[(ControllerSpec, Result as numpy)] for every controller of ``cfg``, in order."""
+    import jax
+
+    from jgsmc.app import config as C
+    from jgsmc.rollout import rollout
+
+    plant, scenario = C.build_plant(cfg), C.build_scenario(cfg)
+    runs = []
+    for spec in C.build_controllers(cfg):
+        start = time.perf_counter()
+        result = jax.device_get(
+            rollout(plant, spec.controller, spec.gains, scenario, cfg.simulation)
+        )
+        print(f"  {spec.label}: {time.perf_counter() - start:.1f} s", file=sys.stderr)
+        runs.append((spec, result))
+    return runs
+
+
+def _row(spec, result):
+    from jgsmc.app.report import make_row
+
+    return make_row(spec, result)
+
+
+def run_arrays(runs, t_window: float) -> dict:
+    """The trajectories.npz layout (see ``jgsmc.app.plots``): controllers stacked on axis 0."""
+    import numpy as np
+
+    trajs = [res.traj for _, res in runs]
+    arrays = {
+        "names": np.array([spec.label for spec, _ in runs]),
+        "laws": np.array([spec.law for spec, _ in runs]),
+        "t": np.asarray(trajs[0].t),
+        "q_ref": np.asarray(trajs[0].q_ref),
+        "t_window": np.asarray(t_window),
+        "diverged_time": np.array([float(res.diverged_time) for _, res in runs]),
+    }
+    for k in TRAJECTORY_FIELDS:
+        arrays[k] = np.stack([np.asarray(getattr(tr, k)) for tr in trajs])
+    return arrays
+
+
+def write_run(folder: Path, cfg, runs, rows) -> None:
+    """metrics.json/.csv/.md, config.resolved.toml, trajectories.npz and the figures."""
+    import numpy as np
+
+    from jgsmc.app import config as C
+    from jgsmc.app import plots, report
+    from jgsmc.app.runs import atomic_write, write_json
+
+    sim = cfg.simulation
+    meta = {
+        "jgsmc": __version__,
+        "config": str(cfg.path),
+        "precision": cfg.precision,
+        "steps": sim.steps,
+        **cfg.raw["simulation"],
+    }
+    write_json(folder / "metrics.json", report.metrics_document(rows, meta))
+    atomic_write(folder / "metrics.csv", report.to_csv(rows))
+    atomic_write(folder / "metrics.md", report.markdown_report(rows, sim.t_window))
+    atomic_write(folder / "config.resolved.toml", C.resolved_toml(cfg))
+    arrays = run_arrays(runs, sim.t_window)
+    np.savez(folder / "trajectories.npz", **arrays)
+    plots.write_figures(folder, arrays)
+
+
+def _print_summary(rows, cfg, out: Path) -> None:
+    from jgsmc.app.report import terminal_table
+
+    print(terminal_table(rows, cfg.simulation.t_window))
+    for r in rows:
+        if r.diverged:
+            print(
+                f"jgsmc: warning: {r.name} DIVERGED at t = {r.diverged_time:.4g} s; "
+                "its metrics are not meaningful",
+                file=sys.stderr,
+            )
+    print(f"results in {out}")

@@ -1,0 +1,155 @@
+"""How to simulate: the rollout's options in groups, in the style of diffrax's
+``SaveAt`` and ``adjoint`` objects.
+
+``Sim`` is the one simulation spec that the command line, Monte-Carlo studies
+and tuning hand to ``jgsmc.rollout``: the step and the step count, the
+post-transient window, and four groups (what to save, how reverse mode
+checkpoints, which solver, how the control is applied). Every field is a plain
+Python value, so a ``Sim`` is hashable; ``rollout`` traces ``dt``,
+``t_window`` and ``blowup`` (a change of them does not recompile) and treats
+the rest as static structure.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+METHODS = ("rk4", "euler")
+CONTROL_MODES = ("continuous", "held")
+
+
+class SaveAt(NamedTuple):
+    """What the rollout keeps besides the metrics and the final state.
+
+    Attributes:
+        every: keep the step-start values of every k-th step in ``Result.traj``
+            (k must divide the steps); None keeps no trajectory, for long
+            horizons and large batches.
+    """
+
+    every: int | None = 1
+
+
+class Checkpoint(NamedTuple):
+    """Reverse mode's memory plan (``jax.checkpoint`` over the step loop).
+
+    Attributes:
+        segment: steps per checkpointed segment. 0: none, every stage's
+            intermediates are kept; 1: each step is recomputed once; K > 1 (a
+            divisor of the steps, and a multiple of ``SaveAt.every``): an outer
+            scan over segments of K steps stores one carry per segment and
+            recomputes one segment at a time.
+        keep_last: with ``segment >= 1``, the last steps (a multiple of the
+            segment) that are not checkpointed: their intermediates are stored
+            by the forward pass and never recomputed, so memory buys back that
+            share of the recomputation. ``jgsmc.checkpoint.plan`` sizes it from
+            a memory budget.
+    """
+
+    segment: int = 0
+    keep_last: int = 0
+
+
+class Solver(NamedTuple):
+    """The fixed-step integrator.
+
+    Attributes:
+        method: 'rk4' (classical 4th order) or 'euler' (1st order, for the
+            convergence-order contrast).
+        unroll: steps per loop iteration given to ``lax.scan`` (compile time
+            for run time).
+    """
+
+    method: str = "rk4"
+    unroll: int = 1
+
+
+class Control(NamedTuple):
+    """How the controller acts on the arm.
+
+    Attributes:
+        mode: 'continuous' evaluates the law at every RK4 stage; 'held'
+            evaluates it once per step and holds it (a digital controller
+            sampled at dt).
+        measurement_noise: add the scenario's ``noise_q``/``noise_dq`` to what
+            the controller measures.
+    """
+
+    mode: str = "continuous"
+    measurement_noise: bool = False
+
+    @property
+    def held(self) -> bool:
+        return self.mode == "held"
+
+
+class Sim(NamedTuple):
+    """One simulation: ``steps`` fixed steps of ``dt`` seconds.
+
+    Attributes:
+        dt: step [s] (traced by ``rollout``).
+        steps: number of steps (static).
+        t_window: start [s] of the post-transient window of the ``*_window``
+            metrics (traced).
+        save: ``SaveAt``.
+        checkpoint: ``Checkpoint`` (reverse mode only).
+        solver: ``Solver``.
+        control: ``Control``.
+        blowup: a state with |q| or |dq| past this bound counts as diverged
+            (traced).
+    """
+
+    dt: float
+    steps: int
+    t_window: float = 0.0
+    save: SaveAt = SaveAt()
+    checkpoint: Checkpoint = Checkpoint()
+    solver: Solver = Solver()
+    control: Control = Control()
+    blowup: float = 1e6
+
+    @property
+    def horizon(self) -> float:
+        return self.dt * self.steps
+
+
+def check_sim(sim: Sim) -> None:
+    """Raise ``ValueError`` naming the field if ``sim``'s structure is inconsistent."""
+    steps, every = sim.steps, sim.save.every
+    if not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"Sim.steps: {steps!r} must be an integer >= 1")
+    if every is not None and (every < 1 or steps % every):
+        raise ValueError(f"SaveAt.every: {every} must be >= 1 and divide steps={steps}")
+    if sim.solver.method not in METHODS:
+        raise ValueError(f"Solver.method: unknown {sim.solver.method!r}; use one of {METHODS}")
+    if sim.control.mode not in CONTROL_MODES:
+        raise ValueError(f"Control.mode: unknown {sim.control.mode!r}; use one of {CONTROL_MODES}")
+    _check_checkpoint(sim.checkpoint, steps, every)
+
+
+def _check_checkpoint(c: Checkpoint, steps: int, every: int | None) -> None:
+    segment, keep = int(c.segment), int(c.keep_last)
+    if segment < 0 or (segment > 1 and steps % segment):
+        raise ValueError(f"Checkpoint.segment: {segment} must be 0, 1 or a divisor of {steps}")
+    if segment > 1 and every is not None and segment % every:
+        raise ValueError(
+            f"Checkpoint.segment: {segment} must be a multiple of SaveAt.every={every}"
+        )
+    if not 0 <= keep <= steps or keep % max(segment, 1):
+        raise ValueError(
+            f"Checkpoint.keep_last: {keep} must be a multiple of segment={segment} in [0, {steps}]"
+        )
+    if every is not None and keep % every:
+        raise ValueError(f"Checkpoint.keep_last: {keep} must be a multiple of SaveAt.every={every}")
+
+
+__all__ = [
+    "CONTROL_MODES",
+    "METHODS",
+    "Checkpoint",
+    "Control",
+    "SaveAt",
+    "Sim",
+    "Solver",
+    "check_sim",
+]
