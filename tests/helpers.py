@@ -1,0 +1,118 @@
+"""Shared by the tuning tests (``from helpers import ...``; pytest puts tests/ on sys.path).
+
+Short horizons (0.2 s at 4 ms) and batches of 2-4 keep the tuning tests fast; the
+cost is compilation, so the jitted problems below are built once per test session
+(``functools.cache``) and every module's fixtures hand out the same compiled
+functions.
+
+The sampler is built from the kernel's own data types (``jgsmc.distributions``),
+so the kernel's tests do not import the application; tests/test_app_tuning.py
+checks that ``jgsmc.app.distributions.parse_distributions`` reads its TOML form
+to the same sampler.
+"""
+
+from __future__ import annotations
+
+import functools
+import tomllib
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import jgsmc as J
+from jgsmc.checkpoint import residual_bytes as checkpoint_residual_bytes
+from jgsmc.distributions import FieldDist, Sampler, centre
+from tuning.loss import LossSpec, Task, make_loss
+from tuning.optimize import make_gradient
+from tuning.params import gain_map
+
+ROOT = Path(__file__).resolve().parents[1]
+
+DT, STEPS = 0.004, 50  # 0.2 s
+
+# What [tuning.distributions] would say as TOML (tests/test_app_tuning.py reads it).
+SAMPLER_TABLE = {
+    "mass_offset": {"dist": "uniform", "low": -0.2, "high": 0.2},
+    "dist_phase": {"dist": "uniform", "low": -3.0, "high": 3.0},
+}
+
+
+def uniform(base, name: str, low: float, high: float) -> FieldDist:
+    """A uniform deviation of ``name`` in [low, high] around its centre in ``base``."""
+    shape = centre(base, name).shape
+    return FieldDist(
+        field=name,
+        kind="uniform",
+        low=np.full(shape, low),
+        high=np.full(shape, high),
+        mean=np.full(shape, 0.0),
+        std=np.full(shape, 0.0),
+        value=np.full(shape, 0.0),
+        relative=False,
+    )
+
+
+_BASE = J.paper_scenario()
+SAMPLER = Sampler(
+    _BASE,
+    tuple(uniform(_BASE, name, d["low"], d["high"]) for name, d in SAMPLER_TABLE.items()),
+)
+SAMPLE = jax.jit(SAMPLER.sample, static_argnums=1)
+
+
+def batch(seed, n=2):
+    """``n`` sampled arms from ``SAMPLER`` (the same arms for the same seed)."""
+    return SAMPLE(jax.random.key(seed), n)
+
+
+def residual_bytes(task, gm, spec, theta, scenarios, lam):
+    """Bytes per step the loss's reverse mode stores (``jgsmc.checkpoint``)."""
+
+    def loss_of_sim(s):
+        return lambda *a: make_loss(task._replace(sim=s), gm, spec)(*a)[0]
+
+    return checkpoint_residual_bytes(loss_of_sim, task.sim, theta, scenarios, lam)
+
+
+class Store:
+    """What ``tune``'s on_checkpoint callback was last given (a run folder's file)."""
+
+    def __init__(self):
+        self.text = None
+
+    def __call__(self, text):
+        self.text = text
+
+
+@functools.cache
+def pd_problem():
+    """Computed-torque PD (the cheapest law to compile): (gm, task, spec, vg, evaluate)
+    with vg the jitted reverse-mode loss-and-gradient, evaluate the jitted loss."""
+    gm = gain_map(J.default_pd_gains())
+    task = Task(J.TWO_LINK, J.ComputedTorquePD(), J.Sim(DT, STEPS))
+    spec = LossSpec(effort_weight=1e-4)
+    vg = make_gradient(task, gm, spec, "reverse")
+    evaluate = jax.jit(make_loss(task, gm, spec))
+    return gm, task, spec, vg, evaluate
+
+
+def small_config(tmp_path: Path, **tuning) -> Path:
+    """configs/tune.toml shrunk to 0.2 s, two steps and a PD controller, with the
+    ``tuning`` tables' keys added to the shipped ones; written to tmp_path."""
+    from jgsmc.app import config as C
+
+    doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
+    doc["simulation"] |= {"dt": DT, "horizon": 0.2, "save_every": 5, "t_window": 0.1}
+    doc["controller"].append({"name": "PD", "law": "ctc_pd", "gains": {"kp": 100.0, "kd": 20.0}})
+    t = doc["tuning"]
+    t["controller"] = "PD"
+    # Forward mode here (the other tests use reverse): it also compiles faster.
+    t["optimizer"] |= {"steps": 2, "checkpoint_every": 1, "test_every": 1, "mode": "forward"}
+    t["data"] |= {"train_batch": 2, "test_batch": 3}
+    t["loss"] |= {"t_window": 0.1}
+    for key, value in tuning.items():  # a table's keys are added to the shipped ones
+        t[key] = t[key] | value if isinstance(value, dict) and key in t else value
+    path = tmp_path / "small.toml"
+    path.write_text(C.to_toml(doc))
+    return path

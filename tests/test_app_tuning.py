@@ -1,0 +1,209 @@
+"""The application's tuning: the config's [tuning] section (parse_tuning,
+build_problem), and the `jgsmc tune`, `compare` and `pareto` commands."""
+
+import json
+import tomllib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import ROOT, SAMPLER, SAMPLER_TABLE, small_config
+
+import jgsmc as J
+from jgsmc.app import config as C
+from jgsmc.app.cli import main as jgsmc_main
+from jgsmc.app.distributions import parse_distributions
+from jgsmc.app.errors import ConfigError
+from jgsmc.app.tuning import parse_tuning
+from tuning.loss import make_loss, start_rates
+from tuning.params import unconstrain
+
+
+def test_the_tests_sampler_is_what_the_config_table_reads_to():
+    # tests/helpers.py builds SAMPLER from the kernel's types; the TOML form is the same.
+    parsed = parse_distributions(SAMPLER_TABLE, J.paper_scenario())
+    assert len(parsed.dists) == len(SAMPLER.dists)
+    for a, b in zip(parsed.dists, SAMPLER.dists, strict=True):
+        assert (a.field, a.kind, a.relative) == (b.field, b.kind, b.relative)
+        for x, y in zip(a[2:7], b[2:7], strict=True):
+            np.testing.assert_array_equal(x, y)
+    key = jax.random.key(5)
+    for x, y in zip(
+        jax.tree.leaves(parsed.sample(key, 3)), jax.tree.leaves(SAMPLER.sample(key, 3)), strict=True
+    ):
+        np.testing.assert_array_equal(x, y)
+
+
+# ---------------------------------------------------------------------------
+# The [tuning] section
+
+
+def test_remat_setting_is_read_and_checked(tmp_path):
+    settings = parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": False})))
+    assert settings.optim.remat is False and settings.optim.mode == "forward"  # the others kept
+    with pytest.raises(ConfigError, match="tuning.optimizer.remat"):
+        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": "no"})))
+    with pytest.raises(ConfigError, match="tuning.optimizer.remat_memory"):
+        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat_memory": -1.0})))
+    assert (
+        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": 10}))).optim.remat
+        == 10
+    )
+    # 0.2 s at 4 ms is 50 steps: 7 does not divide them, and the fix names one that does.
+    with pytest.raises(
+        ConfigError, match=r"remat: 7 is not a divisor of the 50 steps; use e.g. remat = 5"
+    ):
+        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": 7})))
+
+
+def test_remat_setting_must_hold_whole_sigma_sampling_periods(tmp_path):
+    # (remat = true's own choice of such a segment: tests/test_tuning_loss.py.)
+    loss = {"sigma_weight": 1.0, "sigma_every": 10}
+    msg = (
+        r"remat: 25 is not a divisor of the 50 steps and a multiple of sigma_every = 10; "
+        r"use e\.g\. remat = 10"
+    )
+    with pytest.raises(ConfigError, match=msg):
+        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": 25}, loss=loss)))
+
+
+@pytest.mark.parametrize(
+    "loss, law, field",
+    [
+        ({"margin": 1.5}, "GSMC", "tuning.loss.margin"),
+        ({"margin": 0.0}, "GSMC", "tuning.loss.margin"),
+        ({"margin_weight": 1.0}, "SMC", "tuning.loss.margin_weight"),
+    ],
+)
+def test_bad_margin_settings_name_their_field(tmp_path, loss, law, field):
+    from jgsmc.app.tuning import build_problem
+
+    doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
+    doc["tuning"]["loss"] |= loss
+    doc["tuning"]["controller"] = law
+    with pytest.raises(ConfigError) as err:
+        cfg = C.config_from_dict(doc)
+        build_problem(cfg, parse_tuning(cfg))
+    assert err.value.field == field
+
+
+def test_four_link_study_tunes_17_gains_from_a_start_inside_rk4s_limit():
+    """configs/tune-4link.toml: every GSMC gain of the 4 joints free (17), and the
+    starting loops inside RK4's stability limit at 2 ms on every training arm (the
+    boundary layer's at most 0.97 of 2.785, as its comment says); a short loss is finite."""
+    from jgsmc.app.tuning import build_problem, datasets
+
+    cfg = C.load_config(ROOT / "configs" / "tune-4link.toml")
+    settings = parse_tuning(cfg)
+    assert cfg.n_joints == 4 and settings.controller == "GSMC"
+    short = settings._replace(steps=50, loss=settings.loss._replace(t_window=0.025))
+    problem = build_problem(cfg, short)
+    assert problem.gm.size == 17
+    train = datasets(problem, short.data)[0](0)
+    gains = problem.gm.unravel(jnp.asarray(problem.gm.base))
+    rates = np.asarray(start_rates(problem.task, gains, train)) * 0.002
+    assert rates.shape == (16, 13) and 0.9 < rates[:, -1].max() <= 0.97
+    value, _ = make_loss(problem.task, problem.gm, short.loss)(
+        jnp.asarray(unconstrain(problem.gm)), jax.tree.map(lambda a: a[:2], train), 1e-5
+    )
+    assert np.isfinite(float(value)) and float(value) > 0
+
+
+# ---------------------------------------------------------------------------
+# jgsmc tune: the run folder, and the tuned gains through the config
+
+
+def test_tune_cli_writes_gains_that_load_back_through_the_config(tmp_path):
+    cfg = small_config(tmp_path)
+    out = tmp_path / "run"
+    assert jgsmc_main(["tune", str(cfg), "--out", str(out), "--quiet"]) == 0
+    for name in (
+        "tuned.toml",
+        "config.tuned.toml",
+        "report.md",
+        "loss.png",
+        "history.json",
+        "error_joint1.png",
+        "torque_joint2.png",
+        "checkpoint.json",
+    ):
+        assert (out / name).is_file(), name
+    tuned = json.loads((out / "gains.json").read_text())["tuned"]
+    # The fragment, pasted under a config's plant and scenario, loads to the same gains.
+    text = cfg.read_text() + "\n" + (out / "tuned.toml").read_text()
+    (tmp_path / "with_fragment.toml").write_text(text)
+    for path in (tmp_path / "with_fragment.toml", out / "config.tuned.toml"):
+        spec = next(s for s in C.build_controllers(C.load_config(path)) if s.label == "PD tuned")
+        assert C.gains_to_dict(spec.gains) == tuned  # bitwise: repr round-trips floats
+    assert tuned != {"kp": [100.0, 100.0], "kd": [20.0, 20.0]}
+    report = (out / "report.md").read_text()
+    assert "before: mean" in report and "RMS error" in report
+
+
+def test_tune_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
+    cfg = small_config(tmp_path, optimizer={"name": "adamm"})
+    assert jgsmc_main(["tune", str(cfg), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "tuning.optimizer.name" in err and "adam" in err
+    cfg = small_config(tmp_path)
+    assert jgsmc_main(["tune", str(cfg), "--out", str(tmp_path / "y"), "--resume"]) == 2
+    assert not (tmp_path / "x").exists()
+
+
+# ---------------------------------------------------------------------------
+# jgsmc compare and pareto
+
+
+def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tmp_path):
+    from jgsmc.app.compare import run_comparison
+    from jgsmc.app.tuning import build_problem
+
+    cfg = C.load_config(small_config(tmp_path, optimizer={"steps": 2}))
+    settings = parse_tuning(cfg)
+    problem = build_problem(cfg, settings)
+    # Two gradients do not buy one population of 16 random-search candidates x 2 arms.
+    with pytest.raises(ConfigError, match="tuning.optimizer.steps: the gradient run's budget"):
+        run_comparison(problem, settings, log=lambda s: None)
+    settings = settings._replace(optim=settings.optim._replace(steps=20))
+    doc = run_comparison(problem, settings, log=lambda s: None)
+    budget = doc["budget_rollouts"]
+    assert budget == int(doc["gradient"]["curve"][-1]["rollouts"])  # 20 gradients at their cost
+    for name in ("cma-es", "random"):
+        spent = doc[name]["curve"][-1]["rollouts"]
+        assert budget / 2 <= spent <= budget, (name, spent, budget)
+    for name in ("gradient", "cma-es", "random"):
+        d = doc[name]
+        assert np.isfinite(d["test"]) and d["test_median"] <= d["test_worst"]
+        assert d["test"] <= d["test_worst"] and d["best"] <= d["curve"][0]["best"]
+    for name, hit in doc["within_of_best"]["0.001"].items():
+        assert hit is None or hit["wall"] <= doc[name]["wall"]
+    assert any(hit is not None for hit in doc["within_of_best"]["0.001"].values())
+
+
+def test_within_of_best_times_each_method_against_the_lowest_loss_found():
+    from jgsmc.app.compare import within_of_best
+
+    def curve(*points):
+        return [{"wall": w, "rollouts": 10 * w, "best": b} for w, b in points]
+
+    curves = {
+        "gradient": curve((1.0, 2.0), (2.0, 1.005), (3.0, 1.0005)),
+        "cma-es": curve((1.0, 1.5), (4.0, 1.009), (9.0, 1.0)),  # the lowest, 1.0, at 9 s
+    }
+    out = within_of_best(curves, tolerances=(0.01, 0.001))
+    assert out["0.01"]["gradient"]["wall"] == 2.0 and out["0.01"]["cma-es"]["wall"] == 4.0
+    assert out["0.001"]["gradient"] == {"wall": 3.0, "rollouts": 30.0}
+    assert out["0.001"]["cma-es"]["wall"] == 9.0
+    assert within_of_best({"a": curve((1.0, 2.0)), "b": curve((1.0, 1.0))})["0.01"]["a"] is None
+
+
+@pytest.mark.parametrize("command", ["compare", "pareto"])
+def test_study_clis_never_overwrite_results(tmp_path, command, capsys):
+    out = tmp_path / "done"
+    out.mkdir()
+    (out / "compare.json").write_text("{}")
+    code = jgsmc_main([command, str(small_config(tmp_path)), "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.count("\n") == 0 and "--out" in err and "already holds" in err
+    assert (out / "compare.json").read_text() == "{}"

@@ -1,0 +1,175 @@
+"""tuning.loss: the risk measures, the loss's gradients against finite differences
+(both modes), reverse mode's checkpoint plan under a memory budget, the remat
+segments, and the stability-margin penalty (GSMC's loop rates inside RK4's limit)."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import DT, STEPS, batch, pd_problem, residual_bytes
+
+import jgsmc as J
+from jgsmc.checkpoint import kept_steps
+from tuning.loss import (
+    LossSpec,
+    Task,
+    cvar,
+    margin_penalty,
+    planned_checkpoint,
+    remat_segment,
+    smooth_max,
+)
+from tuning.optimize import make_gradient
+from tuning.params import gain_map, unconstrain
+
+# ---------------------------------------------------------------------------
+# Risk measures
+
+
+def test_cvar_and_smooth_max_bracket_mean_and_max():
+    x = jnp.array([1.0, 2.0, 3.0, 10.0])
+    assert float(cvar(x, 0.75)) == pytest.approx(10.0)  # the worst quarter
+    assert float(cvar(x, 0.5)) == pytest.approx(6.5)
+    assert float(cvar(x, 0.0)) == pytest.approx(4.0)  # the mean
+    assert float(cvar(x, 0.625)) == pytest.approx((10.0 + 0.5 * 3.0) / 1.5)  # fractional sample
+    assert 4.0 < float(smooth_max(x, 1.0)) < 10.0
+    assert float(smooth_max(x, 1e-3)) == pytest.approx(10.0 - 1e-3 * math.log(4), abs=1e-6)
+    assert float(smooth_max(x, 1e4)) == pytest.approx(4.0, rel=1e-3)
+
+
+# ---------------------------------------------------------------------------
+# Gradients against central finite differences (GSMC, float64)
+
+
+@pytest.fixture(scope="module")
+def gsmc_problem():
+    gm = gain_map(J.paper_gsmc_gains(), bounds={"zeta": (0.05, 5.0)})
+    sim = Task(J.TWO_LINK, J.GSMC(), J.Sim(DT, STEPS))
+    # margin 0.1 at 4 ms: the boundary layer's loop (about 160/s here) is over it, so
+    # the margin penalty is active and its gradient checked too.
+    spec = LossSpec(
+        effort="uk",
+        effort_weight=1e-2,
+        risk="smoothmax",
+        temperature=0.5,
+        margin_weight=1e-2,
+        margin=0.1,
+    )
+    return gm, sim, spec, batch(7, 3)
+
+
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+def test_gradient_matches_central_differences(gsmc_problem, mode):
+    gm, sim, spec, scn = gsmc_problem
+    vg = make_gradient(sim, gm, spec, mode)
+    theta = jnp.asarray(unconstrain(gm)) + 0.05  # off the round starting values
+    lam = jnp.asarray(spec.effort_weight)
+    value, grad, _ = vg(theta, scn, lam)
+    h = 1e-5
+    fd = np.zeros(gm.size)
+    for i in range(gm.size):
+        e = jnp.zeros(gm.size).at[i].set(h)
+        fd[i] = (float(vg(theta + e, scn, lam)[0]) - float(vg(theta - e, scn, lam)[0])) / (2 * h)
+    rel = np.linalg.norm(np.asarray(grad) - fd) / np.linalg.norm(fd)
+    assert np.isfinite(float(value)) and rel < 1e-5, (rel, np.asarray(grad), fd)
+    per_entry = np.abs(np.asarray(grad) - fd) / np.maximum(np.abs(fd), 1e-3 * np.abs(fd).max())
+    assert per_entry.max() < 1e-5
+
+
+# ---------------------------------------------------------------------------
+# Reverse mode's memory: the steps kept under a budget (computed-torque PD)
+
+
+@pytest.fixture(scope="module")
+def pd():
+    return pd_problem()
+
+
+def test_memory_budget_keeps_the_final_steps_that_fit(pd):
+    gm, sim, spec, vg, _ = pd
+    theta, lam = jnp.asarray(unconstrain(gm)) + 0.1, jnp.asarray(1e-4)
+    two, four = batch(0, 2), batch(0, 4)
+    per2 = residual_bytes(sim, gm, spec, theta, two, lam)
+    per4 = residual_bytes(sim, gm, spec, theta, four, lam)
+    # Per step and linear in the batch: what the vjp stores does not depend on the horizon.
+    assert per2 > 0 and per4 / per2 == pytest.approx(2.0, rel=0.02)
+    segment = remat_segment(True, sim.sim.steps)
+    assert (
+        kept_steps(per4 * 23.5, per4, sim.sim.steps, segment) == 20
+    )  # 23 steps fit, 5 per segment
+    assert kept_steps(1e12, per4, sim.sim.steps, segment) == sim.sim.steps
+    assert kept_steps(0.0, per4, sim.sim.steps, segment) == 0
+    assert kept_steps(per4 * 23.5, per4, sim.sim.steps, segment, multiple=4) == 20  # lcm(5, 4)
+    # What make_loss(..., memory=) plans for this batch: the same count; none without a budget.
+    assert planned_checkpoint(sim, gm, spec, True, per4 * 23.5, theta, four, lam).keep_last == 20
+    assert planned_checkpoint(sim, gm, spec, True, None, theta, four, lam).keep_last == 0
+    assert planned_checkpoint(sim, gm, spec, False, 1e12, theta, four, lam).keep_last == 0
+
+
+def test_memory_budget_keeps_intermediates_not_the_result(pd):
+    # (Part of the steps kept: tests/test_rollout.py's keep_last tests.)
+    gm, sim, spec, vg, _ = pd
+    theta, scn, lam = jnp.asarray(unconstrain(gm)) + 0.1, batch(0, 4), jnp.asarray(1e-4)
+    per = residual_bytes(sim, gm, spec, theta, scn, lam)
+    kept = make_gradient(sim, gm, spec, "reverse", True, 1e12)  # all 50 steps fit: remat=False
+
+    def temp(fn):
+        return fn.lower(theta, scn, lam).compile().memory_analysis().temp_size_in_bytes
+
+    # XLA's plan grows by about the estimate; the value and gradient do not change.
+    grown = temp(kept) - temp(vg)
+    assert 0.5 * per * sim.sim.steps <= grown <= 1.2 * per * sim.sim.steps
+    (value, grad, _), (value_k, grad_k, _) = vg(theta, scn, lam), kept(theta, scn, lam)
+    assert float(value_k) == pytest.approx(float(value), rel=1e-14)
+    np.testing.assert_allclose(np.asarray(grad_k), np.asarray(grad), rtol=1e-11, atol=0)
+
+
+@pytest.mark.parametrize("steps, segment", [(2500, 50), (10000, 100), (50, 5), (97, 1), (1, 1)])
+def test_remat_true_picks_the_divisor_nearest_sqrt_steps(steps, segment):
+    assert remat_segment(True, steps) == segment
+    assert remat_segment(False, steps) == 0 and remat_segment(4, steps) == 4
+
+
+def test_remat_segments_hold_whole_sigma_sampling_periods():
+    # (The config's check of a remat setting against sigma_every: tests/test_app_tuning.py.)
+    assert remat_segment(True, 2500, 20) == 100  # 50 is nearer sqrt(2500) but not a multiple
+
+
+# ---------------------------------------------------------------------------
+# The stability-margin penalty (GSMC's loop rates inside RK4's limit)
+
+
+@pytest.mark.parametrize("method", ["rk4", "euler"])
+def test_real_axis_limits_are_where_the_stability_polynomial_reaches_one(method):
+    from jgsmc.integrators import REAL_AXIS_LIMIT
+
+    def amplification(z):  # one step of dx/dt = lambda x, z = lambda dt
+        return 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24 if method == "rk4" else 1 + z
+
+    x = REAL_AXIS_LIMIT[method]
+    assert abs(abs(amplification(-x)) - 1) < 1e-12
+    assert abs(amplification(-0.999 * x)) < 1 < abs(amplification(-1.001 * x))
+
+
+def test_gsmc_loop_rates_are_its_gains_and_the_boundary_layers_fastest_mode():
+    gains = J.paper_gsmc_gains()._replace(rho=jnp.array([100.0, 10.0]), zeta=jnp.asarray(0.5))
+    d = jnp.array([[8.0, 0.3], [0.3, 0.2]])
+    rates = np.asarray(J.GSMC().loop_rates(gains, d))
+    layer = np.max(np.linalg.eigvals(np.linalg.inv(np.asarray(d)) @ np.diag([100.0, 10.0])).real)
+    np.testing.assert_allclose(rates[:6], np.concatenate([gains.gamma, gains.kappa, gains.l]))
+    np.testing.assert_allclose(rates[6], layer / 0.5, rtol=1e-12)
+    diag = np.asarray(J.GSMC().loop_rates(gains, jnp.diag(jnp.array([8.0, 0.2]))))
+    assert diag[6] == pytest.approx(max(100.0 / 8.0, 10.0 / 0.2) / 0.5, rel=1e-12)
+
+
+def test_margin_penalty_is_zero_inside_the_margin_and_grows_outside():
+    limit = 2.785293563405282
+    dt, margin = 0.002, 0.5
+    inside = jnp.array([[0.99 * margin * limit / dt, 1.0]])
+    assert float(margin_penalty(inside, dt, margin)[0]) == 0.0
+    out = [
+        float(margin_penalty(jnp.array([[f * margin * limit / dt]]), dt, margin)[0])
+        for f in (1.1, 1.5)
+    ]
+    np.testing.assert_allclose(out, [0.1**2, 0.5**2], rtol=1e-12)

@@ -1,0 +1,148 @@
+"""tuning.optimize: the guarded optimiser loop (the loss falls, NaN and spike
+rejection, L-BFGS, resume from a checkpoint) on computed-torque PD, the cheapest
+law to compile."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import SAMPLE, Store, batch, pd_problem
+
+from tuning.optimize import (
+    OptimSpec,
+    advance,
+    init_state,
+    make_optimizer,
+    training_batches,
+    tune,
+)
+from tuning.params import unconstrain
+
+
+@pytest.fixture(scope="module")
+def pd():
+    return pd_problem()
+
+
+def test_loss_falls_on_a_small_problem(pd):
+    gm, _, spec, vg, evaluate = pd
+    train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
+    r = tune(
+        vg,
+        evaluate,
+        unconstrain(gm),
+        OptimSpec(steps=8, learning_rate=0.2),
+        train=train,
+        test=batch(1),
+        lam=spec.effort_weight,
+    )
+    assert r.tests[0]["step"] == 0 and r.tests[-1]["final"]
+    assert r.best_loss < 0.8 * r.history[0]["loss"]
+    assert r.tests[-1]["loss"] < 0.8 * r.tests[0]["loss"]  # and on held-out samples
+
+
+def test_lbfgs_loss_falls_and_resumes_to_the_same_point(pd):
+    gm, _, spec, vg, evaluate = pd
+    opts = OptimSpec(optimizer="lbfgs", learning_rate=1.0, steps=6, checkpoint_every=2)
+    train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
+    args = dict(train=train, lam=spec.effort_weight)
+    full = tune(vg, evaluate, unconstrain(gm), opts, **args)
+    assert full.best_loss < 0.8 * full.history[0]["loss"]
+
+    def interrupt(rec):
+        if rec["step"] == 3:
+            raise KeyboardInterrupt
+
+    saved = Store()
+    with pytest.raises(KeyboardInterrupt):
+        tune(vg, evaluate, unconstrain(gm), opts, on_step=interrupt, on_checkpoint=saved, **args)
+    resumed = tune(vg, evaluate, unconstrain(gm), opts, resume_from=saved.text, **args)
+    np.testing.assert_array_equal(resumed.state.theta, full.state.theta)
+
+
+def test_advance_rejects_a_non_finite_gradient_without_applying_it():
+    opt = make_optimizer(OptimSpec())
+    s0 = init_state(opt, jnp.array([1.0, 2.0]))
+    s1, ok1 = advance(opt, s0, 1.0, jnp.array([0.5, -0.5]), 0.5)
+    s2, ok2 = advance(opt, s1, jnp.nan, jnp.array([jnp.nan, 0.0]), 0.5)
+    assert bool(ok1) and not bool(ok2)
+    np.testing.assert_array_equal(s2.anchor, s1.anchor)
+    np.testing.assert_array_equal(s2.theta, s1.anchor + 0.5 * s1.update)  # same step, halved
+    for a, b in zip(jax.tree.leaves(s2.opt_state), jax.tree.leaves(s1.opt_state), strict=True):
+        np.testing.assert_array_equal(a, b)  # the NaN never reached Adam's moments
+    # An exploding (finite) gradient is rejected the same way, a calm one accepted.
+    s3, ok3 = advance(opt, s2, 1.0, jnp.array([1e6, 0.0]), 0.5, spike=1e3)
+    s4, ok4 = advance(opt, s2, 1.0, jnp.array([5.0, 0.0]), 0.5, spike=1e3)
+    assert not bool(ok3) and bool(ok4) and float(s3.scale) == 0.25
+
+
+def test_nan_in_a_rollout_is_reported_and_the_step_not_applied(pd):
+    gm, _, spec, vg, evaluate = pd
+    good = batch(0)
+    absurd = good._replace(q0=good.q0.at[0, 0].set(jnp.nan))  # one impossible arm at step 3
+    seen, messages = [], []
+
+    def recording(theta, scn, lam):
+        seen.append(np.asarray(theta))
+        return vg(theta, scn, lam)
+
+    r = tune(
+        recording,
+        evaluate,
+        unconstrain(gm),
+        OptimSpec(steps=6, learning_rate=0.2),
+        train=lambda k: absurd if k == 3 else good,
+        lam=spec.effort_weight,
+        log=messages.append,
+    )
+    assert [h["accepted"] for h in r.history] == [True, True, True, False, True, True]
+    assert len(messages) == 1 and "non-finite" in messages[0] and "rejected" in messages[0]
+    assert all(np.all(np.isfinite(t)) for t in seen)
+    # Step 4 retries step 2's update at half the size: nothing from step 3 was applied.
+    np.testing.assert_allclose(seen[4], seen[2] + 0.5 * (seen[3] - seen[2]), rtol=0, atol=1e-14)
+    assert r.history[3]["scale"] == 0.5 and r.history[4]["scale"] == pytest.approx(0.55)
+
+
+def test_resume_equals_uninterrupted(pd):
+    gm, _, spec, vg, evaluate = pd
+    opts = OptimSpec(
+        steps=6, learning_rate=0.2, checkpoint_every=2, test_every=2, fresh_samples=True
+    )
+    train = training_batches(SAMPLE, jax.random.key(3), 2, fresh=True)
+    args = dict(train=train, test=batch(1), lam=spec.effort_weight)
+    full = tune(vg, evaluate, unconstrain(gm), opts, **args)
+
+    def interrupt(rec):
+        if rec["step"] == 3:
+            raise KeyboardInterrupt
+
+    saved = Store()
+    with pytest.raises(KeyboardInterrupt):
+        tune(vg, evaluate, unconstrain(gm), opts, on_step=interrupt, on_checkpoint=saved, **args)
+    done = json.loads(saved.text)
+    assert done["step"] == 2  # the interrupted run had checkpointed after step 2 only
+    resumed = tune(vg, evaluate, unconstrain(gm), opts, resume_from=saved.text, **args)
+    np.testing.assert_array_equal(resumed.best_theta, full.best_theta)
+    np.testing.assert_array_equal(resumed.state.theta, full.state.theta)
+    assert [h["loss"] for h in resumed.history] == [h["loss"] for h in full.history]
+    assert [t["loss"] for t in resumed.tests] == [t["loss"] for t in full.tests]
+
+
+def test_resume_refuses_other_settings(pd):
+    gm, _, spec, vg, evaluate = pd
+    train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
+    saved = Store()
+    first = tune(
+        vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, on_checkpoint=saved
+    )
+    with pytest.raises(ValueError, match="other optimiser settings"):
+        tune(vg, evaluate, unconstrain(gm), OptimSpec(steps=2), train=train, resume_from=saved.text)
+    # A checkpoint from before a setting existed resumes with that setting's default.
+    doc = json.loads(saved.text)
+    del doc["spec"]["remat"]
+    again = tune(
+        vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, resume_from=json.dumps(doc)
+    )
+    assert again.best_loss == first.best_loss and len(again.history) == len(first.history)
