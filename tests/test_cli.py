@@ -24,6 +24,7 @@ from jgsmc.app import config as C
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = (ROOT / "configs" / "paper.toml").read_text()
 FILES = [
+    "manifest.json",
     "metrics.json",
     "metrics.csv",
     "metrics.md",
@@ -261,7 +262,6 @@ def test_module_runs_as_a_subprocess(run, tmp_path):
 
 
 def test_figures_redraw_from_a_run_for_chosen_controllers(run, tmp_path):
-    from jgsmc.app import plots
 
     _, out = run
     assert cli.main(["plot", str(out), "--only", "SMC", "--out", str(tmp_path)]) == 0
@@ -271,7 +271,6 @@ def test_figures_redraw_from_a_run_for_chosen_controllers(run, tmp_path):
 
 
 def test_report_rebuilds_the_tables_from_metrics_json(run, capsys):
-    from jgsmc.app import report
 
     _, out = run
     for fmt, name in (("markdown", "metrics.md"), ("csv", "metrics.csv")):

@@ -3,11 +3,9 @@ and the command's resume, determinism and refusals. Short horizons, few samples.
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import jax
@@ -19,7 +17,7 @@ from jgsmc import montecarlo as mc
 from jgsmc.app import config as C
 from jgsmc.app.cli import main
 from jgsmc.app.distributions import parse_distributions
-from jgsmc.app.montecarlo import _sigterm_as_interrupt
+from jgsmc.app.runs import partial_path
 
 ROOT = Path(__file__).resolve().parents[1]
 # B, STEPS and save_every match the command's chunks below, so the compiled GSMC
@@ -170,14 +168,6 @@ def test_sharded_over_4_host_devices_equals_one_device():
     assert float(words[-1]) <= 1e-12
 
 
-def test_sigterm_stops_a_run_like_ctrl_c_and_the_old_handler_comes_back():
-    before = signal.getsignal(signal.SIGTERM)
-    with pytest.raises(KeyboardInterrupt), _sigterm_as_interrupt():
-        os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(5)  # the handler raises as soon as the signal arrives
-    assert signal.getsignal(signal.SIGTERM) is before
-
-
 # ---------------------------------------------------------------------------
 # The command
 
@@ -243,8 +233,9 @@ def test_resume_after_an_interruption_equals_an_uninterrupted_run(uninterrupted,
     cfg, out = _config(tmp_path), tmp_path / "resumed"
     # Stop after 2 of the 6 chunks, as Ctrl-C would: exit 130, finished chunks kept.
     assert main(["montecarlo", str(cfg), "--out", str(out), "--max-chunks", "2"]) == 130
-    assert len(list((out / "chunks").glob("*.npz"))) == 2
-    assert not (out / "summary.json").exists()
+    # The finished chunks are kept in the staging folder; DIR appears only when complete.
+    assert len(list((partial_path(out) / "chunks").glob("*.npz"))) == 2
+    assert not out.exists()
     assert main(["montecarlo", "--out", str(out), "--resume"]) == 0  # config from the folder
     for name in ("metrics.csv", "summary.md"):
         assert (out / name).read_bytes() == (uninterrupted / name).read_bytes(), name
@@ -256,7 +247,7 @@ def test_resume_after_an_interruption_equals_an_uninterrupted_run(uninterrupted,
 def test_resume_refuses_a_folder_of_another_study(uninterrupted, tmp_path, capsys):
     cfg = _config(tmp_path, samples=12)
     assert main(["montecarlo", str(cfg), "--out", str(uninterrupted), "--resume"]) == 2
-    assert "different study" in capsys.readouterr().err
+    assert "finished run" in capsys.readouterr().err
 
 
 def test_existing_results_are_refused_without_force(uninterrupted, tmp_path, capsys):

@@ -14,6 +14,7 @@ import importlib
 import sys
 
 from jgsmc import __version__
+from jgsmc.app import interrupt
 from jgsmc.app.errors import ConfigError
 
 # command -> (module, one-line help)
@@ -29,14 +30,23 @@ COMMANDS = {
 DESCRIPTION = "Simulate, stress-test and tune sliding-mode controllers of robot manipulators."
 EPILOG = """exit status:
   0    done
+  1    a bug: a traceback (please report it)
   2    bad input: one line on stderr naming the field and the fix; nothing written
   130  interrupted (Ctrl-C or SIGTERM): what was kept and how to resume is printed
+
+Run folders are staged beside --out and moved into place only when complete;
+--force replaces only a jgsmc run folder; see docs/cli.md.
 
 Run 'jgsmc COMMAND --help' for a command's options."""
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    with interrupt.handling():  # Ctrl-C from here on: exit 130, never a traceback
+        return _main(argv)
+
+
+def _main(argv: list[str]) -> int:
     try:
         args = build_parser(argv).parse_args(argv)
         if args._command is None:
@@ -45,20 +55,29 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 2
-        return int(args._command(args) or 0)
+        interrupt.set_prefix(f"jgsmc {args._name}")
+        return int(interrupt.run(lambda: args._command(args) or 0))
     except SystemExit as e:  # argparse: --help, --version (0) and usage errors (2)
         return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     except ConfigError as e:
         print(f"jgsmc: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("jgsmc: interrupted", file=sys.stderr)
+    except KeyboardInterrupt:  # outside interrupt.run (argument parsing, imports)
+        print("jgsmc: interrupted; nothing was written", file=sys.stderr)
         return 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with usage errors in one line (the usage is in --help)."""
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {message}; see {self.prog} --help", file=sys.stderr)
+        raise SystemExit(2)
 
 
 def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     """The parser; a command's options are added only when argv names it."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="jgsmc",
         description=DESCRIPTION,
         epilog=EPILOG,
@@ -66,7 +85,7 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"jgsmc {__version__}")
     parser.set_defaults(_command=None)
-    sub = parser.add_subparsers(title="commands", metavar="COMMAND")
+    sub = parser.add_subparsers(title="commands", metavar="COMMAND", parser_class=_Parser)
     chosen = next((a for a in argv if not a.startswith("-")), None)
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(
@@ -79,7 +98,7 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
         if name == chosen:
             command = importlib.import_module(module)
             command.add_arguments(p)
-            p.set_defaults(_command=command.run)
+            p.set_defaults(_command=command.run, _name=name)
     return parser
 
 

@@ -202,25 +202,32 @@ def add_arguments(parser) -> None:
         default="runs/compare",
         help="where compare.json and compare.png go (default: runs/compare)",
     )
-    parser.add_argument("--force", action="store_true", help="replace DIR if it holds a run")
+    parser.add_argument(
+        "--force", action="store_true", help="replace DIR if it is a jgsmc run folder"
+    )
 
 
 def run(args) -> int:
     from jgsmc.app import config as C
+    from jgsmc.app import guards, interrupt
     from jgsmc.app.mc_plots import save
-    from jgsmc.app.runs import check_target, write_json
+    from jgsmc.app.runs import RunFolder, fingerprint, write_json
     from jgsmc.app.tuning import build_problem, parse_tuning
 
     out = Path(args.out)
-    check_target(out, args.force)
+    folder = RunFolder("compare", out, force=args.force, config=args.config)
+    folder.check()
     cfg = C.load_config(args.config or C.builtin_config_path("tune.toml"))
     settings = parse_tuning(cfg)
+    guards.check_tune(cfg, settings)
     C.apply_precision(cfg)
     problem = build_problem(cfg, settings)
-    doc = run_comparison(problem, settings, log=lambda s: print(s, file=sys.stderr))
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "compare.json", doc)
-    save(comparison_figure(doc), out / "compare.png")
+    interrupt.set_message("interrupted; nothing was written")
+    with folder.staged({"fingerprint": fingerprint(cfg)}) as work:
+        doc = run_comparison(problem, settings, log=lambda s: print(s, file=sys.stderr))
+        interrupt.check()
+        write_json(work / "compare.json", doc)
+        save(comparison_figure(doc), work / "compare.png")
     for k in ("gradient", "cma-es", "random"):
         print(
             f"{k}: training loss {doc[k]['best']:.7g}, test loss {doc[k]['test']:.7g} "
@@ -229,6 +236,7 @@ def run(args) -> int:
         )
     print(f"gradient reaches CMA-ES's final loss: {doc['gradient_reaches_cma_final']}")
     print(f"within a tolerance of the best loss found: {doc['within_of_best']}")
+    print(f"results in {out}")
     return 0
 
 

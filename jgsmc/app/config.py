@@ -30,6 +30,7 @@ from jgsmc.app.fields import (
     type_name,
     vector,
 )
+from jgsmc.app.guards import blowup_bound
 from jgsmc.controllers import LAWS
 from jgsmc.controllers.smc import FORMS
 from jgsmc.controllers.smoothing import SMOOTHING
@@ -196,7 +197,9 @@ def config_from_dict(doc: dict, path: str | Path | None = None) -> Config:
         for x in raw["scenario"]["uncertainty"]["noise_q"]
         + raw["scenario"]["uncertainty"]["noise_dq"]
     )
-    sim = sim._replace(control=sim.control._replace(measurement_noise=noisy))
+    sim = sim._replace(
+        control=sim.control._replace(measurement_noise=noisy), blowup=blowup_bound(raw)
+    )
     return Config(path and Path(path), raw, precision, sim, sections)
 
 
@@ -219,6 +222,9 @@ def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
     dt = number(t.get("dt", 0.001), f"{where}.dt", Field(False, bound="> 0"))
     horizon = number(t.get("horizon", 10.0), f"{where}.horizon", Field(False, bound="> 0"))
     ratio = horizon / dt
+    from jgsmc.app.guards import check_steps
+
+    check_steps(ratio, dt, horizon, f"{where}.horizon")  # before any loop over the steps
     steps = round(ratio)
     if steps < 1 or abs(ratio - steps) > 1e-9 * steps:
         raise ConfigError(
@@ -254,7 +260,18 @@ def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
 
 
 def _divisor_near(steps: int, target: int) -> int:
-    return min((d for d in range(1, steps + 1) if steps % d == 0), key=lambda d: abs(d - target))
+    """The divisor of ``steps`` nearest ``target`` (the smaller on a tie); at most
+    2 target tries, since 1 divides everything."""
+    return divisor_near(steps, target)
+
+
+def divisor_near(steps: int, target: int) -> int:
+    target = max(1, min(target, steps))
+    for dist in range(target):
+        for d in (target - dist, target + dist):
+            if 1 <= d <= steps and steps % d == 0:
+                return d
+    return 1
 
 
 def _plant(t: dict, where: str) -> dict:
@@ -333,9 +350,10 @@ def controller_table(t: dict, where: str, n: int) -> dict:
     check_keys(t, ("name", "law", "gains") + tuple(options), where, f"law '{law}'")
     name = t.get("name", law)
     if not isinstance(name, str) or not name.strip():
+        what = "an empty string" if isinstance(name, str) else type_name(name)
         raise ConfigError(
             f"{where}.name",
-            f"is {type_name(name)}, expected a non-empty string",
+            f"is {what}, expected a non-empty string",
             'add name = "..." (the label in tables and plots)',
         )
     out = {"name": name, "law": law}

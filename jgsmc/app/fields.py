@@ -36,7 +36,10 @@ def number(v, field: str, f: Field) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ConfigError(field, f"is {type_name(v)}, expected a number", "write e.g. 1.0")
     x = float(v)
-    if math.isnan(x) or (f.finite and math.isinf(x)):
+    if math.isnan(x):
+        expected = "a finite number" if f.finite else "a number (inf is allowed)"
+        raise ConfigError(field, f"is nan, expected {expected}", "write a number")
+    if f.finite and math.isinf(x):
         raise ConfigError(field, f"is {x}, expected a finite number", "write a finite value")
     if not BOUNDS[f.bound](x):
         raise ConfigError(field, f"is {x}, must be {f.bound}", f"choose a value {f.bound}")

@@ -24,22 +24,21 @@ measurement_noise (default: on when a noise level can be > 0), distributions.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
 import hashlib
 import io
 import json
 import re
-import shutil
-import signal
 import sys
+import warnings
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from jgsmc.app.errors import ConfigError
-from jgsmc.app.fields import check_keys, integer
+from jgsmc.app.fields import check_keys, integer, type_name
+from jgsmc.app.runs import atomic_write, read_manifest
 
 KEYS = (
     "samples",
@@ -71,7 +70,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="complete the interrupted run in DIR (only missing chunks)",
     )
-    parser.add_argument("--force", action="store_true", help="replace DIR if it holds results")
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="replace DIR if it is a jgsmc run folder (or discard an interrupted run of DIR)",
+    )
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="validate CONFIG and DIR, print the study's size, and stop (writes nothing)",
+    )
     # Test hook: stop as if interrupted after this many newly computed chunks.
     parser.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
 
@@ -79,59 +87,88 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     """The command. 0 done; 2 bad input (ConfigError, nothing run); 130 interrupted."""
     from jgsmc.app import config as C
-    from jgsmc.app.runs import default_run_dir
+    from jgsmc.app import guards, interrupt
+    from jgsmc.app.runs import RunFolder, default_run_dir, fingerprint
 
     if args.resume and not args.out:
         raise ConfigError("--resume", "needs the run folder", "pass --out DIR")
     out = Path(args.out) if args.out else default_run_dir("montecarlo")
-    cfg = C.load_config(_config_path(args, out))
+    folder = RunFolder(
+        "montecarlo",
+        out,
+        force=args.force,
+        resume=args.resume,
+        config=args.config,
+        resumable=True,
+        keep=lambda work: any((work / "chunks").glob("*.npz")),
+    )
+    folder.check()
+    cfg = C.load_config(_config_path(args, folder))
     C.apply_precision(cfg)
     study = load_study(cfg)
-    manifest = prepare_folder(study, out, resume=args.resume, force=args.force)
-    with _sigterm_as_interrupt():
-        try:
-            run_chunks(study, out, manifest, max_chunks=args.max_chunks)
-        except KeyboardInterrupt:
-            again = f"jgsmc montecarlo --out {out} --resume"
-            print(
-                f"jgsmc montecarlo: interrupted; finished chunks are kept in {out}; "
-                f"complete with: {again}",
-                file=sys.stderr,
-            )
-            return 130
-    summary = write_report(study, out)
+    guards.check_montecarlo(
+        cfg, study.samples, study.chunk_size, study.save_every, len(study.controllers)
+    )
+    manifest = {
+        "fingerprint": fingerprint(cfg),
+        "samples": study.samples,
+        "chunk_size": study.chunk_size,
+        "controllers": _labels(study),
+    }
+    if args.resume:
+        _check_same_study(folder, manifest)
+    if args.check:
+        print(
+            f"ok: {study.samples:,} samples x {len(study.controllers)} controllers in "
+            f"{len(study.chunks)} chunks, {cfg.simulation.steps:,} steps each; would write {out}"
+        )
+        return 0
+    total = len(study.chunks) * len(study.controllers)
+
+    def interrupted() -> str:
+        kept = len(list((folder.partial / "chunks").glob("*.npz")))
+        if not folder.kept():
+            return "interrupted; nothing was kept" + _untouched(out)
+        return (
+            f"interrupted; {kept} of {total} chunks are kept in {folder.partial}"
+            f"{_untouched(out)}; finish with: jgsmc montecarlo --out {out} --resume"
+        )
+
+    interrupt.set_message(interrupted)
+    with folder.staged(manifest) as work:
+        if not args.resume:
+            atomic_write(work / "config.resolved.toml", C.resolved_toml(cfg))
+        run_chunks(study, work, read_manifest(work), max_chunks=args.max_chunks)
+        interrupt.check()
+        summary = write_report(study, work)
     print(summary_markdown(summary, study.headline, brief=True))
     print(f"results in {out}")
     return 0
 
 
-def _config_path(args, out: Path):
+def _untouched(out: Path) -> str:
+    return f" ({out} is untouched)" if out.exists() else ""
+
+
+def _check_same_study(folder, manifest: dict) -> None:
+    old = folder.manifest() or {}
+    if old.get("fingerprint") != manifest["fingerprint"]:
+        raise ConfigError(
+            "--resume",
+            f"{folder.partial} holds a different study (config or version changed)",
+            "resume with the same config (or without CONFIG: the saved one), or start over "
+            "with --force",
+        )
+
+
+def _config_path(args, folder):
     from jgsmc.app.config import builtin_config_path
 
     if args.config:
         return args.config
-    saved = out / "config.resolved.toml"
-    if args.resume and saved.is_file():
-        return saved
+    if args.resume:
+        return folder.saved_config()
     return builtin_config_path("montecarlo.toml")
-
-
-@contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """SIGTERM stops the run like Ctrl-C: between chunks, keeping the finished ones."""
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread: leave signals alone
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 # ---------------------------------------------------------------------------
@@ -189,7 +226,9 @@ def load_study(cfg) -> Study:
 
 
 def _divisor(steps: int, target: int) -> int:
-    return min((d for d in range(1, steps + 1) if steps % d == 0), key=lambda d: abs(d - target))
+    from jgsmc.app.config import divisor_near
+
+    return divisor_near(steps, target)
 
 
 def _select(specs: list, labels) -> list:
@@ -267,7 +306,12 @@ def _noise(t: dict, sampler, cfg) -> bool:
 
     if "measurement_noise" in t:
         if not isinstance(t["measurement_noise"], bool):
-            raise ConfigError("montecarlo.measurement_noise", "expected true or false", "")
+            v = t["measurement_noise"]
+            raise ConfigError(
+                "montecarlo.measurement_noise",
+                f"is {type_name(v)} {v!r}, expected true or false",
+                "write measurement_noise = true or measurement_noise = false",
+            )
         return t["measurement_noise"]
     sampled = any(
         np.any(support(d, centre(sampler.base, d.field))[1] > 0)
@@ -283,48 +327,9 @@ def _noise(t: dict, sampler, cfg) -> bool:
 
 def fingerprint(study: Study) -> str:
     """What must not change between a run and its --resume: config, versions."""
-    import jax
+    from jgsmc.app.runs import fingerprint as config_fingerprint
 
-    from jgsmc import __version__
-
-    doc = {"config": study.cfg.raw, "jgsmc": __version__, "jax": jax.__version__}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def prepare_folder(study: Study, out: Path, *, resume: bool, force: bool) -> dict:
-    """Check (or create) the run folder and its manifest; write config and samples."""
-    from jgsmc.app.config import resolved_toml
-    from jgsmc.app.runs import atomic_write, check_target, write_json
-
-    manifest = {
-        "fingerprint": fingerprint(study),
-        "samples": study.samples,
-        "chunk_size": study.chunk_size,
-        "controllers": _labels(study),
-    }
-    path = out / "manifest.json"
-    if resume and path.is_file():
-        old = json.loads(path.read_text())
-        if old.get("fingerprint") != manifest["fingerprint"]:
-            raise ConfigError(
-                "--resume",
-                f"{out} holds a different study (config or version changed)",
-                "rerun with the same config, or use --force",
-            )
-        return old
-    if resume and out.is_dir() and any(out.iterdir()):
-        raise ConfigError(
-            "--resume",
-            f"{out} is not a montecarlo run folder",
-            "choose the folder of an interrupted run",
-        )
-    check_target(out, force)
-    if force and out.is_dir():
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "config.resolved.toml", resolved_toml(study.cfg))
-    write_json(path, manifest)
-    return manifest
+    return config_fingerprint(study.cfg)
 
 
 def _labels(study: Study) -> list[str]:
@@ -373,10 +378,11 @@ def chunk_path(out: Path, k: int, label: str, index: int) -> Path:
 def run_chunks(study: Study, out: Path, manifest: dict, *, max_chunks=None, on_chunk=None):
     """Compute every missing chunk file, one (chunk, controller) at a time.
 
-    max_chunks: raise KeyboardInterrupt, as Ctrl-C would, after computing that
-    many; on_chunk(k, index) is called after each chunk written (a test hook)."""
+    max_chunks: stop, as Ctrl-C would, after computing that many; on_chunk(k,
+    index) is called after each chunk written (a test hook)."""
     from tqdm import tqdm
 
+    from jgsmc.app import interrupt
     from jgsmc.app.runs import atomic_write, write_json
 
     scn = draw_samples(study)
@@ -404,7 +410,8 @@ def run_chunks(study: Study, out: Path, manifest: dict, *, max_chunks=None, on_c
     with bar:
         for count, (i, k) in enumerate(missing):
             if max_chunks is not None and count >= max_chunks:
-                raise KeyboardInterrupt
+                interrupt.request()
+            interrupt.check()
             arrays = compute_chunk(study, study.controllers[k], scn, *study.chunks[i])
             atomic_write(chunk_path(out, k, study.controllers[k].label, i), _npz_bytes(arrays))
             bar.update()
@@ -489,9 +496,17 @@ def headline_columns(study: Study, cols: dict[str, np.ndarray]) -> list[str]:
 
 def write_report(study: Study, out: Path) -> dict:
     """metrics.csv, summary.json, summary.md and the figures, from the chunk files."""
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        # Overflow in a diverged sample's metrics is counted in the tables (bad
+        # samples), not printed as NumPy warnings with source paths.
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _write_report(study, out)
+
+
+def _write_report(study: Study, out: Path) -> dict:
     from jgsmc import montecarlo as mc
     from jgsmc.app import mc_plots
-    from jgsmc.app.runs import atomic_write, write_json
+    from jgsmc.app.runs import write_json
     from jgsmc.distributions import describe
 
     data = collect(study, out)

@@ -56,17 +56,36 @@ def front_figure(fronts: dict, starts: dict, tracking_label: str):
     return fig
 
 
-def study(config: str | None, out: Path, mode: str | None = None) -> dict:
-    """The sweep of ``[tuning.pareto]`` for each of its controllers; writes out/."""
+def study(config: str | None, out: Path, mode: str | None = None, force: bool = False) -> dict:
+    """The sweep of ``[tuning.pareto]`` for each of its controllers; writes out/
+    (a run folder: staged, moved into place when complete)."""
     from jgsmc.app import config as C
+    from jgsmc.app import guards, interrupt
     from jgsmc.app.mc_plots import save
-    from jgsmc.app.runs import write_json
+    from jgsmc.app.runs import RunFolder, fingerprint, write_json
     from jgsmc.app.tuning import build_problem, datasets, objective, parse_tuning
     from tuning.params import unconstrain
 
+    folder = RunFolder("pareto", out, force=force, config=config)
+    folder.check()
     cfg = C.load_config(config or C.builtin_config_path("tune.toml"))
     settings = parse_tuning(cfg)
+    guards.check_tune(cfg, settings)
     C.apply_precision(cfg)
+    problems = {label: build_problem(cfg, settings, label) for label in settings.pareto.controllers}
+    interrupt.set_message("interrupted; nothing was written")
+    with folder.staged({"fingerprint": fingerprint(cfg)}) as work:
+        doc = _sweep(settings, problems, mode, objective, datasets, unconstrain)
+        interrupt.check()
+        fronts, starts = doc.pop("_fronts"), doc.pop("_starts")
+        write_json(work / "pareto.json", doc)
+        save(front_figure(fronts, starts, _tracking_label(settings)), work / "pareto.png")
+    return doc
+
+
+def _sweep(settings, problems, mode, objective, datasets, unconstrain) -> dict:
+    from jgsmc.app import interrupt
+
     ps = settings.pareto
     spec = settings.optim._replace(steps=ps.steps or settings.optim.steps)
     mode = mode or ps.mode
@@ -74,7 +93,8 @@ def study(config: str | None, out: Path, mode: str | None = None) -> dict:
         spec = spec._replace(remat_memory=spec.remat_memory / len(ps.lambdas))
     fronts, starts, doc = {}, {}, {"mode": mode, "lambdas": list(ps.lambdas), "controllers": {}}
     for label in ps.controllers:
-        problem = build_problem(cfg, settings, label)
+        interrupt.check()
+        problem = problems[label]
         vg, evaluate = objective(problem, settings.loss, spec)
         train, test = datasets(problem, settings.data)
         theta0 = unconstrain(problem.gm)
@@ -89,10 +109,7 @@ def study(config: str | None, out: Path, mode: str | None = None) -> dict:
         starts[label] = (float(jnp.mean(aux.tracking)), float(jnp.mean(aux.effort)))
         doc["controllers"][label] = _controller_doc(problem, fronts[label], starts[label], wall)
         print(f"{label}: {len(ps.lambdas)} tunings in {wall:.0f} s", file=sys.stderr)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "pareto.json", doc)
-    save(front_figure(fronts, starts, _tracking_label(settings)), out / "pareto.png")
-    return doc
+    return doc | {"_fronts": fronts, "_starts": starts}
 
 
 def _controller_doc(problem, points, start, wall) -> dict:
@@ -140,7 +157,9 @@ def add_arguments(parser) -> None:
         default="runs/pareto",
         help="where pareto.json and pareto.png go (default: runs/pareto)",
     )
-    parser.add_argument("--force", action="store_true", help="replace DIR if it holds a run")
+    parser.add_argument(
+        "--force", action="store_true", help="replace DIR if it is a jgsmc run folder"
+    )
     parser.add_argument(
         "--mode",
         choices=("vmap", "sequential"),
@@ -149,11 +168,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from jgsmc.app.runs import check_target
-
     out = Path(args.out)
-    check_target(out, args.force)
-    doc = study(args.config, out, args.mode)
+    doc = study(args.config, out, args.mode, args.force)
     print(json.dumps({k: v["points"][0]["tracking"] for k, v in doc["controllers"].items()}))
     return 0
 

@@ -46,6 +46,7 @@ class Row(NamedTuple):
     metrics: dict
     diverged: bool
     diverged_time: float
+    flags: tuple = ()  # metrics every law defines that are not finite (overflow)
 
 
 def make_row(spec, result) -> Row:
@@ -54,7 +55,21 @@ def make_row(spec, result) -> Row:
     variant = getattr(c, "smoothing", None) or getattr(c, "form", None) or ""
     metrics = {k: np.asarray(v) for k, v in result.metrics._asdict().items()}
     t_div = float(result.diverged_time)
-    return Row(spec.label, spec.law, variant, metrics, bool(result.diverged), t_div)
+    flags = nonfinite(metrics)
+    return Row(spec.label, spec.law, variant, metrics, bool(result.diverged), t_div, flags)
+
+
+def nonfinite(metrics: dict) -> tuple[str, ...]:
+    """The metrics every law defines that are NaN or infinite (an overflow the
+    blow-up bound did not catch, e.g. a 1e300 kg arm's infinite effort)."""
+    from jgsmc.montecarlo import DEFINED
+
+    with np.errstate(all="ignore"):
+        return tuple(
+            k
+            for k, v in metrics.items()
+            if k in DEFINED and not np.all(np.isfinite(np.asarray(v, dtype=float)))
+        )
 
 
 def rows_from_document(doc: dict) -> list[Row]:
@@ -67,7 +82,8 @@ def rows_from_document(doc: dict) -> list[Row]:
             if k != "diverged"
         }
         t_div = math.nan if rec["diverged_time"] is None else rec["diverged_time"]
-        rows.append(Row(name, rec["law"], rec["variant"], metrics, rec["diverged"], t_div))
+        flags = tuple(rec.get("flags", ()))
+        rows.append(Row(name, rec["law"], rec["variant"], metrics, rec["diverged"], t_div, flags))
     return rows
 
 
@@ -76,11 +92,19 @@ def _fmt(x: float, kind: str = "g") -> str:
         return "-" if math.isnan(x) else str(x)
     if kind == "f":
         return f"{x:.3f}"
+    if abs(x) >= 1e6:  # scientific: a 1e300 never prints as 300 digits
+        return f"{x:.4g}"
     return f"{x:.0f}" if abs(x) >= 1000 else f"{x:#.4g}".rstrip(".")
 
 
 def _diverged_note(r: Row) -> str:
+    if not r.diverged and r.flags:
+        return f"NON-FINITE {', '.join(r.flags)}"
     return f"DIVERGED at t = {r.diverged_time:.4g} s"
+
+
+def _flagged(r: Row) -> bool:
+    return bool(r.diverged or r.flags)
 
 
 def terminal_table(rows: list[Row], t_window: float) -> str:
@@ -88,7 +112,7 @@ def terminal_table(rows: list[Row], t_window: float) -> str:
     head = ["controller", "joint"] + [h for _, h, _, _ in _PER_JOINT + _SCALAR]
     lines = [head]
     for r in rows:
-        if r.diverged:
+        if _flagged(r):
             lines.append([r.name, _diverged_note(r)])
             continue
         n = r.metrics["rms_window"].shape[-1]
@@ -124,7 +148,7 @@ def markdown_table(rows: list[Row], t_window: float, kind: str = "steady") -> st
     head += [m for _, _, m, _ in scalar]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        if r.diverged:
+        if _flagged(r):
             cells = [r.name, f"**{_diverged_note(r)}**"] + [""] * (len(head) - 2)
         else:
             cells = [r.name]
@@ -188,6 +212,7 @@ def metrics_document(rows: list[Row], meta: dict) -> dict:
             "variant": r.variant,
             "diverged": r.diverged,
             "diverged_time": r.diverged_time,
+            "flags": list(r.flags),
         }
         for k, v in r.metrics.items():
             if k != "diverged":

@@ -1,71 +1,411 @@
-"""Run folders and atomic writes: results are never overwritten or half-written.
+"""Run folders: validated before any work, staged, locked, and replaced only when complete.
 
-A finished run folder is created by ``staged_run_dir``: everything is written
-into a hidden staging folder beside the target, which is renamed into place
-only when the run succeeds (with ``force``, the old folder is removed only
-then). Resumable commands (montecarlo, tune) write into their folder directly,
-each file through ``atomic_write``, so an interrupted run leaves only complete
-files behind.
+The discipline every command follows (``RunFolder``), stated for users in
+docs/cli.md ("Run folders") and checked by tests/test_app_runs.py:
+
+1. ``check()`` refuses, before any work and without writing anything: an
+   --out whose parent cannot be written (read-only, a file, /proc), an --out
+   that is a file, a non-empty --out without --force, --force on a folder
+   that is not a jgsmc run folder (one with a ``manifest.json`` naming its
+   command) or that holds CONFIG, a folder in use by another jgsmc process
+   (its lock), --resume where there is no interrupted run, and a fresh start
+   over an interrupted resumable run without --force.
+2. ``begin()`` takes the lock ``.<name>.lock`` beside the target (created
+   exclusively; it holds the process id, host and command; a lock whose
+   process is gone on this host is taken over) and creates the staging
+   folder ``.<name>.partial`` beside the target, with its manifest.
+3. Everything is written into the staging folder, each file through
+   ``atomic_write`` (a temporary file and a rename, under
+   ``interrupt.WRITE_LOCK``), so no file is ever half-written.
+4. ``publish()``: the staging folder is renamed into place; an old run is
+   first renamed aside (``.<name>.old-<pid>``) and deleted only after.
+5. Interrupted or failed: a non-resumable command's staging folder is
+   removed; a resumable one (montecarlo, tune) keeps it when it holds finished
+   work, and ``--resume`` continues there (its fingerprint: the whole resolved
+   config and the versions; without CONFIG, the saved config). The old run,
+   if any, is untouched either way.
 """
 
 from __future__ import annotations
 
 import contextlib
+import datetime
+import hashlib
 import json
 import os
 import shutil
+import socket
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from jgsmc.app import interrupt
 from jgsmc.app.errors import ConfigError
+
+MANIFEST = "manifest.json"
+COMMANDS = ("simulate", "montecarlo", "tune", "compare", "pareto")
 
 
 def default_run_dir(command: str, root: str | os.PathLike = "runs") -> Path:
     """runs/<command>-YYYYmmdd-HHMMSS, with a numeric suffix if that exists."""
     base = Path(root) / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
     path, i = base, 1
-    while path.exists():
+    while path.exists() or partial_path(path).exists():
         path, i = base.with_name(f"{base.name}-{i}"), i + 1
     return path
 
 
-def check_target(out: Path, force: bool) -> None:
-    """Refuse an existing, non-empty output folder unless ``force``."""
-    if out.exists() and not out.is_dir():
-        raise ConfigError("--out", f"{out} exists and is not a folder", "choose another path")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise ConfigError(
-            "--out", f"{out} already holds results", "pass --force to replace it or choose another"
-        )
-
-
-@contextlib.contextmanager
-def staged_run_dir(out: Path, force: bool = False) -> Iterator[Path]:
-    """Yield a staging folder; on success it becomes ``out``, on failure it is removed."""
+def partial_path(out: Path) -> Path:
+    """The staging folder of ``out``: ``.<name>.partial`` beside it."""
     out = Path(out)
-    check_target(out, force)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-    stage.chmod(0o777 & ~_umask())  # mkdtemp makes 0700; results are for others to read
+    return out.parent / f".{out.name}.partial"
+
+
+def lock_path(out: Path) -> Path:
+    out = Path(out)
+    return out.parent / f".{out.name}.lock"
+
+
+def read_manifest(folder: Path) -> dict | None:
+    """The folder's manifest.json as a dict, or None (missing, unreadable, not JSON)."""
     try:
-        yield stage
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    if out.exists():
-        trash = out.with_name(f".{out.name}.old-{os.getpid()}")
-        out.rename(trash)
-        stage.rename(out)
-        shutil.rmtree(trash, ignore_errors=True)
-    else:
-        stage.rename(out)
+        doc = json.loads((Path(folder) / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) else None
+
+
+def is_run_folder(folder: Path) -> bool:
+    """A folder jgsmc wrote: its manifest.json names the command (older montecarlo
+    runs: a manifest with the study's fingerprint and chunk size)."""
+    m = read_manifest(folder)
+    if m is None:
+        return False
+    return m.get("jgsmc_run") in COMMANDS or {"fingerprint", "chunk_size"} <= set(m)
+
+
+def fingerprint(cfg) -> str:
+    """What must not change between a run and its --resume: the whole resolved
+    config (every section) and the versions of jgsmc and JAX."""
+    import jax
+
+    from jgsmc import __version__
+
+    doc = {"config": cfg.raw, "jgsmc": __version__, "jax": jax.__version__}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+class RunFolder:
+    """One command's output folder, from the first check to the rename into place.
+
+    command: the command's name (written into the manifest); out: the target;
+    force: replace an existing run folder; resume: continue the interrupted run
+    kept in the staging folder; config: the CONFIG path given (refused as
+    --force target's content); resumable: keep finished work when interrupted;
+    keep: (staging folder) -> whether it holds work worth keeping."""
+
+    def __init__(
+        self,
+        command: str,
+        out: Path,
+        *,
+        force: bool = False,
+        resume: bool = False,
+        config: str | os.PathLike | None = None,
+        resumable: bool = False,
+        keep: Callable[[Path], bool] | None = None,
+    ):
+        self.command, self.out = command, Path(out)
+        self.force, self.resume, self.resumable = force, resume, resumable
+        self.config = Path(config) if config else None
+        self.partial, self.lock = partial_path(self.out), lock_path(self.out)
+        self._keep = keep or (lambda folder: False)
+        self._locked = False
+        self._created: list[Path] = []
+        self._cleanup = None
+
+    # -- before any work -------------------------------------------------
+
+    def check(self) -> None:
+        """Refuse every bad target (see the module docstring); writes nothing."""
+        out = self.out
+        _check_parent(out)
+        if out.exists() and not out.is_dir():
+            raise ConfigError("--out", f"{out} exists and is not a folder", "choose another path")
+        owner = _live_owner(self.lock)
+        if owner is not None:
+            raise ConfigError("--out", _in_use(out, owner), _in_use_fix(self.lock))
+        if self.resume:
+            self._check_resume()
+            return
+        if self.partial.exists():
+            if read_manifest(self.partial) is None:
+                raise ConfigError(
+                    "--out",
+                    f"{self.partial} exists and is not a jgsmc staging folder",
+                    "move it away or choose another --out",
+                )
+            if self.resumable and not self.force:
+                raise ConfigError(
+                    "--out",
+                    f"an interrupted run for {out} is kept in {self.partial}",
+                    "continue it with --resume, or pass --force to discard it",
+                )
+        if out.is_dir() and any(out.iterdir()):
+            if not self.force:
+                raise ConfigError(
+                    "--out",
+                    f"{out} already holds results",
+                    "pass --force to replace it (a jgsmc run folder) or choose another --out",
+                )
+            if not is_run_folder(out):
+                raise ConfigError(
+                    "--force",
+                    f"{out} is not a jgsmc run folder (no {MANIFEST} of a run); "
+                    "--force replaces only run folders",
+                    "move its files away or choose another --out",
+                )
+            self._check_config_outside(out)
+
+    def _check_resume(self) -> None:
+        out, m = self.out, read_manifest(self.partial)
+        if m is None or m.get("jgsmc_run") != self.command:
+            if is_run_folder(out):
+                raise ConfigError(
+                    "--resume",
+                    f"{out} is a finished run: there is nothing to resume",
+                    "run without --resume (with --force to replace it)",
+                )
+            raise ConfigError(
+                "--resume",
+                f"there is no interrupted {self.command} run for {out} "
+                f"(no {self.partial.name} beside it)",
+                "start the run without --resume",
+            )
+        if out.is_dir() and any(out.iterdir()):
+            if not is_run_folder(out):
+                raise ConfigError(
+                    "--out",
+                    f"{out} holds files that are not a jgsmc run; the resumed run "
+                    "could not replace them",
+                    "move them away first",
+                )
+            if not (self.force or m.get("force")):
+                raise ConfigError(
+                    "--out",
+                    f"{out} holds a run and the interrupted one was not started with --force",
+                    "pass --force to replace it when the resumed run is complete",
+                )
+            self._check_config_outside(out)
+
+    def _check_config_outside(self, out: Path) -> None:
+        if self.config is None:
+            return
+        cfg, root = self.config.resolve(), out.resolve()
+        if cfg == root or root in cfg.parents:
+            raise ConfigError(
+                "--force",
+                f"{out} holds CONFIG {self.config}: replacing the folder would delete it",
+                "copy the config out of the folder first, or choose another --out",
+            )
+
+    def saved_config(self) -> Path:
+        """The interrupted run's config (for --resume without CONFIG)."""
+        return self.partial / "config.resolved.toml"
+
+    def manifest(self) -> dict | None:
+        """The staging folder's manifest (the interrupted run's, with --resume)."""
+        return read_manifest(self.partial)
+
+    # -- the run ---------------------------------------------------------
+
+    def begin(self, extra: dict | None = None) -> Path:
+        """Take the lock, create (or, with --resume, reuse) the staging folder; return it."""
+        self._make_parents()
+        self._acquire_lock()
+        self._cleanup = interrupt.add_cleanup(self.abandon)
+        if self.resume:
+            return self.partial
+        if self.partial.exists():  # checked: ours, and --force says discard it
+            shutil.rmtree(self.partial)
+        self.partial.mkdir()
+        doc = {
+            "jgsmc_run": self.command,
+            "state": "running",
+            "jgsmc": _version(),
+            "started": _now(),
+            "config": str(self.config) if self.config else None,
+            "force": self.force,
+            **(extra or {}),
+        }
+        write_json(self.partial / MANIFEST, doc)
+        return self.partial
+
+    def publish(self) -> Path:
+        """Mark the run complete and move it into place (the old run aside, then deleted)."""
+        with interrupt.WRITE_LOCK:
+            doc = read_manifest(self.partial) or {"jgsmc_run": self.command}
+            doc.update(state="complete", finished=_now())
+            write_json(self.partial / MANIFEST, doc)
+            if self.out.exists():
+                aside = self.out.with_name(f".{self.out.name}.old-{os.getpid()}")
+                self.out.rename(aside)
+                self.partial.rename(self.out)
+                shutil.rmtree(aside, ignore_errors=True)
+            else:
+                self.partial.rename(self.out)
+            self._release()
+        return self.out
+
+    def abandon(self) -> None:
+        """After an interruption or a failure: keep the staging folder only if the
+        command is resumable and it holds finished work; release the lock."""
+        with interrupt.WRITE_LOCK:
+            if self.partial.exists() and not (self.resumable and self._keep(self.partial)):
+                shutil.rmtree(self.partial, ignore_errors=True)
+                for d in reversed(self._created):
+                    with contextlib.suppress(OSError):
+                        d.rmdir()  # only if still empty
+            self._release()
+
+    def kept(self) -> bool:
+        return self.partial.exists()
+
+    @contextlib.contextmanager
+    def staged(self, extra: dict | None = None) -> Iterator[Path]:
+        """``begin()``; on success ``publish()``, on any exception ``abandon()``."""
+        work = self.begin(extra)
+        try:
+            yield work
+        except BaseException:
+            self.abandon()
+            raise
+        self.publish()
+
+    def _make_parents(self) -> None:
+        missing, p = [], self.out.parent
+        while not p.exists():
+            missing.append(p)
+            p = p.parent
+        for d in reversed(missing):
+            d.mkdir()
+            self._created.append(d)
+
+    def _acquire_lock(self) -> None:
+        info = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "command": self.command,
+            "since": _now(),
+        }
+        for _ in range(3):
+            try:
+                fd = os.open(self.lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                owner = _live_owner(self.lock)
+                if owner is not None:
+                    raise ConfigError(
+                        "--out", _in_use(self.out, owner), _in_use_fix(self.lock)
+                    ) from None
+                with contextlib.suppress(FileNotFoundError):
+                    self.lock.unlink()  # its process is gone
+                continue
+            with os.fdopen(fd, "w") as f:
+                json.dump(info, f)
+            self._locked = True
+            return
+        raise ConfigError("--out", f"could not take the lock {self.lock}", _in_use_fix(self.lock))
+
+    def _release(self) -> None:
+        if self._cleanup is not None:
+            interrupt.remove_cleanup(self._cleanup)
+            self._cleanup = None
+        if self._locked:
+            with contextlib.suppress(FileNotFoundError):
+                self.lock.unlink()
+            self._locked = False
+
+
+def _check_parent(out: Path) -> None:
+    """The folder the run folder will be created in must exist or be creatable, and
+    be writable: found out now, not after minutes of simulation."""
+    parent = Path(os.path.abspath(out)).parent
+    p = parent
+    while not p.exists() and not p.is_symlink():
+        p = p.parent
+    if not p.is_dir():
+        raise ConfigError("--out", f"{p} is a file, not a folder", "choose an --out in a folder")
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise ConfigError(
+            "--out", f"cannot write in {p} (permission denied)", "choose a folder you can write to"
+        )
+    try:  # what access() cannot tell: read-only mounts, /proc, /sys
+        os.rmdir(tempfile.mkdtemp(prefix=".jgsmc-probe-", dir=p))
+    except OSError as e:
+        raise ConfigError(
+            "--out", f"cannot write in {p} ({e.strerror})", "choose a folder you can write to"
+        ) from None
+
+
+def _live_owner(lock: Path) -> dict | None:
+    """The lock's owner if that process may still be running, else None."""
+    try:
+        text = lock.read_text()
+    except FileNotFoundError:
+        return None
+    except OSError:
+        return {"pid": "?", "host": "?", "command": "?", "since": "?"}
+    try:
+        info = json.loads(text)
+        pid, host = int(info["pid"]), str(info["host"])
+    except (ValueError, KeyError, TypeError):
+        # Being written by its owner right now, or damaged: stale after a minute.
+        if time.time() - lock.stat().st_mtime > 60:
+            return None
+        return {"pid": "?", "host": "?", "command": "?", "since": "?"}
+    if host == socket.gethostname():
+        if pid == os.getpid():
+            return None
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return None
+        except PermissionError:
+            pass  # alive, another user's
+    return info
+
+
+def _in_use(out: Path, owner: dict) -> str:
+    who = {k: owner.get(k, "?") for k in ("command", "pid", "host", "since")}
+    return (
+        f"{out} is in use by another jgsmc {who['command']} "
+        f"(pid {who['pid']} on {who['host']}, since {who['since']})"
+    )
+
+
+def _in_use_fix(lock: Path) -> str:
+    return f"wait for it to finish, or delete {lock} if that process is gone"
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+
+
+def _version() -> str:
+    from jgsmc import __version__
+
+    return __version__
 
 
 def atomic_write(path: Path, data: str | bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and an atomic rename."""
-    path = Path(path)
+    """Write ``data`` to ``path`` through a temporary file and an atomic rename,
+    holding ``interrupt.WRITE_LOCK`` (an interruption waits for it)."""
+    with interrupt.WRITE_LOCK:
+        _atomic_write(Path(path), data)
+
+
+def _atomic_write(path: Path, data: str | bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     mode = "wb" if isinstance(data, bytes) else "w"
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)

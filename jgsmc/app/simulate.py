@@ -7,6 +7,7 @@ figures (the paper's Figs. 1-6 for the built-in configs/paper.toml).
 
 from __future__ import annotations
 
+import io
 import sys
 import time
 from pathlib import Path
@@ -24,22 +25,52 @@ def add_arguments(parser) -> None:
         help="TOML config (default: the built-in configs/paper.toml)",
     )
     parser.add_argument("--out", metavar="DIR", help="run folder (default: runs/simulate-<time>)")
-    parser.add_argument("--force", action="store_true", help="replace DIR if it holds a run")
+    parser.add_argument(
+        "--force", action="store_true", help="replace DIR if it is a jgsmc run folder"
+    )
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="validate CONFIG and DIR, print the run's size, and stop (writes nothing)",
+    )
 
 
 def run(args) -> int:
     from jgsmc.app import config as C
-    from jgsmc.app.runs import check_target, default_run_dir, staged_run_dir
+    from jgsmc.app import guards, interrupt
+    from jgsmc.app.runs import RunFolder, default_run_dir
 
     cfg = C.load_config(args.config)
     out = Path(args.out) if args.out else default_run_dir("simulate")
-    check_target(out, args.force)  # refuse before minutes of simulation, not after
+    folder = RunFolder("simulate", out, force=args.force, config=args.config)
+    folder.check()  # refuse before minutes of simulation, not after
+    guards.check_simulate(cfg, len(cfg.raw["controller"]))
+    if args.check:
+        return _print_check(cfg, out)
     C.apply_precision(cfg)
-    runs = run_controllers(cfg)
-    rows = [_row(spec, res) for spec, res in runs]
-    with staged_run_dir(out, args.force) as stage:
+    interrupt.set_message("interrupted; nothing was written")
+    with folder.staged({"fingerprint": _fingerprint(cfg)}) as stage:
+        runs = run_controllers(cfg)
+        rows = [_row(spec, res) for spec, res in runs]
+        interrupt.check()
         write_run(stage, cfg, runs, rows)
     _print_summary(rows, cfg, out)
+    return 0
+
+
+def _fingerprint(cfg) -> str:
+    from jgsmc.app.runs import fingerprint
+
+    return fingerprint(cfg)
+
+
+def _print_check(cfg, out: Path) -> int:
+    sim = cfg.simulation
+    print(
+        f"ok: {len(cfg.raw['controller'])} controllers x {sim.steps:,} steps of dt = {sim.dt:g} s "
+        f"({sim.horizon:g} s), {sim.steps // sim.save.every + 1:,} saved points each, "
+        f"divergence bound {sim.blowup:.4g}; would write {out}"
+    )
     return 0
 
 
@@ -48,12 +79,15 @@ def run_controllers(cfg) -> list:
     import jax
 
     from jgsmc.app import config as C
+    from jgsmc.app import interrupt
     from jgsmc.rollout import rollout
 
     plant, scenario = C.build_plant(cfg), C.build_scenario(cfg)
     runs = []
     for spec in C.build_controllers(cfg):
+        interrupt.check()
         start = time.perf_counter()
+        print(f"  {spec.label}: {cfg.simulation.steps:,} steps ...", file=sys.stderr, flush=True)
         result = jax.device_get(
             rollout(plant, spec.controller, spec.gains, scenario, cfg.simulation)
         )
@@ -107,7 +141,9 @@ def write_run(folder: Path, cfg, runs, rows) -> None:
     atomic_write(folder / "metrics.md", report.markdown_report(rows, sim.t_window))
     atomic_write(folder / "config.resolved.toml", C.resolved_toml(cfg))
     arrays = run_arrays(runs, sim.t_window)
-    np.savez(folder / "trajectories.npz", **arrays)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    atomic_write(folder / "trajectories.npz", buf.getvalue())
     plots.write_figures(folder, arrays)
 
 
@@ -118,7 +154,13 @@ def _print_summary(rows, cfg, out: Path) -> None:
     for r in rows:
         if r.diverged:
             print(
-                f"jgsmc: warning: {r.name} DIVERGED at t = {r.diverged_time:.4g} s; "
+                f"jgsmc: warning: {r.name} DIVERGED at t = {r.diverged_time:.4g} s "
+                f"(|q| or |dq| past {cfg.simulation.blowup:.4g}); its metrics are not meaningful",
+                file=sys.stderr,
+            )
+        elif r.flags:
+            print(
+                f"jgsmc: warning: {r.name}: non-finite {', '.join(r.flags)}; "
                 "its metrics are not meaningful",
                 file=sys.stderr,
             )

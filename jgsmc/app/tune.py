@@ -11,7 +11,6 @@ through ``atomic_write`` so that ``--resume`` can continue an interrupted run.
 from __future__ import annotations
 
 import contextlib
-import shutil
 import sys
 from pathlib import Path
 
@@ -25,41 +24,104 @@ def add_arguments(parser) -> None:
         "config",
         nargs="?",
         metavar="CONFIG",
-        help="TOML config with a [tuning] section (default: configs/tune.toml)",
+        help="TOML config with a [tuning] section (default: configs/tune.toml; with "
+        "--resume, the interrupted run's saved config)",
     )
     parser.add_argument("--out", metavar="DIR", help="run folder (default: runs/tune-<time>)")
     parser.add_argument(
         "--resume",
         action="store_true",
-        help="continue the interrupted run in DIR from its last checkpoint",
+        help="continue the interrupted run of DIR from its last checkpoint",
     )
-    parser.add_argument("--force", action="store_true", help="replace DIR if it holds results")
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="replace DIR if it is a jgsmc run folder (or discard an interrupted run of DIR)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="validate CONFIG and DIR, print the problem's size, and stop (writes nothing)",
+    )
 
 
 def run(args) -> int:
     from jgsmc.app import config as C
+    from jgsmc.app import guards, interrupt
+    from jgsmc.app.runs import RunFolder, atomic_write, default_run_dir, fingerprint
     from jgsmc.app.tuning import build_problem, parse_tuning, solve
 
-    cfg = C.load_config(args.config or C.builtin_config_path("tune.toml"))
+    if args.resume and not args.out:
+        raise ConfigError("--resume", "needs the run folder", "pass --out DIR of the run")
+    out = Path(args.out) if args.out else default_run_dir("tune")
+    folder = RunFolder(
+        "tune",
+        out,
+        force=args.force,
+        resume=args.resume,
+        config=args.config,
+        resumable=True,
+        keep=lambda work: (work / CHECKPOINT).is_file(),
+    )
+    folder.check()  # before anything is built, and before anything is written
+    if args.config:
+        path = args.config
+    else:
+        path = folder.saved_config() if args.resume else C.builtin_config_path("tune.toml")
+    cfg = C.load_config(path)
     settings = parse_tuning(cfg)
-    out = _run_folder(args)
+    guards.check_tune(cfg, settings)
     C.apply_precision(cfg)
     problem = build_problem(cfg, settings)
-    from jgsmc.app.runs import atomic_write
-
-    atomic_write(out / "config.resolved.toml", C.resolved_toml(cfg))
-    ckpt = out / CHECKPOINT
-    with progress_bar(settings.optim.steps, args.quiet) as on_step:
-        result = solve(
-            problem,
-            settings,
-            resume_from=ckpt.read_text() if args.resume and ckpt.is_file() else None,
-            on_step=on_step,
-            on_checkpoint=lambda text: atomic_write(ckpt, text),
-            log=lambda s: print(f"jgsmc: warning: {s}", file=sys.stderr),
+    fp = fingerprint(cfg)
+    if args.resume and (folder.manifest() or {}).get("fingerprint") != fp:
+        raise ConfigError(
+            "--resume",
+            f"{folder.partial} was tuned with another config (or version)",
+            "resume with the same config (or without CONFIG: the saved one), "
+            "or start over with --force",
         )
-    write_outputs(out, cfg, settings, problem, result)
+    if args.check:
+        print(
+            f"ok: {problem.spec.label}: {problem.gm.size} free gains "
+            f"({', '.join(problem.gm.free_names)}), {settings.optim.steps} steps of "
+            f"{settings.data.train_batch} x {settings.steps:,}-step rollouts; would write {out}"
+        )
+        return 0
+    steps = settings.optim.steps
+    saved = {"step": None}
+
+    def interrupted() -> str:
+        ckpt = folder.partial / CHECKPOINT
+        if not folder.kept() or not ckpt.is_file():
+            return "interrupted before the first checkpoint; nothing was kept" + _untouched(out)
+        step = saved["step"] if saved["step"] is not None else _checkpoint_step(ckpt)
+        return (
+            f"interrupted; the checkpoint after step {step} of {steps} is kept in "
+            f"{folder.partial}{_untouched(out)}; continue with: jgsmc tune --out {out} --resume"
+        )
+
+    def on_checkpoint(text: str) -> None:
+        atomic_write(ckpt, text)
+        saved["step"] = _checkpoint_step(ckpt)
+
+    interrupt.set_message(interrupted)
+    with folder.staged({"fingerprint": fp}) as work:
+        ckpt = work / CHECKPOINT
+        if not args.resume:
+            atomic_write(work / "config.resolved.toml", C.resolved_toml(cfg))
+        with progress_bar(steps, args.quiet) as on_step:
+            result = solve(
+                problem,
+                settings,
+                resume_from=ckpt.read_text() if ckpt.is_file() else None,
+                on_step=on_step,
+                on_checkpoint=on_checkpoint,
+                log=lambda s: print(f"jgsmc: warning: {s}", file=sys.stderr),
+            )
+        interrupt.check()
+        write_outputs(work, cfg, settings, problem, result)
     print(
         f"tuned {problem.spec.label}: loss {result.best_loss:.6g} ({result.stopped}); "
         f"results in {out}"
@@ -67,43 +129,38 @@ def run(args) -> int:
     return 0
 
 
+def _untouched(out: Path) -> str:
+    return f" ({out} is untouched)" if out.exists() else ""
+
+
+def _checkpoint_step(path: Path):
+    import json
+
+    try:
+        return json.loads(path.read_text()).get("step")
+    except (OSError, ValueError):
+        return "?"
+
+
 @contextlib.contextmanager
 def progress_bar(steps: int, quiet: bool):
-    """An ``on_step`` callback drawing a tqdm bar on a terminal (none when piped)."""
+    """An ``on_step`` callback drawing a tqdm bar on a terminal (none when piped);
+    it also stops the loop between steps once Ctrl-C or SIGTERM asked."""
     from tqdm import tqdm
+
+    from jgsmc.app import interrupt
 
     bar = tqdm(total=steps, desc="tune", file=sys.stderr, disable=quiet or not sys.stderr.isatty())
 
     def on_step(rec: dict) -> None:
         bar.n = rec["step"] + 1
         bar.set_postfix(loss=f"{rec['loss']:.4g}", best=f"{rec['best']:.4g}")
+        interrupt.check()
 
     try:
         yield on_step
     finally:
         bar.close()
-
-
-def _run_folder(args) -> Path:
-    """The run folder: --resume needs one with a checkpoint; otherwise it must be new,
-    empty, or replaced with --force (refused before any compute)."""
-    from jgsmc.app.runs import check_target, default_run_dir
-
-    if args.resume:
-        if not args.out:
-            raise ConfigError("--resume", "needs the run folder", "pass --out DIR of the run")
-        out = Path(args.out)
-        if not (out / CHECKPOINT).is_file():
-            raise ConfigError(
-                "--resume", f"{out} holds no {CHECKPOINT}", "start the run without --resume"
-            )
-        return out
-    out = Path(args.out) if args.out else default_run_dir("tune")
-    check_target(out, args.force)
-    if out.is_dir() and args.force:
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
-    return out
 
 
 def tuned_spec(problem, theta):

@@ -101,8 +101,18 @@ def parse_tuning(cfg) -> TuningSettings:
     check_keys(t, keys, "tuning")
     names = [c["name"] for c in cfg.raw["controller"]]
     label = choice(t.get("controller", names[0]), "tuning.controller", names)
+    law = next(c["law"] for c in cfg.raw["controller"] if c["name"] == label)
+    if not next(c["gains"] for c in cfg.raw["controller"] if c["name"] == label):
+        raise ConfigError(
+            "tuning.controller",
+            f"{label}'s law '{law}' has no gains: there is nothing to tune",
+            "choose a controller with gains (gsmc, smc, robust, ctc_pd, ideal)",
+        )
     dt = number(t.get("dt", cfg.simulation.dt), "tuning.dt", _POS)
     horizon = number(t.get("horizon", cfg.simulation.horizon), "tuning.horizon", _POS)
+    from jgsmc.app.guards import check_steps
+
+    check_steps(horizon / dt, dt, horizon, "tuning.horizon")
     steps = round(horizon / dt)
     if steps < 1 or abs(horizon / dt - steps) > 1e-9 * steps:
         raise ConfigError(
@@ -344,6 +354,12 @@ def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Pr
             bounds=_bounds_for(settings, spec),
             transform=settings.transform,
         )
+    if gm.size == 0:
+        raise ConfigError(
+            "tuning.frozen",
+            f"freezes every gain of {label} ({', '.join(gm.names)}): there is nothing to tune",
+            "leave at least one gain out of frozen",
+        )
     sampler = parse_distributions(
         settings.distributions, C.build_scenario(cfg), "tuning.distributions"
     )
@@ -351,7 +367,7 @@ def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Pr
         d.field in ("noise_q", "noise_dq") for d in sampler.dists
     )
     control = cfg.simulation.control._replace(measurement_noise=noisy)
-    sim = Sim(settings.dt, settings.steps, control=control)
+    sim = Sim(settings.dt, settings.steps, control=control, blowup=cfg.simulation.blowup)
     task = Task(C.build_plant(cfg), spec.controller, sim)
     if settings.loss.sigma_weight and "zeta" not in spec.gains._fields:
         raise ConfigError(

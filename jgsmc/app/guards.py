@@ -1,0 +1,189 @@
+"""Size guards and the run-relative divergence bound, from a config, before any work.
+
+Sizes: the rollout indexes its steps with int32 (``jnp.arange(steps,
+dtype=int32)`` in jgsmc/rollout.py), so a horizon past 2**31 - 1 steps would
+wrap; and what a run holds in memory (its step index, trajectories, sampled
+scenarios, chunk results) is estimated from the config and compared with the
+memory this machine has available. Either is refused in one line naming the
+size and the fix, before JAX compiles anything.
+
+Divergence: the kernel flags a state with |q| or |dq| past ``Sim.blowup``.
+Its default, 1e6, lets an arm spin to 690 rad at 2e4 rad/s unflagged; the
+application's bound is relative to the run instead: ``BOUND_FACTOR`` times
+(1 + the largest of the reference's |position| and |velocity| and the initial
+state's), 135 for the paper's arm. A state past it is far outside anything a
+tracking controller does on that reference.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+from jgsmc.app.errors import ConfigError
+
+INT32_MAX = 2**31 - 1
+BOUND_FACTOR = 100.0
+# Floats per saved point of a Trajectory: t, and q, dq, q_ref, e, tau, surface per joint.
+_TRAJ_FLOATS = (1, 6)
+
+
+def blowup_bound(raw: dict) -> float:
+    """The divergence bound of a resolved config (``Config.raw``), in rad and rad/s."""
+    scn = raw["scenario"]
+    ref = scn["reference"]
+    if ref["kind"] == "sinusoid":
+        q = max(abs(o) + abs(a) for o, a in zip(ref["offset"], ref["amplitude"], strict=True))
+        dq = max(abs(a * w) for a, w in zip(ref["amplitude"], ref["frequency"], strict=True))
+    else:  # quintic: positions between start and goal, peak speed 1.875 |goal - start| / T
+        q = max(max(abs(s), abs(g)) for s, g in zip(ref["start"], ref["goal"], strict=True))
+        span = max(abs(g - s) for s, g in zip(ref["start"], ref["goal"], strict=True))
+        dq = 1.875 * span / ref["duration"]
+    q = max(q, *(abs(x) for x in scn["q0"]))
+    dq = max(dq, *(abs(x) for x in scn["dq0"]))
+    return BOUND_FACTOR * (1.0 + max(q, dq))
+
+
+def check_steps(steps: float, dt: float, horizon: float, where: str) -> None:
+    """Refuse a step count (horizon / dt, or its rounding) past the rollout's
+    int32 step index; also inf, from a subnormal dt."""
+    if not steps <= INT32_MAX + 0.5:
+        raise ConfigError(
+            where,
+            f"{horizon:g} s at dt = {dt:g} s is {steps:.3g} steps, past the rollout's "
+            f"int32 step index ({INT32_MAX:.3g} steps)",
+            f"raise dt or shorten the horizon to at most {INT32_MAX * dt:.4g} s",
+        )
+
+
+def available_memory() -> int:
+    """Bytes this machine can give a run now: MemAvailable, else physical memory."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 2**63
+
+
+def check_memory(need: float, what: str, where: str, fix: str) -> None:
+    """Refuse a run whose estimate ``need`` (bytes) exceeds the available memory."""
+    have = available_memory()
+    if need > have:
+        raise ConfigError(
+            where,
+            f"the run needs about {human_bytes(need)} ({what}), more than the "
+            f"{human_bytes(have)} this machine has available",
+            fix,
+        )
+
+
+def human_bytes(x: float) -> str:
+    if not math.isfinite(x):
+        return str(x)
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if abs(x) < 1024 or unit == "PiB":
+            return f"{x:.3g} {unit}" if unit != "B" else f"{x:.0f} B"
+        x /= 1024
+    return f"{x:.3g} EiB"
+
+
+def itemsize(cfg) -> int:
+    return 8 if cfg.precision == "float64" else 4
+
+
+def trajectory_bytes(cfg, steps: int, every: int | None, count: int = 1) -> float:
+    """A saved trajectory's bytes (``count`` of them) at ``every`` steps."""
+    if every is None:
+        return 0.0
+    a, b = _TRAJ_FLOATS
+    return count * (steps // every + 1) * (a + b * cfg.n_joints) * itemsize(cfg)
+
+
+def index_bytes(steps: int) -> float:
+    """The rollout's int32 step index (``jnp.arange(steps)``), materialised by XLA."""
+    return 4.0 * steps
+
+
+def scenario_floats(cfg) -> int:
+    """Leaves of one sampled ``Scenario``: nominal arm, uncertainty, reference,
+    initial state, torque limit, noise key."""
+    n = cfg.n_joints
+    ref = cfg.raw["scenario"]["reference"]
+    ref_floats = 4 * n if ref["kind"] == "sinusoid" else 2 * n + 2
+    return (4 * n + 1) + (14 * n + 2) + ref_floats + 3 * n + 2
+
+
+def check_simulate(cfg, controllers: int) -> None:
+    """``jgsmc simulate``: step index, and every controller's trajectory (kept
+    for the figures; about twice, for the host copies and the stacked arrays)."""
+    sim = cfg.simulation
+    check_steps(sim.steps, sim.dt, sim.horizon, "simulation.horizon")
+    traj = trajectory_bytes(cfg, sim.steps, sim.save.every, controllers)
+    check_memory(
+        index_bytes(sim.steps) + 2 * traj,
+        f"{controllers} trajectories of {sim.steps // sim.save.every + 1:,} saved points "
+        f"and a {sim.steps:,}-step index",
+        "simulation.save_every",
+        "raise save_every, raise dt or shorten the horizon",
+    )
+
+
+def check_montecarlo(cfg, samples: int, chunk_size: int, save_every: int, controllers: int):
+    """``jgsmc montecarlo``: every sampled scenario, one chunk's trajectories, and
+    the decimated error and torque (float32) of every sample for the figures."""
+    sim = cfg.simulation
+    check_steps(sim.steps, sim.dt, sim.horizon, "simulation.horizon")
+    n, saved = cfg.n_joints, sim.steps // save_every + 1
+    drawn = 2.0 * samples * scenario_floats(cfg) * 8
+    chunk = 2 * trajectory_bytes(cfg, sim.steps, save_every, min(chunk_size, samples))
+    kept = 3.0 * controllers * samples * saved * 2 * n * 4
+    table = controllers * samples * 1000.0  # metrics.csv text and its columns
+    need = drawn + index_bytes(sim.steps) + max(chunk, kept + table)
+    check_memory(
+        need,
+        f"{samples:,} samples x {controllers} controllers, {saved:,} saved points each",
+        "montecarlo.samples",
+        "lower samples or chunk_size, or raise save_every",
+    )
+
+
+def check_tune(cfg, settings) -> None:
+    """``jgsmc tune``: the tuning horizon's step index, the gradient's memory
+    budget (remat_memory), and the before/after trajectories on the config's run."""
+    check_steps(settings.steps, settings.dt, settings.horizon, "tuning.horizon")
+    sim = cfg.simulation
+    check_steps(sim.steps, sim.dt, sim.horizon, "simulation.horizon")
+    batch = max(settings.data.train_batch, min(settings.data.test_batch, 64))
+    need = (
+        settings.optim.remat_memory * 2**30
+        + index_bytes(settings.steps) * 2
+        + 2.0 * settings.data.test_batch * scenario_floats(cfg) * 8
+        + batch * 200.0 * cfg.n_joints * 8 * 8
+        + 2 * trajectory_bytes(cfg, sim.steps, sim.save.every, 2)
+    )
+    check_memory(
+        need,
+        f"{settings.optim.remat_memory:g} GiB for the gradient, {settings.steps:,} steps",
+        "tuning.optimizer.remat_memory",
+        "lower remat_memory, the batches or the horizon",
+    )
+
+
+__all__ = [
+    "BOUND_FACTOR",
+    "INT32_MAX",
+    "available_memory",
+    "blowup_bound",
+    "check_memory",
+    "check_montecarlo",
+    "check_simulate",
+    "check_steps",
+    "check_tune",
+    "human_bytes",
+]
