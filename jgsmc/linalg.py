@@ -12,40 +12,58 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from jgsmc.jointvec import JV, like, total
 
-def cholesky(a: Array) -> list[list[Array]]:
-    """Lower Cholesky factor of an SPD (n, n) matrix, as nested lists of scalars."""
-    n = a.shape[-1]
+
+def cholesky(a) -> list[list[Array]]:
+    """Lower Cholesky factor of an SPD (n, n) matrix (an array, or nested tuples
+    of scalars), as nested lists of scalars."""
+    n = len(a)
     low = [[None] * n for _ in range(n)]
     for j in range(n):
-        diag = a[j, j] - sum(low[j][k] ** 2 for k in range(j))
+        diag = a[j][j] - sum(low[j][k] ** 2 for k in range(j))
         low[j][j] = jnp.sqrt(diag)
         for i in range(j + 1, n):
-            low[i][j] = (a[i, j] - sum(low[i][k] * low[j][k] for k in range(j))) / low[j][j]
+            low[i][j] = (a[i][j] - sum(low[i][k] * low[j][k] for k in range(j))) / low[j][j]
     return low
 
 
 @jax.custom_jvp
-def spd_solve(a: Array, b: Array) -> Array:
-    """x with a x = b for SPD a (n, n); b is (n,) or (n, m).
+def spd_solve(a, b):
+    """x with a x = b for SPD a (n, n).
+
+    a: an array or nested tuples of scalars; b: (n,) or (n, m) array, a
+    ``JV``, or a tuple of JVs (several right-hand sides, one factor); x has
+    b's form.
 
     Differentiated as a linear solve, not through the factorisation: the
     tangent is a^-1 (db - da x) with the same factor, so reverse mode
     transposes two triangular substitutions instead of the Cholesky's square
     roots and divisions, and stores the factor instead of its intermediates."""
-    return _substitute(cholesky(a), b)
+    return _solve_all(cholesky(a), b)
 
 
 @spd_solve.defjvp
 def _spd_solve_jvp(primals, tangents):
     (a, b), (da, db) = primals, tangents
     low = cholesky(a)
-    x = _substitute(low, b)
+    x = _solve_all(low, b)
+    if _many(b):
+        dx = tuple(_substitute(low, dbi - matvec(da, xi)) for dbi, xi in zip(db, x, strict=True))
+        return x, dx
     return x, _substitute(low, db - matvec(da, x))
 
 
-def _substitute(low: list[list[Array]], b: Array) -> Array:
-    """x with L L^T x = b, from the factor of ``cholesky``."""
+def _many(b) -> bool:
+    return isinstance(b, tuple) and not isinstance(b, JV)
+
+
+def _solve_all(low, b):
+    return tuple(_substitute(low, bi) for bi in b) if _many(b) else _substitute(low, b)
+
+
+def _substitute(low: list[list[Array]], b):
+    """x with L L^T x = b, from the factor of ``cholesky``; x in b's form."""
     n = len(low)
     y = [None] * n
     for i in range(n):  # forward substitution, L y = b
@@ -53,19 +71,22 @@ def _substitute(low: list[list[Array]], b: Array) -> Array:
     x = [None] * n
     for i in reversed(range(n)):  # back substitution, L^T x = y
         x[i] = (y[i] - sum(low[k][i] * x[k] for k in range(i + 1, n))) / low[i][i]
-    return jnp.stack(x)
+    return JV(x) if isinstance(b, JV) else jnp.stack(x)
 
 
-def max_eigenvalue_sym(a: Array) -> Array:
+def max_eigenvalue_sym(a) -> Array:
     """Largest eigenvalue of a symmetric matrix (closed form for 2 x 2)."""
-    if a.shape[-1] == 2:
-        mean, half_gap = 0.5 * (a[0, 0] + a[1, 1]), 0.5 * (a[0, 0] - a[1, 1])
-        return mean + jnp.sqrt(half_gap**2 + a[0, 1] ** 2)
-    return jnp.linalg.eigvalsh(a)[-1]
+    if len(a) == 2:
+        mean, half_gap = 0.5 * (a[0][0] + a[1][1]), 0.5 * (a[0][0] - a[1][1])
+        return mean + jnp.sqrt(half_gap**2 + a[0][1] ** 2)
+    return jnp.linalg.eigvalsh(like(a, None) if isinstance(a, tuple) else a)[-1]
 
 
-def matvec(a: Array, x: Array) -> Array:
+def matvec(a, x):
     """a @ x for a small (n, n) a and x (n,) or (n, m), as n fused multiply-adds
-    (a dot would not fuse)."""
+    (a dot would not fuse). With a nested tuple ``a`` and a ``JV`` x, the
+    result is a JV."""
+    if isinstance(x, JV):
+        return JV(total(JV(a[i][j] * x[j] for j in range(len(x)))) for i in range(len(x)))
     column = (-1,) + (1,) * (x.ndim - 1)
     return sum(a[:, j].reshape(column) * x[j] for j in range(a.shape[-1]))

@@ -13,6 +13,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
+from jgsmc.jointvec import apply, stack_tree, total
+
 DEG = 180.0 / jnp.pi
 
 
@@ -28,14 +30,16 @@ class Integrals(NamedTuple):
 
 
 def integrands(t, e, tau, d_inv_tau, t_window) -> Integrals:
-    abs_e = jnp.abs(e)
+    """d/dt of the integrals; e, tau, d_inv_tau: (n,) arrays or JVs."""
+    abs_e, e2 = abs(e), e * e
+    late = t >= t_window
     return Integrals(
         iae=abs_e,
-        ise=e**2,
+        ise=e2,
         itae=t * abs_e,
-        ise_window=jnp.where(t >= t_window, e**2, 0.0),
-        effort=jnp.sum(tau**2),
-        uk_cost=jnp.sum(tau * d_inv_tau),
+        ise_window=apply(lambda x: jnp.where(late, x, 0.0), e2),
+        effort=total(tau * tau),
+        uk_cost=total(tau * d_inv_tau),
     )
 
 
@@ -74,12 +78,15 @@ def init_stats(n: int, dtype) -> StepStats:
 
 
 def update_stats(s: StepStats, k, t, t_window, e, tau, inside, margin, bad) -> StepStats:
-    abs_e = jnp.abs(e)
+    """One step's statistics; per-joint fields are (n,) arrays or JVs, like e and tau."""
+    abs_e, late = abs(e), t >= t_window
     return StepStats(
-        max_e=jnp.maximum(s.max_e, abs_e),
-        max_e_window=jnp.where(t >= t_window, jnp.maximum(s.max_e_window, abs_e), s.max_e_window),
-        peak_tau=jnp.maximum(s.peak_tau, jnp.abs(tau)),
-        tv_tau=s.tv_tau + jnp.where(k > 0, jnp.abs(tau - s.prev_tau), 0.0),
+        max_e=apply(jnp.maximum, s.max_e, abs_e),
+        max_e_window=apply(
+            lambda m, a: jnp.where(late, jnp.maximum(m, a), m), s.max_e_window, abs_e
+        ),
+        peak_tau=apply(jnp.maximum, s.peak_tau, abs(tau)),
+        tv_tau=s.tv_tau + apply(lambda d: jnp.where(k > 0, d, 0.0), abs(tau - s.prev_tau)),
         prev_tau=tau,
         in_region=s.in_region + inside,
         eq16_ok=s.eq16_ok + (margin >= 0),
@@ -122,7 +129,8 @@ class Metrics(NamedTuple):
 def summarize(
     ints: Integrals, stats: StepStats, e_final, horizon, t_window, steps, has_surface: bool
 ) -> Metrics:
-    """Turn the accumulated integrals and statistics into ``Metrics``."""
+    """Turn the accumulated integrals and statistics into ``Metrics`` (arrays)."""
+    ints, stats, e_final = stack_tree((ints, stats, e_final))
     nan = jnp.full((), jnp.nan, ints.effort.dtype)
     frac = (lambda c: c / steps) if has_surface else (lambda c: nan)
     return Metrics(

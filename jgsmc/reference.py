@@ -11,6 +11,11 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
+from jgsmc.fastmath import sincos
+from jgsmc.jointvec import JV, apply
+
+# Parameters and results are (n,) arrays, or JVs inside the rollout (jgsmc.jointvec).
+
 
 class RefPoint(NamedTuple):
     """Desired position, velocity and acceleration at one time, each (n,)."""
@@ -34,7 +39,7 @@ class Sinusoid(NamedTuple):
 
     def __call__(self, t: Array) -> RefPoint:
         arg = self.frequency * t + self.phase
-        s, c = jnp.sin(arg), jnp.cos(arg)
+        s, c = _sincos(arg)
         w = self.frequency
         return RefPoint(
             q=self.offset + self.amplitude * s,
@@ -53,14 +58,21 @@ class Quintic(NamedTuple):
     duration: Array
 
     def __call__(self, t: Array) -> RefPoint:
-        s = jnp.clip((t - self.t_start) / self.duration, 0.0, 1.0)
-        inside = (t > self.t_start) & (t < self.t_start + self.duration)
+        s = apply(jnp.clip, (t - self.t_start) / self.duration, 0.0, 1.0)
+        inside = apply(jnp.logical_and, t > self.t_start, t < self.t_start + self.duration)
         # s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 and its first two derivatives.
         pos = s**3 * (10 - 15 * s + 6 * s**2)
-        vel = jnp.where(inside, 30 * s**2 * (1 - s) ** 2, 0.0) / self.duration
-        acc = jnp.where(inside, 60 * s * (1 - s) * (1 - 2 * s), 0.0) / self.duration**2
+        vel = apply(jnp.where, inside, 30 * s**2 * (1 - s) ** 2, 0.0) / self.duration
+        acc = apply(jnp.where, inside, 60 * s * (1 - s) * (1 - 2 * s), 0.0) / self.duration**2
         delta = self.goal - self.start
         return RefPoint(q=self.start + delta * pos, dq=delta * vel, ddq=delta * acc)
+
+
+def _sincos(arg):
+    if isinstance(arg, JV):
+        pairs = [sincos(a) for a in arg]
+        return JV(s for s, _ in pairs), JV(c for _, c in pairs)
+    return sincos(arg)
 
 
 def paper_reference() -> Sinusoid:

@@ -17,6 +17,7 @@ from jax import Array
 
 from jgsmc.controllers.base import ControlOutput
 from jgsmc.integrators import STEPPERS
+from jgsmc.jointvec import apply, largest, split, split_leaves, stack_last, stack_tree
 from jgsmc.linalg import spd_solve
 from jgsmc.metrics import (
     Integrals,
@@ -80,7 +81,9 @@ class Result(NamedTuple):
 def _vector_field(plant, controller, gains, scn, p_static, t_window, noise, held, t, x):
     """d/dt of ``SimState`` (Eq. 1 for the true arm, the controller's own state,
     the metric integrands). ``held`` replaces the control for a sampled-and-held
-    (digital) controller; ``noise`` is added to what the controller measures."""
+    (digital) controller; ``noise`` is added to what the controller measures.
+    Per-joint quantities are JVs inside ``rollout`` and (n,) arrays when called
+    on arrays (the scipy cross-check)."""
     ref = scn.reference(t)
     if held is None:
         # Without noise the controller sees x.q itself, so XLA can share the
@@ -89,31 +92,44 @@ def _vector_field(plant, controller, gains, scn, p_static, t_window, noise, held
         out = controller.output(gains, x.ctrl, t, q_m, dq_m, ref, scn.nominal)
     else:
         out = held
-    tau = jnp.clip(out.tau, -scn.tau_max, scn.tau_max)
+    tau = apply(jnp.clip, out.tau, -scn.tau_max, scn.tau_max)
     p = modulate_masses(p_static, scn.uncertainty, t)
     d = plant.mass_matrix(p, x.q)
     rhs = tau - plant.bias(p, x.q, x.dq) - external_torque(scn, t, x.dq)
-    sol = spd_solve(d, jnp.stack([rhs, tau], axis=-1))
-    ddq, d_inv_tau = sol[:, 0], sol[:, 1]
+    ddq, d_inv_tau = spd_solve(d, (rhs, tau))  # one factor, two right-hand sides
     e = x.q - ref.q
     dx = SimState(x.dq, ddq, out.dstate, integrands(t, e, tau, d_inv_tau, t_window))
     diag = getattr(controller, "diagnostics", None)
     if diag is None:
-        inside, margin = jnp.zeros((), bool), jnp.full((), jnp.nan, e.dtype)
+        dtype = jnp.result_type(x.q[0])
+        inside, margin = jnp.zeros((), bool), jnp.full((), jnp.nan, dtype)
     else:
         inside, margin = diag(gains, x.ctrl, out, x.dq, ddq, d)
     return dx, (out, StepAux(ref.q, e, tau, out.surface, inside, margin))
 
 
 def _is_bad(x: SimState, blowup) -> Array:
-    big = jnp.maximum(jnp.max(jnp.abs(x.q)), jnp.max(jnp.abs(x.dq)))
+    big = jnp.maximum(largest(abs(x.q)), largest(abs(x.dq)))
     return ~(big <= blowup)  # also True for NaN
 
 
 def _measurement_noise(scn: Scenario, k, n, dtype):
     key = jax.random.fold_in(jax.random.wrap_key_data(scn.key), k)
     z = jax.random.normal(key, (2, n), dtype)
-    return z[0] * scn.uncertainty.noise_q, z[1] * scn.uncertainty.noise_dq
+    return split(z[0]) * scn.uncertainty.noise_q, split(z[1]) * scn.uncertainty.noise_dq
+
+
+def _per_scalar(scenario: Scenario, gains, n: int):
+    """The scenario (minus its PRNG key) and the gains with every (n,) leaf a JV."""
+    scn = scenario._replace(
+        nominal=split_leaves(scenario.nominal, n),
+        uncertainty=split_leaves(scenario.uncertainty, n),
+        reference=split_leaves(scenario.reference, n),
+        q0=split(scenario.q0),
+        dq0=split(scenario.dq0),
+        tau_max=split(scenario.tau_max),
+    )
+    return scn, split_leaves(gains, n)
 
 
 def rollout(plant: Plant, controller, gains, scenario: Scenario, sim: Sim) -> Result:
@@ -150,7 +166,10 @@ def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blow
     dtype = jnp.result_type(scenario.q0)
     n = scenario.q0.shape[-1]
     dt = jnp.asarray(dt, dtype)
-    p_static = static_true_params(scenario)
+    # Per scalar from here on (jgsmc.jointvec): each joint quantity is its own
+    # scalar, so under vmap every intermediate of a step is one [B] array.
+    p_static = split_leaves(static_true_params(scenario), n)
+    scenario, gains = _per_scalar(scenario, gains, n)
     stepper = STEPPERS[static.solver.method]
     field = partial(_vector_field, plant, controller, gains, scenario, p_static, t_window)
 
@@ -165,8 +184,9 @@ def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blow
         return (x_new, stats), (t, x.q, x.dq, aux)
 
     ctrl0 = controller.init(gains, scenario.nominal, 0.0, scenario.q0, scenario.dq0)
-    x0 = SimState(scenario.q0, scenario.dq0, ctrl0, zero_integrals(n, dtype))
-    carry0 = (x0, init_stats(n, dtype))
+    cost0 = split_leaves(zero_integrals(n, dtype), n)
+    x0 = SimState(scenario.q0, scenario.dq0, ctrl0, cost0)
+    carry0 = (x0, split_leaves(init_stats(n, dtype), n))
     ck = static.checkpoint
     (x_final, stats), traj = _scan_steps(
         step, carry0, steps, save_every, static.solver.unroll, int(ck.segment), int(ck.keep_last)
@@ -176,13 +196,14 @@ def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blow
     t_end = steps * dt
     _, (_, aux_end) = field(None, None, t_end, x_final)
     stats = stats._replace(
-        max_e=jnp.maximum(stats.max_e, jnp.abs(aux_end.e)),
-        max_e_window=jnp.maximum(stats.max_e_window, jnp.abs(aux_end.e)),
+        max_e=apply(jnp.maximum, stats.max_e, abs(aux_end.e)),
+        max_e_window=apply(jnp.maximum, stats.max_e_window, abs(aux_end.e)),
     )
     has_surface = hasattr(controller, "diagnostics")
     metrics = summarize(x_final.cost, stats, aux_end.e, t_end, t_window, steps, has_surface)
+    x_final, aux_end = stack_tree((x_final, aux_end))
     if traj is not None:
-        traj = _to_trajectory(traj, t_end, x_final, aux_end)
+        traj = _to_trajectory(stack_last(traj), t_end, x_final, aux_end)
     diverged_time = jnp.where(stats.bad_step >= 0, (stats.bad_step + 1) * dt, jnp.nan)
     return Result(traj, metrics, x_final, metrics.diverged, diverged_time)
 

@@ -14,6 +14,8 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from jgsmc.fastmath import cos
+from jgsmc.jointvec import apply
 from jgsmc.plants.params import ArmParams, add_payload, paper_arm
 from jgsmc.reference import Quintic, Sinusoid, paper_reference
 
@@ -136,7 +138,7 @@ def static_true_params(scn: Scenario) -> ArmParams:
 def modulate_masses(p: ArmParams, u: Uncertainty, t: Array) -> ArmParams:
     """m_i(t) = m_i (1 + a_i cos(w_i t + p_i)). The paper puts m_i(t) into D, V, G
     as if it were constant (no dm/dt term); reading note 3: the faithful reading."""
-    return p._replace(mass=p.mass * (1 + u.mod_amp * jnp.cos(u.mod_freq * t + u.mod_phase)))
+    return p._replace(mass=p.mass * (1 + u.mod_amp * apply(cos, u.mod_freq * t + u.mod_phase)))
 
 
 def true_params(scn: Scenario, t: Array) -> ArmParams:
@@ -147,8 +149,8 @@ def true_params(scn: Scenario, t: Array) -> ArmParams:
 def external_torque(scn: Scenario, t: Array, dq: Array) -> Array:
     """Everything on Eq. 1's left side besides D, V, G: f(t) plus joint friction."""
     u = scn.uncertainty
-    f = u.dist_amp * jnp.cos(u.dist_freq * t + u.dist_phase)
-    friction = u.viscous * dq + u.coulomb * jnp.tanh(dq / u.coulomb_vel)
+    f = u.dist_amp * apply(cos, u.dist_freq * t + u.dist_phase)
+    friction = u.viscous * dq + u.coulomb * apply(jnp.tanh, dq / u.coulomb_vel)
     return f + friction
 
 

@@ -22,7 +22,8 @@ from jax import Array
 
 from jgsmc.controllers.base import ControlOutput, check_choice
 from jgsmc.controllers.ideal import IdealGains, tracking_torque
-from jgsmc.controllers.smoothing import SMOOTHING
+from jgsmc.controllers.smoothing import SMOOTHING, safe_norm
+from jgsmc.jointvec import largest, smallest
 from jgsmc.linalg import max_eigenvalue_sym, spd_solve
 from jgsmc.plants import TWO_LINK, Plant
 
@@ -95,10 +96,10 @@ class GSMC:
         their extreme entries).
         """
         sigma = out.surface
-        inside = jnp.sqrt(jnp.sum(sigma**2)) <= gains.zeta
+        inside = safe_norm(sigma) <= gains.zeta
         u_hat = self.switching(gains, sigma)
         delta_ddq = ddq_true - out.dstate.dq_a - spd_solve(d_true, u_hat)
         lam_min = 1.0 / max_eigenvalue_sym(d_true)
         deps = dq - state.dq_a
-        need = jnp.linalg.norm(delta_ddq) + jnp.max(gains.l) * jnp.linalg.norm(deps)
-        return inside, lam_min * jnp.min(gains.rho) - need
+        need = safe_norm(delta_ddq) + largest(gains.l) * safe_norm(deps)
+        return inside, lam_min * smallest(gains.rho) - need

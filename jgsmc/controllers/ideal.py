@@ -12,10 +12,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
 from jgsmc.controllers.base import ControlOutput, Stateless
+from jgsmc.jointvec import JV, split, stack
 from jgsmc.linalg import matvec
 from jgsmc.plants import TWO_LINK, Plant
 from jgsmc.plants.params import ArmParams
@@ -78,10 +80,18 @@ class Ideal(Stateless):
         if self.constraint is None:
             tau, _, c = tracking_torque(self.plant, gains, nominal, q, dq, ref)
             return ControlOutput(tau=tau, dstate=(), surface=c)
+        # The general force works on arrays (pseudo-inverse, eigendecomposition).
+        per_scalar = isinstance(q, JV)
+        if per_scalar:
+            gains, nominal, q, dq, ref = jax.tree.map(
+                stack, (gains, nominal, q, dq, ref), is_leaf=lambda x: isinstance(x, JV)
+            )
         a_mat, b, logged = self.constraint(gains, t, q, dq, ref)
         d = self.plant.mass_matrix(nominal, q)
         bias = self.plant.bias(nominal, q, dq)
         # Uncontrolled arm: D q'' = Q with Q = -(V dq + G); the control is Q_c itself.
         a = jnp.linalg.solve(d, -bias)
         tau = udwadia_kalaba_force(d, a, a_mat, b)
+        if per_scalar:
+            tau, logged = split(tau), split(logged)
         return ControlOutput(tau=tau, dstate=(), surface=logged)

@@ -5,9 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import jax.numpy as jnp
-
 from jgsmc.controllers.base import ControlOutput, Stateless
+from jgsmc.jointvec import zeros_like
 
 
 class NoGains(NamedTuple):
@@ -17,4 +16,4 @@ class NoGains(NamedTuple):
 @dataclass(frozen=True)
 class Passive(Stateless):
     def output(self, gains, state, t, q, dq, ref, nominal) -> ControlOutput:
-        return ControlOutput(tau=jnp.zeros_like(q), dstate=(), surface=jnp.zeros_like(q))
+        return ControlOutput(tau=zeros_like(q), dstate=(), surface=zeros_like(q))

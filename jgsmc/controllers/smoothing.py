@@ -5,10 +5,14 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import Array
 
+from jgsmc.jointvec import apply, total
 
-def _safe_norm(x: Array) -> Array:
-    # The plain norm has an undefined gradient at 0; this one's is 0 there.
-    sq = jnp.sum(x**2)
+# sigma is an (n,) array or a JV of n scalars (jgsmc.jointvec); so is the result.
+
+
+def safe_norm(x) -> Array:
+    """||x||, with gradient 0 at x = 0 (the plain norm's is undefined there)."""
+    sq = total(x * x)
     nonzero = sq > 0
     return jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, sq, 1.0)), 0.0)
 
@@ -20,17 +24,17 @@ def linear(sigma: Array, width: Array) -> Array:
 
 def boundary_layer(sigma: Array, width: Array) -> Array:
     """sigma/zeta inside ||sigma|| <= zeta, sigma/||sigma|| outside (unit-vector sat)."""
-    return sigma / jnp.maximum(_safe_norm(sigma), width)
+    return sigma / jnp.maximum(safe_norm(sigma), width)
 
 
 def tanh(sigma: Array, width: Array) -> Array:
     """tanh(sigma/zeta) per component."""
-    return jnp.tanh(sigma / width)
+    return apply(jnp.tanh, sigma / width)
 
 
 def sat(s: Array, width: Array) -> Array:
     """Per-component saturation clip(s/width, -1, 1), the 'sat' of Eq. 33."""
-    return jnp.clip(s / width, -1.0, 1.0)
+    return apply(jnp.clip, s / width, -1.0, 1.0)
 
 
 SMOOTHING = {"linear": linear, "sat": boundary_layer, "tanh": tanh}

@@ -1,21 +1,15 @@
 """Plant models: the paper's closed-form two-link arm and a general n-link arm."""
 
-from jgsmc.linalg import matvec
 from jgsmc.plants import planar, two_link
 from jgsmc.plants.base import Plant
 from jgsmc.plants.params import ArmParams, add_payload, paper_arm
-
-
-def _two_link_bias(p, q, dq):
-    return matvec(two_link.coriolis(p, q, dq), dq) + two_link.gravity(p, q)
-
 
 TWO_LINK = Plant(
     name="two_link",
     mass_matrix=two_link.mass_matrix,
     coriolis=two_link.coriolis,
     gravity=two_link.gravity,
-    bias=_two_link_bias,
+    bias=two_link.bias,
     potential_energy=two_link.potential_energy,
 )
 

@@ -10,11 +10,14 @@ Newton-Euler algorithm (RNEA, Sec. 5.3) for inverse dynamics, in planar spatial
 vectors (3-vectors: motion (omega_z, v_x, v_y), force (n_z, f_x, f_y)).
 
 Every spatial quantity is expressed in base coordinates at the base origin (the
-"absolute coordinates" form of both algorithms) rather than in link frames. Then
-no coordinate transforms are needed: the RNEA's outward recursions are cumulative
-sums over links, its inward recursion and the CRBA's composite inertias are reverse
-cumulative sums. Nothing loops in Python, so jit compiles in the same time for any n
-and everything vmaps and differentiates.
+"absolute coordinates" form of both algorithms), so no coordinate transforms are
+needed: the outward recursions are running sums over links and the inward ones
+reverse running sums.
+
+Per scalar: the links are unrolled in Python and every quantity is a scalar
+(``jgsmc.jointvec``), so under ``vmap`` each intermediate is one ``[B]`` array
+and an RK4 step fuses into a few loops. Each public function takes q (and dq,
+ddq) as (n,) arrays or as JVs and answers in the same form.
 """
 
 from __future__ import annotations
@@ -23,109 +26,144 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from jgsmc.fastmath import sincos
+from jgsmc.jointvec import JV, like, split, split_leaves, stack
 from jgsmc.plants.params import ArmParams
 
 
-def _directions(q: Array) -> Array:
-    """Unit vectors along each link in base coordinates, shape (n, 2)."""
-    theta = jnp.cumsum(q)  # relative angles add up to absolute ones
-    return jnp.stack([jnp.cos(theta), jnp.sin(theta)], axis=-1)
+def _frames(p: ArmParams, q):
+    """Per link: the unit direction (c, s), the joint position r and the COM g,
+    all in base coordinates, as lists of scalars."""
+    theta, cs, joints, coms = 0.0, [], [], []
+    rx, ry = 0.0 * q[0], 0.0 * q[0]
+    for i in range(len(q)):
+        theta = theta + q[i]  # relative angles add up to absolute ones
+        s, c = sincos(theta)
+        cs.append((c, s))
+        joints.append((rx, ry))
+        coms.append((rx + p.com[i] * c, ry + p.com[i] * s))
+        rx, ry = rx + p.length[i] * c, ry + p.length[i] * s
+    return cs, joints, coms, (rx, ry)
+
+
+def _inertias(p: ArmParams, coms):
+    """Planar rigid-body inertia of each link about the origin, as (a, b, c, m):
+    [[a, b, c], [b, m, 0], [c, 0, m]] with a = I + m |g|^2, b = -m g_y, c = m g_x."""
+    out = []
+    for i, (gx, gy) in enumerate(coms):
+        m = p.mass[i]
+        out.append((p.inertia[i] + m * (gx * gx + gy * gy), -m * gy, m * gx, m))
+    return out
+
+
+def _times(inertia, v):
+    """I v for a planar inertia (a, b, c, m) and a motion 3-vector v."""
+    a, b, c, m = inertia
+    return (a * v[0] + b * v[1] + c * v[2], b * v[0] + m * v[1], c * v[0] + m * v[2])
+
+
+def _scalars(p: ArmParams, q):
+    n = len(q)
+    return split_leaves(p, n), split(q) if not isinstance(q, JV) else q
+
+
+def mass_matrix(p: ArmParams, q):
+    """D(q), shape (n, n), by the CRBA (Featherstone Sec. 6.2) in base coordinates."""
+    ps, qs = _scalars(p, q)
+    n = len(qs)
+    _, joints, coms, _ = _frames(ps, qs)
+    inertia = _inertias(ps, coms)
+    # Composite inertias I^c_i (links i..n as one body): reverse running sums.
+    comp = [None] * n
+    acc = None
+    for i in reversed(range(n)):
+        acc = (
+            inertia[i]
+            if acc is None
+            else tuple(x + y for x, y in zip(acc, inertia[i], strict=True))
+        )
+        comp[i] = acc
+    # S_i = (1, r_y, -r_x): a unit rotation about joint i seen at the origin.
+    axes = [(1.0, ry, -rx) for rx, ry in joints]
+    d = [[None] * n for _ in range(n)]
+    for i in range(n):
+        f = _times(comp[i], axes[i])  # F_i = I^c_i S_i
+        for j in range(i + 1):
+            d[j][i] = d[i][j] = f[0] + axes[j][1] * f[1] + axes[j][2] * f[2]  # S_j^T F_i
+    return like(tuple(tuple(row) for row in d), q)
+
+
+def inverse_dynamics(p: ArmParams, q, dq, ddq):
+    """tau = D ddq + V dq + G, shape (n,), by the RNEA (Featherstone Sec. 5.3)."""
+    ps, qs = _scalars(p, q)
+    dqs, ddqs = split(dq), split(ddq)
+    n = len(qs)
+    _, joints, coms, _ = _frames(ps, qs)
+    inertia = _inertias(ps, coms)
+    zero = 0.0 * qs[0]
+    # Outward: v_i = v_{i-1} + S_i dq_i; a_i = a_{i-1} + S_i ddq_i + (v_i x S_i) dq_i
+    # (dS_i/dt = v_i x S_i); gravity as an upward acceleration of the base.
+    v, a = (zero, zero, zero), (zero, zero, zero + ps.gravity)
+    forces = []
+    for i in range(n):
+        rx, ry = joints[i]
+        s = (1.0, ry, -rx)
+        v = (v[0] + dqs[i], v[1] + s[1] * dqs[i], v[2] + s[2] * dqs[i])
+        w, vx, vy = v
+        vxs = (0.0, vy - w * s[2], w * s[1] - vx)  # crm(v, S)
+        a = (a[0] + ddqs[i], a[1] + s[1] * ddqs[i] + vxs[1] * dqs[i],
+             a[2] + s[2] * ddqs[i] + vxs[2] * dqs[i])  # fmt: skip
+        iv, ia = _times(inertia[i], v), _times(inertia[i], a)
+        # f_i = I a + v x* (I v), with v x* f = (vx f_y - vy f_x, -w f_y, w f_x).
+        forces.append((ia[0] + vx * iv[2] - vy * iv[1], ia[1] - w * iv[2], ia[2] + w * iv[1]))
+    # Inward: the force across joint i is the sum of the forces outboard of it.
+    tau, acc = [None] * n, None
+    for i in reversed(range(n)):
+        acc = (
+            forces[i] if acc is None else tuple(x + y for x, y in zip(acc, forces[i], strict=True))
+        )
+        rx, ry = joints[i]
+        tau[i] = acc[0] + ry * acc[1] - rx * acc[2]
+    return like(tuple(tau), q)
+
+
+def bias(p: ArmParams, q, dq):
+    """V(q, dq) dq + G(q), shape (n,): the RNEA with ddq = 0."""
+    return inverse_dynamics(p, q, dq, JV(0.0 * x for x in split(dq)))
+
+
+def gravity(p: ArmParams, q):
+    """G(q) = dP/dq, shape (n,): the RNEA with dq = ddq = 0."""
+    zero = JV(0.0 * x for x in split(q))
+    return inverse_dynamics(p, q, zero, zero)
+
+
+def coriolis(p: ArmParams, q, dq):
+    """V(q, dq), shape (n, n), Christoffel symbols of ``mass_matrix`` (dD/dt - 2V skew)."""
+    qa, dqa = stack(q), stack(dq)
+    dd = jax.jacfwd(mass_matrix, argnums=1)(p, qa)  # dd[i, j, k] = dD_ij / dq_k
+    # V_ij = sum_k 1/2 (dD_ij/dq_k + dD_ik/dq_j - dD_jk/dq_i) dq_k
+    christoffel = 0.5 * (dd + jnp.swapaxes(dd, 1, 2) - jnp.transpose(dd, (2, 0, 1)))
+    v = christoffel @ dqa
+    if isinstance(q, JV):
+        return tuple(split(v[i]) for i in range(v.shape[0]))
+    return v
 
 
 def forward_kinematics(p: ArmParams, q: Array) -> Array:
     """Joint positions, shape (n + 1, 2): base at the origin first, tip last."""
-    links = p.length[:, None] * _directions(q)
-    origin = jnp.zeros((1, 2), links.dtype)
-    return jnp.concatenate([origin, jnp.cumsum(links, axis=0)], axis=0)
+    _, joints, _, tip = _frames(p, split(q))
+    return stack(tuple(tuple(r) for r in joints + [tip]))
 
 
 def com_positions(p: ArmParams, q: Array) -> Array:
     """Centre-of-mass positions of the links, shape (n, 2)."""
-    return forward_kinematics(p, q)[:-1] + p.com[:, None] * _directions(q)
+    _, _, coms, _ = _frames(p, split(q))
+    return stack(tuple(tuple(g) for g in coms))
 
 
-def _axes_and_inertias(p: ArmParams, q: Array) -> tuple[Array, Array]:
-    """Joint motion subspaces S, shape (n, 3), and link spatial inertias, shape (n, 3, 3)."""
-    joints = forward_kinematics(p, q)[:-1]
-    # Unit rotation about joint i at r_i moves the point at the origin with
-    # velocity omega x (0 - r_i) = (r_y, -r_x).
-    one = jnp.ones_like(joints[:, 0])
-    s = jnp.stack([one, joints[:, 1], -joints[:, 0]], axis=-1)
-    # Planar rigid-body inertia about the origin of a body with mass m, COM c and
-    # inertia I_c about c: [[I_c + m c.c, -m c_y, m c_x], [-m c_y, m, 0], [m c_x, 0, m]].
-    m, c = p.mass, com_positions(p, q)
-    mcx, mcy, zero = m * c[:, 0], m * c[:, 1], jnp.zeros_like(m)
-    rows = (
-        jnp.stack([p.inertia + m * jnp.sum(c**2, axis=-1), -mcy, mcx], axis=-1),
-        jnp.stack([-mcy, m, zero], axis=-1),
-        jnp.stack([mcx, zero, m], axis=-1),
-    )
-    return s, jnp.stack(rows, axis=-2)
-
-
-def _crm(v: Array, m: Array) -> Array:
-    """Planar motion cross product v x m, row-wise over shape (n, 3)."""
-    w, vx, vy = v[:, 0], v[:, 1], v[:, 2]
-    lin_x = vy * m[:, 0] - w * m[:, 2]
-    lin_y = w * m[:, 1] - vx * m[:, 0]
-    return jnp.stack([jnp.zeros_like(w), lin_x, lin_y], axis=-1)
-
-
-def _crf(v: Array, f: Array) -> Array:
-    """Planar force cross product v x* f = -crm(v)^T f, row-wise over shape (n, 3)."""
-    w, vx, vy = v[:, 0], v[:, 1], v[:, 2]
-    return jnp.stack([vx * f[:, 2] - vy * f[:, 1], -w * f[:, 2], w * f[:, 1]], axis=-1)
-
-
-def _reverse_cumsum(x: Array) -> Array:
-    """sum_{k >= i} x_k along axis 0: what link i carries of the links outboard of it."""
-    return jnp.flip(jnp.cumsum(jnp.flip(x, 0), axis=0), 0)
-
-
-def mass_matrix(p: ArmParams, q: Array) -> Array:
-    """D(q), shape (n, n), by the CRBA (Featherstone Sec. 6.2) in base coordinates."""
-    s, inertia = _axes_and_inertias(p, q)
-    composite = _reverse_cumsum(inertia)  # I^c_i: links i..n as one rigid body
-    f = jnp.einsum("iab,ib->ia", composite, s)  # F_i = I^c_i S_i
-    h = s @ f.T  # h[j, i] = S_j^T F_i, which is D_ji for j <= i
-    # Mirror the upper triangle so D is symmetric to the last bit.
-    return jnp.triu(h) + jnp.triu(h, 1).T
-
-
-def inverse_dynamics(p: ArmParams, q: Array, dq: Array, ddq: Array) -> Array:
-    """tau = D ddq + V dq + G, shape (n,), by the RNEA (Featherstone Sec. 5.3)."""
-    s, inertia = _axes_and_inertias(p, q)
-    # Outward pass: v_i = v_{i-1} + S_i dq_i, a_i = a_{i-1} + S_i ddq_i + (v_i x S_i) dq_i.
-    # dS_i/dt = v_i x S_i since S_i is fixed in link i in base coordinates. Gravity
-    # enters as an upward acceleration of the base (Featherstone's fictitious a_0).
-    v = jnp.cumsum(s * dq[:, None], axis=0)
-    g = jnp.asarray(p.gravity, s.dtype)
-    a_base = jnp.stack([jnp.zeros_like(g), jnp.zeros_like(g), g])
-    a = a_base + jnp.cumsum(s * ddq[:, None] + _crm(v, s) * dq[:, None], axis=0)
-    # Newton-Euler per link, then the inward pass sums the forces outboard of each joint.
-    f = jnp.einsum("iab,ib->ia", inertia, a) + _crf(v, jnp.einsum("iab,ib->ia", inertia, v))
-    return jnp.sum(s * _reverse_cumsum(f), axis=-1)
-
-
-def bias(p: ArmParams, q: Array, dq: Array) -> Array:
-    """V(q, dq) dq + G(q), shape (n,): the RNEA with ddq = 0."""
-    return inverse_dynamics(p, q, dq, jnp.zeros_like(dq))
-
-
-def gravity(p: ArmParams, q: Array) -> Array:
-    """G(q) = dP/dq, shape (n,): the RNEA with dq = ddq = 0."""
-    zero = jnp.zeros_like(q)
-    return inverse_dynamics(p, q, zero, zero)
-
-
-def coriolis(p: ArmParams, q: Array, dq: Array) -> Array:
-    """V(q, dq), shape (n, n), Christoffel symbols of ``mass_matrix`` (dD/dt - 2V skew)."""
-    dd = jax.jacfwd(mass_matrix, argnums=1)(p, q)  # dd[i, j, k] = dD_ij / dq_k
-    # V_ij = sum_k 1/2 (dD_ij/dq_k + dD_ik/dq_j - dD_jk/dq_i) dq_k
-    christoffel = 0.5 * (dd + jnp.swapaxes(dd, 1, 2) - jnp.transpose(dd, (2, 0, 1)))
-    return christoffel @ dq
-
-
-def potential_energy(p: ArmParams, q: Array) -> Array:
+def potential_energy(p: ArmParams, q) -> Array:
     """P(q) = sum_i m_i g y_com_i, shape ()."""
-    return p.gravity * jnp.sum(p.mass * com_positions(p, q)[:, 1])
+    ps, qs = _scalars(p, q)
+    _, _, coms, _ = _frames(ps, qs)
+    return ps.gravity * sum(ps.mass[i] * gy for i, (_, gy) in enumerate(coms))
