@@ -1,0 +1,135 @@
+"""Properties of the n-link planar arm's physics on random arms and states (hypothesis).
+
+Arms of 2-5 links with random masses, lengths, centres of mass and inertias
+(0.5-5 kg, 0.2-1 m, the centre of mass in the middle 60 % of the link, the
+inertia about it between 2 % and 20 % of m l^2: a thin rod is 8 %), random
+angles and velocities (up to 2 rad/s):
+
+- the mass matrix D(q) is symmetric positive definite;
+- dD/dt - 2 V(q, dq) is skew-symmetric (V: the Christoffel Coriolis matrix);
+- the RNEA's bias torques are V dq + G, and G is the gradient of the potential;
+- the passive arm (no torque, no friction) keeps its energy to 1e-6 of its scale
+  over 0.5 s of RK4 at 0.1 ms (at 1 ms the light, short arms tumbling
+  fastest drift by up to 1e-4 of it: RK4's error, which falls as dt^4).
+
+The jitted functions compile once per link count (a shape), so the examples are
+few and the cost is mostly those four compilations.
+"""
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import jgsmc as J
+from jgsmc import dynamics
+from jgsmc.integrators import rk4_step
+
+PLANT = J.PLANAR
+DT, STEPS = 1e-4, 5000  # 0.5 s
+CHECKS = settings(max_examples=12, deadline=None, database=None)  # 200 pass too (2 min)
+
+
+def unit(n):
+    return st.lists(st.floats(0.0, 1.0), min_size=n, max_size=n).map(np.array)
+
+
+@st.composite
+def arms_and_states(draw):
+    """(ArmParams, q, dq) of a random physical arm of 2-5 links."""
+    n = draw(st.integers(2, 5))
+    mass = 0.5 + 4.5 * draw(unit(n))  # [0.5, 5] kg
+    length = 0.2 + 0.8 * draw(unit(n))  # [0.2, 1] m
+    com = length * (0.2 + 0.6 * draw(unit(n)))  # inside the link
+    inertia = mass * length**2 * (0.02 + 0.18 * draw(unit(n)))
+    q = np.pi * (2 * draw(unit(n)) - 1)
+    dq = 2.0 * (2 * draw(unit(n)) - 1)  # [-2, 2] rad/s
+    p = J.ArmParams(
+        mass=jnp.asarray(mass),
+        length=jnp.asarray(length),
+        com=jnp.asarray(com),
+        inertia=jnp.asarray(inertia),
+        gravity=jnp.asarray(9.81),
+    )
+    return p, jnp.asarray(q), jnp.asarray(dq)
+
+
+@jax.jit
+def matrices(p, q, dq):
+    """D, dD/dt along dq, V, the bias torques, G and dP/dq at (q, dq)."""
+    d, d_dot = jax.jvp(lambda x: PLANT.mass_matrix(p, x), (q,), (dq,))
+    grad_p = jax.grad(PLANT.potential_energy, argnums=1)(p, q)
+    return d, d_dot, PLANT.coriolis(p, q, dq), PLANT.bias(p, q, dq), PLANT.gravity(p, q), grad_p
+
+
+@jax.jit
+def passive_energy(p, q, dq):
+    """Total energy at every step of 0.5 s of the passive arm under RK4."""
+    zero = jnp.zeros_like(q)
+
+    def field(t, x):
+        q, dq = x
+        return (dq, dynamics.forward_dynamics(PLANT, p, q, dq, zero)), None
+
+    def step(x, _):
+        x_new, _ = rk4_step(field, 0.0, x, DT)
+        return x_new, x_new
+
+    _, (qs, dqs) = jax.lax.scan(step, (q, dq), None, length=STEPS)
+    energy = partial(dynamics.total_energy, PLANT, p)
+    return energy(q, dq), jax.vmap(energy)(qs, dqs), jax.vmap(partial(T, p))(qs, dqs)
+
+
+def T(p, q, dq):
+    return dynamics.kinetic_energy(PLANT, p, q, dq)
+
+
+@CHECKS
+@given(arms_and_states())
+def test_mass_matrix_is_symmetric_positive_definite(arm):
+    p, q, dq = arm
+    d = np.asarray(matrices(p, q, dq)[0])
+    scale = np.abs(d).max()
+    np.testing.assert_allclose(d, d.T, rtol=0, atol=1e-13 * scale)
+    assert np.linalg.eigvalsh(0.5 * (d + d.T)).min() > 0
+    np.linalg.cholesky(d)  # raises if not positive definite
+
+
+@CHECKS
+@given(arms_and_states())
+def test_d_dot_minus_two_coriolis_is_skew_symmetric(arm):
+    p, q, dq = arm
+    _, d_dot, v, *_ = (np.asarray(a) for a in matrices(p, q, dq))
+    n = d_dot - 2 * v
+    # The scale of the terms: |D| |dq| (dD/dt and V vanish where the arm is stretched).
+    scale = np.abs(matrices(p, q, dq)[0]).max() * np.abs(np.asarray(dq)).max()
+    np.testing.assert_allclose(n + n.T, 0.0, rtol=0, atol=1e-12 * scale)
+
+
+@CHECKS
+@given(arms_and_states())
+def test_rnea_bias_is_coriolis_times_velocity_plus_gradient_of_potential(arm):
+    p, q, dq = arm
+    _, _, v, bias, g, grad_p = (np.asarray(a) for a in matrices(p, q, dq))
+    d = np.asarray(matrices(p, q, dq)[0])
+    lift = float(np.sum(np.asarray(p.mass) * np.asarray(p.length))) * 9.81  # the scale of G
+    scale = np.abs(d).max() * np.abs(np.asarray(dq)).max() ** 2 + lift
+    np.testing.assert_allclose(bias, v @ np.asarray(dq) + g, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(g, grad_p, rtol=0, atol=1e-12 * lift)
+
+
+@CHECKS
+@given(arms_and_states())
+def test_passive_arm_conserves_energy_under_rk4(arm):
+    p, q, dq = arm
+    e0, energy, kinetic = (np.asarray(a) for a in passive_energy(p, q, dq))
+    # The scale: the energy that changes form (potential and kinetic swings), not its
+    # arbitrary zero; at least the potential of lifting every link by its length.
+    lift = float(np.sum(np.asarray(p.mass) * np.asarray(p.length))) * 9.81
+    scale = max(lift, float(kinetic.max()))
+    drift = np.abs(energy - e0).max() / scale
+    assert np.all(np.isfinite(energy)) and drift < 1e-6, drift
+    assert kinetic.max() - kinetic.min() > 1e-3 * scale  # the arm really moved
