@@ -33,9 +33,10 @@ plugins:
             docstring_style: google
             docstring_options:
               # Prose docstrings: types live in the signatures, and some Args entries
-              # name several parameters at once (jgsmc/montecarlo.py: evaluate).
+              # name several parameters at once (jgsmc.montecarlo.simulate).
               warn_missing_types: false
               warn_unknown_params: false
+              returns_multiple_items: false   # a Returns: paragraph is one value, not one per line
             show_source: false
             show_root_heading: true
             show_root_full_path: true
