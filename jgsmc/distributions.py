@@ -57,6 +57,10 @@ class Sampler(NamedTuple):
     def sample(self, key, n: int) -> Scenario:
         return sample(self, key, n)
 
+    def varying(self) -> Scenario:
+        """``varying(sampler)``: which leaves the samples differ in."""
+        return varying(self)
+
 
 def centre(base: Scenario, name: str) -> np.ndarray:
     """The value a field has in the configured scenario (the distribution's centre)."""
@@ -122,6 +126,22 @@ def _sample(base: Scenario, kinds, numbers, key, n: int) -> Scenario:
     )
 
 
+def varying(sampler: Sampler) -> Scenario:
+    """A ``Scenario`` of booleans: True for the leaves that differ between samples
+    (the sampled fields and the per-sample noise key), False for the leaves every
+    sample shares with the centre scenario.
+
+    ``jgsmc.montecarlo.simulate(..., varying=mask)`` then keeps the shared ones
+    unbatched, so what depends on them only (the reference, the nominal model's
+    constants, cos(w t) of a frequency that is not sampled) is computed once per
+    step instead of once per sample.
+    """
+    fields = {d.field for d in sampler.dists}
+    mask = jax.tree.map(lambda _: False, sampler.base)
+    unc = mask.uncertainty._replace(**{f: True for f in fields if f in Uncertainty._fields})
+    return mask._replace(uncertainty=unc, q0="q0" in fields, dq0="dq0" in fields, key=True)
+
+
 def _draw(kind: str, key, shape, dtype, low, high, mean, std, value) -> Array:
     """Draws of the deviation from the centre (of the value itself for 'fixed')."""
     if kind == "fixed":
@@ -157,4 +177,14 @@ def _fmt(x: np.ndarray) -> str:
     return "[" + ", ".join(f"{v:g}" for v in flat) + "]"
 
 
-__all__ = ["FIELDS", "KINDS", "FieldDist", "Sampler", "centre", "describe", "sample", "support"]
+__all__ = [
+    "FIELDS",
+    "KINDS",
+    "FieldDist",
+    "Sampler",
+    "centre",
+    "describe",
+    "sample",
+    "support",
+    "varying",
+]

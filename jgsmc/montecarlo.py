@@ -67,7 +67,15 @@ def batch_sharding(devices=None) -> NamedSharding:
 
 
 def simulate(
-    plant, controller, gains, scenarios, sim: Sim, *, chunk_size: int | None = None, devices=None
+    plant,
+    controller,
+    gains,
+    scenarios,
+    sim: Sim,
+    *,
+    varying=None,
+    chunk_size: int | None = None,
+    devices=None,
 ) -> Result:
     """``rollout`` for every sample of ``scenarios``.
 
@@ -75,6 +83,10 @@ def simulate(
         plant, controller, gains: as ``rollout``.
         scenarios: a batched ``Scenario`` (every leaf with a leading sample axis).
         sim: the ``Sim`` of every rollout.
+        varying: a ``Scenario`` of booleans (``jgsmc.distributions.varying``):
+            the leaves marked False are the same for every sample and are
+            passed once, unbatched (their first sample stands for all), so
+            what depends on them alone is computed once per step. None: all vary.
         chunk_size: samples in flight at once over all devices (None: the
             whole batch).
         devices: the devices to split the samples over (None: ``jax.devices()``).
@@ -85,28 +97,45 @@ def simulate(
     devices = tuple(jax.devices() if devices is None else devices)
     check_sim(sim)
     static = sim._replace(dt=None, t_window=None, blowup=None)
+    leaves, treedef = jax.tree.flatten(scenarios)
+    mask = (True,) * len(leaves) if varying is None else tuple(treedef.flatten_up_to(varying))
+    rows = tuple(a if m else None for a, m in zip(leaves, mask, strict=True))
+    shared = tuple(None if m else a[0] for a, m in zip(leaves, mask, strict=True))
     args = (jnp.asarray(sim.dt), jnp.asarray(sim.t_window), jnp.asarray(sim.blowup))
-    return _simulate(plant, controller, static, chunk_size, devices, gains, scenarios, *args)
+    static_args = (plant, controller, static, chunk_size, devices, treedef)
+    return _simulate(*static_args, gains, rows, shared, *args)
 
 
-@partial(jax.jit, static_argnums=(0, 1, 2, 3, 4))
+@partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5))
 def _simulate(
-    plant, controller, static, chunk_size, devices, gains, scenarios, dt, t_window, blowup
+    plant,
+    controller,
+    static,
+    chunk_size,
+    devices,
+    treedef,
+    gains,
+    rows,
+    shared,
+    dt,
+    t_window,
+    blowup,
 ) -> Result:
-    size = batch_size(scenarios)
+    size = next(a for a in rows if a is not None).shape[0]
     n_dev = len(devices)
     pad = -size % n_dev
     per_device = (size + pad) // n_dev
     batch = None if chunk_size is None else max(1, -(-chunk_size // n_dev))
     batch = None if batch is not None and batch >= per_device else batch
 
-    def run(scn, gains, dt, t_window, blowup):
+    def run(rows, shared, gains, dt, t_window, blowup):
         sim = static._replace(dt=dt, t_window=t_window, blowup=blowup)
 
-        def one(s):
-            return rollout(plant, controller, gains, s, sim)
+        def one(row):
+            leaves = [s if r is None else r for r, s in zip(row, shared, strict=True)]
+            return rollout(plant, controller, gains, treedef.unflatten(leaves), sim)
 
-        return jax.vmap(one)(scn) if batch is None else jax.lax.map(one, scn, batch_size=batch)
+        return jax.vmap(one)(rows) if batch is None else jax.lax.map(one, rows, batch_size=batch)
 
     if n_dev > 1:
         # check_vma=False: the rollout's scan starts from constants (zeros) that
@@ -114,13 +143,15 @@ def _simulate(
         run = jax.shard_map(
             run,
             mesh=batch_mesh(devices),
-            in_specs=(P(AXIS), P(), P(), P(), P()),
+            in_specs=(P(AXIS), P(), P(), P(), P(), P()),
             out_specs=P(AXIS),
             check_vma=False,
         )
     # Padding repeats sample 0: a real arm, so the padded rows cannot fail or cost more.
-    padded = jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[:1], pad, axis=0)]), scenarios)
-    out = run(padded, gains, dt, t_window, blowup)
+    padded = tuple(
+        None if a is None else jnp.concatenate([a, jnp.repeat(a[:1], pad, axis=0)]) for a in rows
+    )
+    out = run(padded, shared, gains, dt, t_window, blowup)
     return jax.tree.map(lambda a: a[:size], out)
 
 

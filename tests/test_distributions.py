@@ -160,3 +160,24 @@ def test_bad_distribution_is_refused_naming_the_field(table, field, problem):
     assert err.value.field.startswith("montecarlo.distributions")
     assert problem in str(err.value)
     assert "\n" not in str(err.value)
+
+
+def test_shared_leaves_stay_unbatched_and_give_the_same_metrics():
+    """montecarlo.simulate(varying=sampler.varying()): the leaves no distribution
+    samples are passed once, unbatched; every metric equals the all-batched run."""
+    import jgsmc as J
+    from jgsmc import montecarlo as mc
+
+    sampler = parse_distributions(
+        {"mass_offset": {"dist": "uniform", "low": -0.2, "high": 0.2}}, paper_scenario()
+    )
+    mask = sampler.varying()
+    assert bool(mask.uncertainty.mass_offset) and bool(mask.key)
+    assert not any(jax.tree.leaves(mask.reference)) and not bool(mask.uncertainty.dist_amp)
+    scn, sim = sampler.sample(jax.random.key(0), 5), J.Sim(1e-3, 200)
+    law, gains = J.GSMC(), J.paper_gsmc_gains()
+    full = mc.evaluate(J.TWO_LINK, law, gains, scn, sim)
+    shared = mc.evaluate(J.TWO_LINK, law, gains, scn, sim, varying=mask, chunk_size=2)
+    for a, b in zip(jax.tree.leaves(full), jax.tree.leaves(shared), strict=True):
+        np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-13)
+    assert np.ptp(np.asarray(full.rms)[:, 0]) > 0  # the samples do differ

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from jax import Array
 
-from jgsmc.fastmath import cos, sin
+from jgsmc.fastmath import cos, sin, sincos
 from jgsmc.jointvec import like
 from jgsmc.plants.params import ArmParams
 
@@ -47,11 +47,16 @@ def gravity(p: ArmParams, q: Array) -> Array:
 
 
 def bias(p: ArmParams, q, dq):
-    """V dq + G, shape (2,), in one pass (Eqs. 31-32): what the rollout needs."""
+    """V dq + G, shape (2,), in one pass (Eqs. 31-32): what the rollout needs.
+
+    Two sincos evaluations (of q1 and q2) serve every term: cos(q1 + q2) by
+    the addition theorem, one polynomial evaluation fewer per call."""
     m1, m2, l1, c1, c2, g = p.mass[0], p.mass[1], p.length[0], p.com[0], p.com[1], p.gravity
-    h = m2 * l1 * c2 * sin(q[1])
-    g2 = m2 * c2 * g * cos(q[0] + q[1])
-    g1 = (m1 * c1 + m2 * l1) * g * cos(q[0]) + g2
+    s1, co1 = sincos(q[0])
+    s2, co2 = sincos(q[1])
+    h = m2 * l1 * c2 * s2
+    g2 = m2 * c2 * g * (co1 * co2 - s1 * s2)
+    g1 = (m1 * c1 + m2 * l1) * g * co1 + g2
     b1 = -h * dq[1] * dq[0] - h * (dq[0] + dq[1]) * dq[1] + g1
     b2 = h * dq[0] * dq[0] + g2
     return like((b1, b2), q)
