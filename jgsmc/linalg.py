@@ -74,11 +74,19 @@ def _substitute(low: list[list[Array]], b):
     return JV(x) if isinstance(b, JV) else jnp.stack(x)
 
 
+def safe_sqrt(x: Array) -> Array:
+    """sqrt(x) for x >= 0 whose derivative at 0 is 0 instead of inf (a plain sqrt's
+    inf times a zero cotangent is NaN): the double where keeps sqrt off 0."""
+    pos = x > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
+
+
 def max_eigenvalue_sym(a) -> Array:
-    """Largest eigenvalue of a symmetric matrix (closed form for 2 x 2)."""
+    """Largest eigenvalue of a symmetric matrix (closed form for 2 x 2; its derivative
+    is finite at a repeated eigenvalue, where the true one is not defined)."""
     if len(a) == 2:
         mean, half_gap = 0.5 * (a[0][0] + a[1][1]), 0.5 * (a[0][0] - a[1][1])
-        return mean + jnp.sqrt(half_gap**2 + a[0][1] ** 2)
+        return mean + safe_sqrt(half_gap**2 + a[0][1] ** 2)
     return jnp.linalg.eigvalsh(like(a, None) if isinstance(a, tuple) else a)[-1]
 
 

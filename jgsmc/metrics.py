@@ -14,6 +14,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from jgsmc.jointvec import apply, stack_tree, total
+from jgsmc.linalg import safe_sqrt
 
 DEG = 180.0 / jnp.pi
 
@@ -134,8 +135,8 @@ def summarize(
     nan = jnp.full((), jnp.nan, ints.effort.dtype)
     frac = (lambda c: c / steps) if has_surface else (lambda c: nan)
     return Metrics(
-        rms=DEG * jnp.sqrt(ints.ise / horizon),
-        rms_window=DEG * jnp.sqrt(ints.ise_window / (horizon - t_window)),
+        rms=DEG * safe_sqrt(ints.ise / horizon),
+        rms_window=DEG * safe_sqrt(ints.ise_window / (horizon - t_window)),
         max=DEG * stats.max_e,
         max_window=DEG * stats.max_e_window,
         final=DEG * jnp.abs(e_final),

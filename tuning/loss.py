@@ -31,6 +31,7 @@ from jax import Array
 
 from jgsmc import checkpoint
 from jgsmc.integrators import REAL_AXIS_LIMIT
+from jgsmc.linalg import safe_sqrt
 from jgsmc.rollout import rollout
 from jgsmc.scenario import static_true_params
 from jgsmc.sim import Checkpoint, SaveAt, Sim
@@ -111,7 +112,7 @@ def tracking_term(metrics, spec: LossSpec, horizon) -> Array:
     ms = metrics.rms_window**2  # (..., n) mean square after t_window [deg^2]
     if spec.tracking == "ise":
         return jnp.sum(ms, axis=-1) * (horizon - spec.t_window)
-    return jnp.sqrt(jnp.mean(ms, axis=-1))
+    return safe_sqrt(jnp.mean(ms, axis=-1))  # finite derivative at a zero error
 
 
 def effort_term(metrics, spec: LossSpec) -> Array:

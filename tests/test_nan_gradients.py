@@ -1,0 +1,75 @@
+"""Where tuning's NaN gradients from finite losses come from, and what guards them.
+
+The rejected steps of configs/tune.toml (steps 5, 7, 8: NaN; step 9: |g| = 3e29)
+are not a bad derivative rule: on one training arm the boundary layer's loop
+rate x dt passes RK4's stability limit (2.785), the discrete closed loop's
+sensitivity then grows by ~1e86 every 0.5 s and overflows float64 while the
+state itself stays bounded. The stability-margin penalty
+(``tuning.loss.margin_penalty``) is what keeps the search out of that region;
+the operations whose derivative is undefined at a point (sqrt at 0, the 2 x 2
+eigenvalue at a repeated one) are written so that it is finite there.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jgsmc.integrators import REAL_AXIS_LIMIT
+from jgsmc.linalg import max_eigenvalue_sym, safe_sqrt
+from tuning.loss import LossSpec, margin_penalty, start_rates, tracking_term
+
+# Step 5's theta of `jgsmc tune configs/tune.toml` (gamma, kappa, l, rho, zeta-logit),
+# recorded from the run whose gradient was NaN at a finite loss of 0.0129.
+THETA_5 = [1.3598115157093615, 2.45565824369181, 1.359811515709363, 2.4556582436918095,
+           2.523917790178692, 3.126719232846765, 5.481829168895653, 3.115104833298678,
+           -0.5553629869519905]  # fmt: skip
+
+
+def test_sqrt_and_eigenvalue_have_finite_derivatives_where_undefined():
+    assert float(jax.grad(safe_sqrt)(0.0)) == 0.0
+    assert float(jax.grad(safe_sqrt)(4.0)) == pytest.approx(0.25)
+
+    def top(a):  # a repeated eigenvalue at a = 1
+        return max_eigenvalue_sym(jnp.array([[a, 0.0], [0.0, 1.0]]))
+
+    assert np.isfinite(float(jax.grad(top)(1.0)))
+    assert float(jax.grad(top)(2.0)) == pytest.approx(1.0)
+
+
+def test_tracking_term_gradient_is_finite_at_zero_error():
+    class M:  # the one field tracking_term reads
+        def __init__(self, r):
+            self.rms_window = r
+
+    def f(r):
+        return tracking_term(M(r), LossSpec(), 1.0)
+
+    g = jax.grad(f)(jnp.zeros(2))
+    assert np.all(np.isfinite(np.asarray(g)))
+    assert float(jax.grad(f)(jnp.array([3.0, 4.0]))[0]) == pytest.approx(3.0 / 5.0 / np.sqrt(2))
+
+
+def test_the_nan_steps_of_tune_toml_lie_past_rk4s_limit_and_the_margin_sees_it():
+    from jgsmc.app import config as C
+    from jgsmc.app.config import builtin_config_path
+    from jgsmc.app.tuning import build_problem, datasets, parse_tuning
+
+    cfg = C.load_config(builtin_config_path("tune.toml"))
+    C.apply_precision(cfg)
+    settings = parse_tuning(cfg)
+    problem = build_problem(cfg, settings)
+    train = datasets(problem, settings.data)[0](0)
+    gains = problem.gm.unravel(jnp.asarray(problem.gm.base))  # the start
+    theta = jnp.asarray(THETA_5)
+    from tuning.params import constrain
+
+    dt = settings.dt
+    start = np.asarray(start_rates(problem.task, gains, train)) * dt
+    at_5 = np.asarray(start_rates(problem.task, constrain(problem.gm, theta), train)) * dt
+    # From the start every loop is inside RK4's limit; at step 5 the boundary layer
+    # of arm 6 (the one whose gradient was NaN) is far past it.
+    assert start.max() < REAL_AXIS_LIMIT["rk4"]
+    assert at_5[6, -1] == pytest.approx(3.66, abs=0.01) and at_5[6, -1] > REAL_AXIS_LIMIT["rk4"]
+    penalty = np.asarray(margin_penalty(at_5 / dt, dt, 0.5))
+    assert penalty[6] > 1.0 and np.asarray(margin_penalty(start / dt, dt, 0.5)).max() == 0.0
