@@ -323,19 +323,19 @@ def _pareto(t: dict, names: list[str]) -> ParetoSpec:
     values = _read(
         t,
         ParetoSpec()._asdict(),
-        "jgsmc.app.pareto",
+        "tuning.pareto",
         {"mode": ("vmap", "sequential"), "steps": int},
     )
     lams = values["lambdas"]
     if not isinstance(lams, (list, tuple)) or not lams:
         raise ConfigError(
-            "jgsmc.app.pareto.lambdas",
+            "tuning.pareto.lambdas",
             "expected a non-empty list of weights",
             "write e.g. lambdas = [0.0, 1e-4, 1e-3]",
         )
-    values["lambdas"] = tuple(number(x, "jgsmc.app.pareto.lambdas", _NONNEG) for x in lams)
+    values["lambdas"] = tuple(number(x, "tuning.pareto.lambdas", _NONNEG) for x in lams)
     ctrls = values["controllers"] or names
-    values["controllers"] = tuple(choice(c, "jgsmc.app.pareto.controllers", names) for c in ctrls)
+    values["controllers"] = tuple(choice(c, "tuning.pareto.controllers", names) for c in ctrls)
     return ParetoSpec(**values)
 
 
