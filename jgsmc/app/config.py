@@ -30,7 +30,6 @@ from jgsmc.app.fields import (
     type_name,
     vector,
 )
-from jgsmc.app.guards import blowup_bound
 from jgsmc.controllers import LAWS
 from jgsmc.controllers.smc import FORMS
 from jgsmc.controllers.smoothing import SMOOTHING
@@ -197,9 +196,7 @@ def config_from_dict(doc: dict, path: str | Path | None = None) -> Config:
         for x in raw["scenario"]["uncertainty"]["noise_q"]
         + raw["scenario"]["uncertainty"]["noise_dq"]
     )
-    sim = sim._replace(
-        control=sim.control._replace(measurement_noise=noisy), blowup=blowup_bound(raw)
-    )
+    sim = sim._replace(control=sim.control._replace(measurement_noise=noisy))
     return Config(path and Path(path), raw, precision, sim, sections)
 
 

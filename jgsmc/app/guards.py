@@ -44,6 +44,13 @@ def blowup_bound(raw: dict) -> float:
     return BOUND_FACTOR * (1.0 + max(q, dq))
 
 
+def run_sim(cfg, sim=None):
+    """The ``Sim`` a command runs for ``cfg``: ``sim`` (default the config's
+    ``[simulation]``) with the run-relative divergence bound."""
+    sim = cfg.simulation if sim is None else sim
+    return sim._replace(blowup=blowup_bound(cfg.raw))
+
+
 def check_steps(steps: float, dt: float, horizon: float, where: str) -> None:
     """Refuse a step count (horizon / dt, or its rounding) past the rollout's
     int32 step index; also inf, from a subnormal dt."""
@@ -186,4 +193,5 @@ __all__ = [
     "check_steps",
     "check_tune",
     "human_bytes",
+    "run_sim",
 ]

@@ -444,9 +444,10 @@ def compute_chunk(study: Study, spec, scn, start: int, stop: int) -> dict[str, n
 def study_sim(study: Study):
     """The ``Sim`` of every rollout of the study: the config's, with the study's
     save interval and measurement noise."""
+    from jgsmc.app.guards import run_sim
     from jgsmc.sim import SaveAt
 
-    sim = study.cfg.simulation
+    sim = run_sim(study.cfg)
     control = sim.control._replace(measurement_noise=study.noise)
     return sim._replace(save=SaveAt(study.save_every), control=control)
 

@@ -69,9 +69,15 @@ def _print_check(cfg, out: Path) -> int:
     print(
         f"ok: {len(cfg.raw['controller'])} controllers x {sim.steps:,} steps of dt = {sim.dt:g} s "
         f"({sim.horizon:g} s), {sim.steps // sim.save.every + 1:,} saved points each, "
-        f"divergence bound {sim.blowup:.4g}; would write {out}"
+        f"divergence bound {_bound(cfg):.4g}; would write {out}"
     )
     return 0
+
+
+def _bound(cfg) -> float:
+    from jgsmc.app.guards import blowup_bound
+
+    return blowup_bound(cfg.raw)
 
 
 def run_controllers(cfg) -> list:
@@ -80,17 +86,16 @@ def run_controllers(cfg) -> list:
 
     from jgsmc.app import config as C
     from jgsmc.app import interrupt
+    from jgsmc.app.guards import run_sim
     from jgsmc.rollout import rollout
 
-    plant, scenario = C.build_plant(cfg), C.build_scenario(cfg)
+    plant, scenario, sim = C.build_plant(cfg), C.build_scenario(cfg), run_sim(cfg)
     runs = []
     for spec in C.build_controllers(cfg):
         interrupt.check()
         start = time.perf_counter()
         print(f"  {spec.label}: {cfg.simulation.steps:,} steps ...", file=sys.stderr, flush=True)
-        result = jax.device_get(
-            rollout(plant, spec.controller, spec.gains, scenario, cfg.simulation)
-        )
+        result = jax.device_get(rollout(plant, spec.controller, spec.gains, scenario, sim))
         print(f"  {spec.label}: {time.perf_counter() - start:.1f} s", file=sys.stderr)
         runs.append((spec, result))
     return runs
@@ -155,7 +160,7 @@ def _print_summary(rows, cfg, out: Path) -> None:
         if r.diverged:
             print(
                 f"jgsmc: warning: {r.name} DIVERGED at t = {r.diverged_time:.4g} s "
-                f"(|q| or |dq| past {cfg.simulation.blowup:.4g}); its metrics are not meaningful",
+                f"(|q| or |dq| past {_bound(cfg):.4g}); its metrics are not meaningful",
                 file=sys.stderr,
             )
         elif r.flags:

@@ -275,7 +275,9 @@ def _figures(out: Path, cfg, problem, spec, result) -> list[str]:
     from jgsmc.rollout import rollout
 
     save(loss_figure(result.history, result.tests), out / "loss.png")
-    scenario, s = C.build_scenario(cfg), cfg.simulation
+    from jgsmc.app.guards import run_sim
+
+    scenario, s = C.build_scenario(cfg), run_sim(cfg)
     runs = []
     for label, sp in (("before", problem.spec), ("after", spec)):
         noisy = problem.task.sim.control.measurement_noise

@@ -367,7 +367,9 @@ def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Pr
         d.field in ("noise_q", "noise_dq") for d in sampler.dists
     )
     control = cfg.simulation.control._replace(measurement_noise=noisy)
-    sim = Sim(settings.dt, settings.steps, control=control, blowup=cfg.simulation.blowup)
+    from jgsmc.app.guards import blowup_bound
+
+    sim = Sim(settings.dt, settings.steps, control=control, blowup=blowup_bound(cfg.raw))
     task = Task(C.build_plant(cfg), spec.controller, sim)
     if settings.loss.sigma_weight and "zeta" not in spec.gains._fields:
         raise ConfigError(
