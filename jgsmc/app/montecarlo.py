@@ -62,13 +62,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="?",
         metavar="CONFIG",
         help="TOML config (default: configs/montecarlo.toml; with --resume, "
-        "the run folder's config.resolved.toml)",
+        "the interrupted run's saved config)",
     )
     parser.add_argument("--out", metavar="DIR", help="run folder (default: runs/montecarlo-<time>)")
     parser.add_argument(
         "--resume",
         action="store_true",
-        help="complete the interrupted run in DIR (only missing chunks)",
+        help="complete the interrupted run of DIR (only the missing chunks)",
     )
     parser.add_argument(
         "--force",
