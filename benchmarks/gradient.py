@@ -1,9 +1,9 @@
 """Cost of one loss-and-gradient evaluation over its forward-only cost, both modes.
 
-    PYTHONPATH=. python benchmarks/gradient.py                    # B = 64 and 1024, 10 s at 1 ms
-    PYTHONPATH=. python benchmarks/gradient.py --batches 1024 --steps 2000
-    PYTHONPATH=. python benchmarks/gradient.py --batches 1024 --memory 12   # 12 GiB kept
-    PYTHONPATH=. python benchmarks/gradient.py --batches 64 --kinds reverse-recompute --segment 500
+    python benchmarks/gradient.py                    # B = 64 and 1024, 10 s at 1 ms
+    python benchmarks/gradient.py --batches 1024 --steps 2000
+    python benchmarks/gradient.py --batches 1024 --memory 12   # 12 GiB kept
+    python benchmarks/gradient.py --batches 64 --kinds reverse-recompute --segment 500
 
 The loss is configs/tune.toml's (GSMC, post-transient RMS + lambda effort, the
 mean over B sampled arms), at dt and steps given here. Each measurement runs in
@@ -47,7 +47,7 @@ def measure(
 
     from jgsmc.app import config as C
     from jgsmc.app.tuning import build_problem, parse_tuning
-    from tuning.loss import make_loss, planned_keep
+    from tuning.loss import make_loss, planned_checkpoint
     from tuning.optimize import make_gradient
     from tuning.params import unconstrain
 
@@ -63,19 +63,20 @@ def measure(
     scn = problem.sampler.sample(jax.random.key(0), batch)
     theta = jnp.asarray(unconstrain(problem.gm))
     lam = jnp.asarray(settings.loss.effort_weight)
-    forward = jax.jit(make_loss(problem.gm, problem.sim, settings.loss))
+    forward = jax.jit(make_loss(problem.task, problem.gm, settings.loss))
     if kind == "forward-only":
         fn = forward
     elif kind == "forward-mode":
-        fn = make_gradient(problem.gm, problem.sim, settings.loss, "forward")
+        fn = make_gradient(problem.task, problem.gm, settings.loss, "forward")
     else:
         budget = memory * 2**30 if kind == "reverse" else None
         remat = segment if segment and kind in ("reverse", "reverse-recompute") else REMAT[kind]
-        fn = make_gradient(problem.gm, problem.sim, settings.loss, "reverse", remat, budget)
+        fn = make_gradient(problem.task, problem.gm, settings.loss, "reverse", remat, budget)
     args = (theta, scn, lam)
     kept = steps if kind == "reverse-noremat" else 0
     if kind == "reverse":
-        kept = planned_keep(problem.gm, problem.sim, settings.loss, remat, budget, *args)
+        plan = planned_checkpoint(problem.task, problem.gm, settings.loss, remat, budget, *args)
+        kept = plan.keep_last
     t = time.perf_counter()
     compiled = fn.lower(*args).compile()
     compile_s = time.perf_counter() - t
@@ -91,7 +92,7 @@ def measure(
         "kind": kind,
         "memory_gib": memory if kind == "reverse" else None,
         "kept_steps": kept,
-        "segment": segment,
+        "segment": segment if kind in ("reverse", "reverse-recompute") else None,
         "batch": batch,
         "steps": steps,
         "dt": dt,

@@ -1,6 +1,6 @@
 """Is an exploding gradient the arm's or the integrator's? |gradient| against dt and horizon.
 
-    PYTHONPATH=. python benchmarks/gradient_vs_dt.py configs/tune-4link.toml \
+    python benchmarks/gradient_vs_dt.py configs/tune-4link.toml \
         --compare runs/compare-4link-2ms/compare.json --method gradient --dt 0.002
 
 The config's tuning loss (its training batch, seed and settings) and its
@@ -21,11 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 
 def point(problem, compare: str | None, method: str):
@@ -66,7 +62,7 @@ def gradient_table(cfg, base, args) -> None:
             problem = build_problem(cfg, settings)
             theta = jnp.asarray(point(problem, args.compare, args.method))
             train = datasets(problem, settings.data)[0](0)  # the tuning run's first batch
-            fn = make_gradient(problem.gm, problem.sim, loss, "reverse", True)
+            fn = make_gradient(problem.task, problem.gm, loss, "reverse", True)
             value, grad, _ = fn(theta, train, jnp.asarray(loss.effort_weight))
             grad = np.asarray(grad)
             top = np.argsort(-np.abs(grad))[:3]
@@ -95,12 +91,12 @@ def rates_report(cfg, base, args) -> None:
     train, test = datasets(problem, settings.data)
     rates = {}
     for name, arms in (("training", train(0)), ("held-out", test)):
-        r = rates[name] = np.asarray(start_rates(problem.sim, gains, arms)) * dt
+        r = rates[name] = np.asarray(start_rates(problem.task, gains, arms)) * dt
         print(
             f"{name} arms: boundary layer a dt <= {r[:, -1].max():.3f}, "
             f"gamma, kappa, l a dt <= {r[:, :-1].max():.3f}"
         )
-    evaluate = jax.jit(make_loss(problem.gm, problem.sim, settings.loss))
+    evaluate = jax.jit(make_loss(problem.task, problem.gm, settings.loss))
     _, aux = evaluate(theta, test, jnp.asarray(settings.loss.effort_weight))
     per = np.asarray(aux.per_sample)
     worst = np.argsort(-per)[:3]
@@ -113,7 +109,7 @@ def rates_report(cfg, base, args) -> None:
     for k in (2, 4):
         finer = settings._replace(dt=dt / k, steps=settings.steps * k)
         fine = build_problem(cfg, finer)
-        _, aux = jax.jit(make_loss(fine.gm, fine.sim, finer.loss))(
+        _, aux = jax.jit(make_loss(fine.task, fine.gm, finer.loss))(
             theta, arms, jnp.asarray(settings.loss.effort_weight)
         )
         losses = ", ".join(f"{x:.4g}" for x in np.asarray(aux.per_sample))
@@ -136,7 +132,7 @@ def worst_arms(problem, gains, train, arms) -> None:
     import jax
     import numpy as np
 
-    from jgsmc.rollout import rollout
+    import jgsmc
 
     u, tr = arms.uncertainty, train.uncertainty
     print(
@@ -145,17 +141,12 @@ def worst_arms(problem, gains, train, arms) -> None:
         f"disturbance amplitudes [N m]: {float(u.dist_amp.min()):.2f}-"
         f"{float(u.dist_amp.max()):.2f}"
     )
-    sim = problem.sim
-    every = max(1, int(round(0.1 / sim.dt)))  # a point every 0.1 s
-    steps = sim.steps // every * every
+    task = problem.task
+    every = max(1, int(round(0.1 / task.sim.dt)))  # a point every 0.1 s
+    steps = task.sim.steps // every * every
     one = jax.tree.map(lambda a: a[0], arms)
-    r = rollout(
-        sim.plant,
-        sim.controller,
-        gains,
-        one,
-        jgsmc.Sim(dt=sim.dt, steps=steps, save=jgsmc.SaveAt(every)),
-    )
+    sim = task.sim._replace(steps=steps, save=jgsmc.SaveAt(every))
+    r = jgsmc.rollout(task.plant, task.controller, gains, one, sim)
     e = np.degrees(np.abs(np.asarray(r.traj.e))).max(axis=-1)
     t = np.asarray(r.traj.t)
     per_second = [f"{e[(t >= k) & (t < k + 1)].max():.3g}" for k in range(int(np.ceil(t[-1])))]

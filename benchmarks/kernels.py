@@ -1,7 +1,7 @@
 """What limits Monte-Carlo throughput on the CPU: kernels per RK4 step (docs/performance.md).
 
     python benchmarks/kernels.py [--batch 1000] [--steps 1000] [--rounds 3]
-    PYTHONPATH=. python benchmarks/kernels.py --gradient --batch 64 --steps 1000
+    python benchmarks/kernels.py --gradient --batch 64 --steps 1000
 
 1. The census: the fused kernels XLA makes of one RK4 step of
    ``vmap(rollout)`` (GSMC, paper scenario, float64), read from the optimised
@@ -19,12 +19,22 @@ from __future__ import annotations
 
 import argparse
 import collections
+import importlib.util
 import re
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+def load_peers():
+    """benchmarks/peers.py as the module ``peers``, imported by its path (benchmarks/
+    is a folder of scripts, not a package) and once per process."""
+    if "peers" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("peers", Path(__file__).with_name("peers.py"))
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["peers"] = module
+        spec.loader.exec_module(module)
+    return sys.modules["peers"]
 
 
 def while_bodies(hlo: str) -> list[collections.Counter]:
@@ -81,7 +91,7 @@ def gradient_census(batch: int, steps: int) -> None:
         ("reverse, a checkpoint per step", 1),
         (f"reverse, segments of {segment} steps", True),
     ):
-        loss = make_loss(problem.gm, problem.sim, st.loss, remat=remat or False)
+        loss = make_loss(problem.task, problem.gm, st.loss, remat=remat or False)
         fn = jax.jit(loss if remat is None else jax.value_and_grad(loss, has_aux=True))
         bodies = while_bodies(fn.lower(*args).compile().as_text())
         print(f"{label}: {' / '.join(str(sum(b.values())) for b in bodies)} kernels per loop body")
@@ -102,7 +112,7 @@ def main() -> None:
     import jax.numpy as jnp
 
     jax.config.update("jax_enable_x64", True)
-    import peers
+    peers = load_peers()
 
     import jgsmc as J
 

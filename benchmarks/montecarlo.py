@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import importlib.util
 import json
 import os
 import platform
@@ -44,6 +45,17 @@ ACCEL = [(1000, 2000), (10_000, 1000), (100_000, 500), (1_000_000, 200)]
 ACCEL_QUICK = [(1000, 100), (10_000, 50)]
 ACCEL_TARGET = 100e6  # sample-steps/s in float32 (issue 3)
 BEGIN, END = "<!-- montecarlo-benchmark:begin -->", "<!-- montecarlo-benchmark:end -->"
+
+
+def load_peers():
+    """benchmarks/peers.py as the module ``peers``, imported by its path (benchmarks/
+    is a folder of scripts, not a package) and once per process."""
+    if "peers" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("peers", Path(__file__).with_name("peers.py"))
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["peers"] = module
+        spec.loader.exec_module(module)
+    return sys.modules["peers"]
 
 
 # ---------------------------------------------------------------------------
@@ -86,10 +98,10 @@ def worker_jax(precision: str, cases, repeats: int) -> list[dict]:
     for batch, steps in cases:
         scn, batched, gains = _scenarios(batch, precision)
         if batch == 1:  # single-rollout latency: rollout itself, no vmap
+            sim = J.Sim(dt=DT, steps=steps, save=J.SaveAt(None))
+            one = jax.jit(lambda g, s, sim=sim: J.rollout(J.TWO_LINK, J.GSMC(), g, s, sim))
             t0 = time.perf_counter()
-            lowered = J.rollout.lower(
-                J.TWO_LINK, J.GSMC(), gains, scn, dt=DT, steps=steps, save_every=None
-            )
+            lowered = one.lower(gains, scn)
             t1 = time.perf_counter()
             compiled = lowered.compile()
             t2 = time.perf_counter()
@@ -107,7 +119,7 @@ def worker_jax(precision: str, cases, repeats: int) -> list[dict]:
 def _call_compiled(compiled, gains, scn):
     import jax
 
-    return jax.block_until_ready(compiled(gains, scn, dt=DT))
+    return jax.block_until_ready(compiled(gains, scn))
 
 
 def _evaluate(gains, batched, steps):
@@ -123,7 +135,8 @@ def _evaluate(gains, batched, steps):
 
 def worker_numba(cases, repeats: int) -> list[dict]:
     import numba
-    import peers
+
+    peers = load_peers()
 
     t0 = time.perf_counter()
     kernel = peers.numba_rk4_kernel()
@@ -147,7 +160,7 @@ def worker_numba(cases, repeats: int) -> list[dict]:
 
 
 def worker_numpy(cases, repeats: int) -> list[dict]:
-    import peers
+    peers = load_peers()
 
     out = []
     for batch, _ in cases:
@@ -161,7 +174,7 @@ def worker_numpy(cases, repeats: int) -> list[dict]:
 
 def worker_scipy(samples: int, horizon: float) -> list[dict]:
     """solve_ivp per sample; sample-steps counted as equivalent 1 ms steps."""
-    import peers
+    peers = load_peers()
 
     true, shared, x0 = _peer_inputs(samples)
     out = []
@@ -192,7 +205,7 @@ def _peer_inputs(batch: int):
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    import peers
+    peers = load_peers()
 
     _, batched, gains = _scenarios(batch, "float64")
     return peers.parameters(jax.device_get(batched), jax.device_get(gains))
@@ -204,11 +217,11 @@ def worker_check() -> dict:
     import numpy as np
 
     jax.config.update("jax_enable_x64", True)
-    import peers
-
     import jgsmc as J
     from jgsmc import montecarlo as mc
     from jgsmc.app.distributions import parse_distributions
+
+    peers = load_peers()
 
     dists = {
         "mass_offset": {"dist": "uniform", "low": -0.3, "high": 0.3},
@@ -252,8 +265,6 @@ def worker_check() -> dict:
 
 
 def worker(args) -> None:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    sys.path.insert(0, str(ROOT))
     cases = json.loads(args.cases) if args.cases else CASES
     if args.worker == "jax":
         result = worker_jax(args.precision, cases, args.repeats)
@@ -279,7 +290,7 @@ def spawn(
     """Run one worker in a fresh process. backend: JAX_PLATFORMS for it; None
     leaves JAX its default (the accelerator), since a JAX platform name such
     as 'gpu' is not always a valid JAX_PLATFORMS value."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ)
     env.pop("XLA_FLAGS", None)
     env.pop("JAX_PLATFORMS", None)
     if backend is not None:

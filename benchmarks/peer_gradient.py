@@ -1,6 +1,6 @@
 """Gradient over forward for the closed loop written per scalar (docs/performance.md).
 
-    PYTHONPATH=. python benchmarks/peer_gradient.py --batch 64 --steps 10000 --remat 100
+    python benchmarks/peer_gradient.py --batch 64 --steps 10000 --remat 100
 
 The Monte-Carlo section's fastest JAX form of the GSMC loop: ``peers.field``
 (every joint quantity its own [B] array, sample axis last), RK4 at 1 ms from
@@ -14,20 +14,29 @@ the forward loss alternately in one process; medians of ``--repeats``.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import statistics
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+def load_peers():
+    """benchmarks/peers.py as the module ``peers``, imported by its path (benchmarks/
+    is a folder of scripts, not a package) and once per process."""
+    if "peers" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("peers", Path(__file__).with_name("peers.py"))
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["peers"] = module
+        spec.loader.exec_module(module)
+    return sys.modules["peers"]
 
 
 def make_loss(true, shared, x0, steps: int, dt: float, remat: int):
     import jax
     import jax.numpy as jnp
-    import peers
 
+    peers = load_peers()
     peers.np = jnp  # peers.field is written with np ufuncs: trace them with jax.numpy
 
     def loss(gains):
@@ -72,7 +81,7 @@ def main() -> None:
     import jax.numpy as jnp
 
     jax.config.update("jax_enable_x64", True)
-    import peers
+    peers = load_peers()
 
     import jgsmc as J
 
