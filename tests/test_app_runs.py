@@ -427,3 +427,19 @@ def test_help_lists_the_exit_codes(capsys):
     assert cli.main(["--help"]) == 0
     out = capsys.readouterr().out
     assert all(f"  {code} " in out for code in (0, 1, 2, 130))
+
+
+def test_a_diverging_monte_carlo_controller_is_counted_without_numpy_warnings(tmp_path, capfd):
+    # Computed torque with kd = 1e4 at dt = 1 ms: dt * lambda = -10, outside RK4's
+    # stability region, so every sample diverges within a few steps.
+    text = small_mc().replace(
+        "\n[montecarlo]",
+        '\n[[controller]]\nname = "unstable"\nlaw = "ctc_pd"\n'
+        "gains = { kp = [1e6, 1e6], kd = [1e4, 1e4] }\n\n[montecarlo]",
+        1,
+    )
+    cfg = write(tmp_path / "mc.toml", text)
+    assert cli.main(["montecarlo", str(cfg), "--out", str(tmp_path / "o")]) == 0
+    out, err = capfd.readouterr()
+    assert "unstable: 4 of 4 samples diverged or non-finite" in out, out
+    assert "Warning" not in err and ".py:" not in err, err

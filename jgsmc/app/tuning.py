@@ -354,6 +354,12 @@ def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Pr
             bounds=_bounds_for(settings, spec),
             transform=settings.transform,
         )
+    if not gm.names:
+        raise ConfigError(
+            "tuning.pareto.controllers" if label != settings.controller else "tuning.controller",
+            f"{label}'s law '{spec.law}' has no gains: there is nothing to tune",
+            "choose controllers with gains",
+        )
     if gm.size == 0:
         raise ConfigError(
             "tuning.frozen",
