@@ -7,6 +7,7 @@ A vector field is ``f(t, x) -> (dx, aux)``: ``dx`` has the structure of ``x``;
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 
 
 def _axpy(a, x, y):
@@ -24,15 +25,41 @@ def rk4_step(f, t, x, dt):
     return _axpy(dt, incr, x), aux
 
 
+_RK4_NODES = (0.0, 0.5, 0.5, 1.0)
+_RK4_WEIGHTS = (1.0 / 6, 2.0 / 6, 2.0 / 6, 1.0 / 6)
+
+
+def rk4_loop_step(f, t, x, dt):
+    """``rk4_step`` with its four stages as a ``lax.scan`` over one field evaluation.
+
+    The same method; the sum is accumulated stage by stage, so results differ
+    from ``rk4_step`` by rounding only. One copy of the vector field in the
+    compiled program instead of four: for big arms, whose per-scalar field is
+    large, compile time falls by about the factor the stages had multiplied it.
+    """
+    aux0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(f, t, x)[1])
+    zero = jax.tree.map(jnp.zeros_like, x)
+
+    def stage(carry, node):
+        i, k_prev, acc, aux = carry
+        c, w = jnp.asarray(_RK4_NODES)[i], jnp.asarray(_RK4_WEIGHTS)[i]
+        k, aux_i = f(t + c * dt, _axpy(c * dt, k_prev, x))
+        aux = jax.tree.map(lambda a, b: jnp.where(i == 0, a, b), aux_i, aux)
+        return (i + 1, k, _axpy(w, k, acc), aux), None
+
+    (_, _, incr, aux), _ = jax.lax.scan(stage, (0, zero, zero, aux0), None, length=4)
+    return _axpy(dt, incr, x), aux
+
+
 def euler_step(f, t, x, dt):
     """Forward Euler; 1st order, for the convergence-order test's contrast."""
     k1, aux = f(t, x)
     return _axpy(dt, k1, x), aux
 
 
-STEPPERS = {"rk4": rk4_step, "euler": euler_step}
+STEPPERS = {"rk4": rk4_step, "rk4-loop": rk4_loop_step, "euler": euler_step}
 
 # Where each method's stability region meets the negative real axis: |R(-x)| = 1
 # for R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24 (RK4) and 1 + z (Euler). A linear mode
 # of rate a (dx/dt = -a x) is integrated stably only for a dt below this.
-REAL_AXIS_LIMIT = {"rk4": 2.785293563405282, "euler": 2.0}
+REAL_AXIS_LIMIT = {"rk4": 2.785293563405282, "rk4-loop": 2.785293563405282, "euler": 2.0}

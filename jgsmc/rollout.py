@@ -99,13 +99,30 @@ def _vector_field(plant, controller, gains, scn, p_static, t_window, noise, held
     ddq, d_inv_tau = spd_solve(d, (rhs, tau))  # one factor, two right-hand sides
     e = x.q - ref.q
     dx = SimState(x.dq, ddq, out.dstate, integrands(t, e, tau, d_inv_tau, t_window))
+    return dx, FieldAux(out, ref.q, e, tau, ddq, d)
+
+
+class FieldAux(NamedTuple):
+    """What one field evaluation passes on for the step's statistics."""
+
+    out: ControlOutput
+    q_ref: Any
+    e: Any
+    tau: Any
+    ddq: Any
+    d_true: Any
+
+
+def _step_aux(controller, gains, x: SimState, a: FieldAux) -> StepAux:
+    """The step-start values; the law's diagnostics (GSMC's Eq. 16 margin) are
+    evaluated here once per step, not at every RK4 stage."""
     diag = getattr(controller, "diagnostics", None)
     if diag is None:
         dtype = jnp.result_type(x.q[0])
         inside, margin = jnp.zeros((), bool), jnp.full((), jnp.nan, dtype)
     else:
-        inside, margin = diag(gains, x.ctrl, out, x.dq, ddq, d)
-    return dx, (out, StepAux(ref.q, e, tau, out.surface, inside, margin))
+        inside, margin = diag(gains, x.ctrl, a.out, x.dq, a.ddq, a.d_true)
+    return StepAux(a.q_ref, a.e, a.tau, a.out.surface, inside, margin)
 
 
 def _is_bad(x: SimState, blowup) -> Array:
@@ -177,8 +194,9 @@ def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blow
         x, stats = carry
         t = k * dt
         noise = _measurement_noise(scenario, k, n, dtype) if noisy else None
-        held = field(noise, None, t, x)[1][0] if hold else None
-        x_new, (_, aux) = stepper(partial(field, noise, held), t, x, dt)
+        held = field(noise, None, t, x)[1].out if hold else None
+        x_new, field_aux = stepper(partial(field, noise, held), t, x, dt)
+        aux = _step_aux(controller, gains, x, field_aux)
         bad = _is_bad(x_new, blowup)
         stats = update_stats(stats, k, t, t_window, aux.e, aux.tau, aux.inside, aux.margin, bad)
         return (x_new, stats), (t, x.q, x.dq, aux)
@@ -194,7 +212,7 @@ def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blow
 
     # The end point: one more field evaluation, for the trajectory and the stats.
     t_end = steps * dt
-    _, (_, aux_end) = field(None, None, t_end, x_final)
+    aux_end = _step_aux(controller, gains, x_final, field(None, None, t_end, x_final)[1])
     stats = stats._replace(
         max_e=apply(jnp.maximum, stats.max_e, abs(aux_end.e)),
         max_e_window=apply(jnp.maximum, stats.max_e_window, abs(aux_end.e)),

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-METHODS = ("rk4", "euler")
+METHODS = ("rk4", "rk4-loop", "euler")
 CONTROL_MODES = ("continuous", "held")
 
 
@@ -54,8 +54,10 @@ class Solver(NamedTuple):
     """The fixed-step integrator.
 
     Attributes:
-        method: 'rk4' (classical 4th order) or 'euler' (1st order, for the
-            convergence-order contrast).
+        method: 'rk4' (classical 4th order), 'rk4-loop' (the same method with
+            its four stages as a loop over one copy of the vector field: about
+            a quarter of the compile time, for arms of many links) or 'euler'
+            (1st order, for the convergence-order contrast).
         unroll: steps per loop iteration given to ``lax.scan`` (compile time
             for run time).
     """

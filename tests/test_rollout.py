@@ -375,3 +375,18 @@ def test_three_link_arm_tracks_with_gsmc():
     )
     assert not bool(r.diverged)
     assert float(jnp.max(r.metrics.max_window)) < 0.5  # degrees, after the move
+
+
+def test_looped_rk4_stages_give_the_unrolled_trajectory():
+    """Solver('rk4-loop') runs the four stages as a loop over one copy of the
+    field (a quarter of the compile for big arms): the same method, so the
+    trajectory and the metrics equal 'rk4''s to rounding."""
+    scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
+    runs = [
+        J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, J.Sim(1e-3, 400, 0.2, solver=J.Solver(m)))
+        for m in ("rk4", "rk4-loop")
+    ]
+    np.testing.assert_allclose(runs[1].traj.q, runs[0].traj.q, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(runs[1].traj.tau, runs[0].traj.tau, rtol=1e-12, atol=1e-12)
+    for a, b in zip(runs[0].metrics, runs[1].metrics, strict=True):
+        np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-11)
