@@ -230,3 +230,36 @@ def test_sigterm_and_a_second_writer(tmp_path):
         _, err = first.communicate(timeout=60)
     assert first.returncode == 130 and "SIGTERM: interrupted" in err and "Traceback" not in err
     assert not lock_path(tmp_path / "out").exists()
+
+
+def test_after_sigkill_resume_takes_over_the_stale_lock_and_gives_the_same_metrics(tmp_path):
+    """kill -9 leaves the staging folder and a lock whose process is gone: --resume
+    takes the lock over and ends with the metrics.csv of an uninterrupted run."""
+    from jgsmc.app import cli
+
+    text = (ROOT / "configs" / "montecarlo.toml").read_text()
+    text = re.sub(r"horizon = [0-9.]+", "horizon = 0.2", text, count=1)
+    text = re.sub(r"t_window = [0-9.]+", "t_window = 0.1", text, count=1)
+    for key, value in (("samples", 40), ("chunk_size", 10), ("save_every", 20)):
+        text, n = re.subn(rf"\n{key} = \d+", f"\n{key} = {value}", text)
+        assert n >= 1, key  # save_every: [simulation]'s and [montecarlo]'s
+    text = text.replace("\n[montecarlo]\n", '\n[montecarlo]\ncontrollers = ["GSMC"]\n', 1)
+    (tmp_path / "c.toml").write_text(text)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "jgsmc", "montecarlo", "c.toml", "--out", "out"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stderr=subprocess.DEVNULL)
+    chunks = tmp_path / ".out.partial" / "chunks"
+    start = time.monotonic()
+    while not list(chunks.glob("*.npz")) and time.monotonic() - start < 300:
+        time.sleep(0.01)
+    proc.kill()
+    proc.wait()
+    assert lock_path(tmp_path / "out").exists() and not (tmp_path / "out").exists()
+    kept = len(list(chunks.glob("*.npz")))
+    assert 0 < kept < 4
+    assert cli.main(["montecarlo", "--out", str(tmp_path / "out"), "--resume"]) == 0
+    assert cli.main(["montecarlo", str(tmp_path / "c.toml"), "--out", str(tmp_path / "ref")]) == 0
+    a, b = (tmp_path / "out" / "metrics.csv"), (tmp_path / "ref" / "metrics.csv")
+    assert a.read_bytes() == b.read_bytes()
+    assert not lock_path(tmp_path / "out").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "out", "ref"]
