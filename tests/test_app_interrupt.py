@@ -263,3 +263,31 @@ def test_after_sigkill_resume_takes_over_the_stale_lock_and_gives_the_same_metri
     assert a.read_bytes() == b.read_bytes()
     assert not lock_path(tmp_path / "out").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "out", "ref"]
+
+
+@pytest.mark.xfail(
+    reason="jgsmc/__init__.py imports JAX (about 1.5 s) before jgsmc.app.cli can install "
+    "its handlers, and a SIGINT during that import is swallowed by it (exit 0) or breaks "
+    "it (ImportError, exit 1); needs a lazy jgsmc/__init__.py (PEP 562), a kernel file",
+    strict=False,
+)
+def test_ctrl_c_while_python_imports_jax_exits_130(tmp_path):
+    text = (ROOT / "configs" / "paper.toml").read_text().replace("horizon = 10.0", "horizon = 0.2")
+    (tmp_path / "c.toml").write_text(text.replace("t_window = 5.0", "t_window = 0.1"))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "jgsmc", "simulate", "c.toml", "--out", f"o{i}"],
+            cwd=tmp_path,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        for i in range(3)
+    ]
+    start = time.monotonic()
+    for proc, delay in zip(procs, (0.2, 0.6, 1.0), strict=True):
+        time.sleep(max(0.0, start + delay - time.monotonic()))
+        proc.send_signal(signal.SIGINT)
+    codes = [proc.wait(timeout=300) for proc in procs]
+    assert codes == [130, 130, 130]
