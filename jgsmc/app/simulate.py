@@ -83,6 +83,7 @@ def _bound(cfg) -> float:
 def run_controllers(cfg) -> list:
     """[(ControllerSpec, Result as numpy)] for every controller of ``cfg``, in order."""
     import jax
+    from tqdm import tqdm
 
     from jgsmc.app import config as C
     from jgsmc.app import interrupt
@@ -90,14 +91,28 @@ def run_controllers(cfg) -> list:
     from jgsmc.rollout import rollout
 
     plant, scenario, sim = C.build_plant(cfg), C.build_scenario(cfg), run_sim(cfg)
+    specs = C.build_controllers(cfg)
+    # On a terminal: a bar over every controller's steps, its ETA from the finished
+    # controllers (one rollout is one XLA call: it cannot report from inside).
+    bar = tqdm(
+        total=sim.steps * len(specs),
+        unit="step",
+        unit_scale=True,
+        desc="simulate",
+        file=sys.stderr,
+        disable=not sys.stderr.isatty(),
+    )
+    say = bar.write if not bar.disable else (lambda s: print(s, file=sys.stderr, flush=True))
     runs = []
-    for spec in C.build_controllers(cfg):
-        interrupt.check()
-        start = time.perf_counter()
-        print(f"  {spec.label}: {cfg.simulation.steps:,} steps ...", file=sys.stderr, flush=True)
-        result = jax.device_get(rollout(plant, spec.controller, spec.gains, scenario, sim))
-        print(f"  {spec.label}: {time.perf_counter() - start:.1f} s", file=sys.stderr)
-        runs.append((spec, result))
+    with bar:
+        for spec in specs:
+            interrupt.check()
+            start = time.perf_counter()
+            say(f"  {spec.label}: {sim.steps:,} steps ...")
+            result = jax.device_get(rollout(plant, spec.controller, spec.gains, scenario, sim))
+            say(f"  {spec.label}: {time.perf_counter() - start:.1f} s")
+            bar.update(sim.steps)
+            runs.append((spec, result))
     return runs
 
 
