@@ -3,79 +3,70 @@
 The kernels are pure functions of pytrees: import them and ``jit``, ``vmap``
 and ``grad`` them in your own code. Importing jgsmc flips no global JAX flag;
 enable float64 yourself (``jax.config.update("jax_enable_x64", True)``).
+
+The names below load on first use (PEP 562), so ``import jgsmc`` and the
+command line's ``--help`` and bad-input answers do not wait for JAX to load.
 """
 
-from jgsmc import controllers, dynamics, plants, reference, scenario
-from jgsmc.controllers import (
-    GSMC,
-    SMC,
-    ComputedTorquePD,
-    GSMCGains,
-    Ideal,
-    IdealGains,
-    PDGains,
-    Robust,
-    RobustGains,
-    SMCGains,
-    default_pd_gains,
-    paper_gsmc_gains,
-    paper_ideal_gains,
-    paper_robust_gains,
-    paper_smc_gains,
-)
-from jgsmc.metrics import Metrics
-from jgsmc.plants import PLANAR, TWO_LINK, ArmParams, Plant, add_payload, paper_arm
-from jgsmc.reference import Quintic, RefPoint, Sinusoid, paper_reference
-from jgsmc.rollout import Result, SimState, Trajectory, rollout
-from jgsmc.scenario import Scenario, Uncertainty, no_uncertainty, paper_scenario, paper_uncertainty
-from jgsmc.sim import Checkpoint, Control, SaveAt, Sim, Solver
+import importlib
+import sys
+import types
 
 __version__ = "0.1.0"
+_MODULES = ("controllers", "dynamics", "plants", "reference", "scenario")
 
-__all__ = [
-    "GSMC",
-    "PLANAR",
-    "SMC",
-    "TWO_LINK",
-    "ArmParams",
-    "Checkpoint",
-    "ComputedTorquePD",
-    "Control",
-    "GSMCGains",
-    "Ideal",
-    "IdealGains",
-    "Metrics",
-    "PDGains",
-    "Plant",
-    "Quintic",
-    "RefPoint",
-    "Result",
-    "Robust",
-    "RobustGains",
-    "SMCGains",
-    "SaveAt",
-    "Scenario",
-    "Sim",
-    "SimState",
-    "Sinusoid",
-    "Solver",
-    "Trajectory",
-    "Uncertainty",
-    "add_payload",
-    "controllers",
-    "default_pd_gains",
-    "dynamics",
-    "no_uncertainty",
-    "paper_arm",
-    "paper_gsmc_gains",
-    "paper_ideal_gains",
-    "paper_reference",
-    "paper_robust_gains",
-    "paper_scenario",
-    "paper_smc_gains",
-    "paper_uncertainty",
-    "plants",
-    "reference",
-    "rollout",
-    "scenario",
-]
+# public name -> the module that defines it
+_HOMES = {
+    "controllers": "jgsmc.controllers",
+    "dynamics": "jgsmc.dynamics",
+    "plants": "jgsmc.plants",
+    "reference": "jgsmc.reference",
+    "scenario": "jgsmc.scenario",
+    **dict.fromkeys(
+        ("GSMC", "SMC", "ComputedTorquePD", "GSMCGains", "Ideal", "IdealGains", "PDGains",
+         "Robust", "RobustGains", "SMCGains", "default_pd_gains", "paper_gsmc_gains",
+         "paper_ideal_gains", "paper_robust_gains", "paper_smc_gains"),
+        "jgsmc.controllers",
+    ),
+    "Metrics": "jgsmc.metrics",
+    **dict.fromkeys(
+        ("PLANAR", "TWO_LINK", "ArmParams", "Plant", "add_payload", "paper_arm"), "jgsmc.plants"
+    ),
+    **dict.fromkeys(("Quintic", "RefPoint", "Sinusoid", "paper_reference"), "jgsmc.reference"),
+    **dict.fromkeys(("Result", "SimState", "Trajectory", "rollout"), "jgsmc.rollout"),
+    **dict.fromkeys(
+        ("Scenario", "Uncertainty", "no_uncertainty", "paper_scenario", "paper_uncertainty"),
+        "jgsmc.scenario",
+    ),
+    **dict.fromkeys(("Checkpoint", "Control", "SaveAt", "Sim", "Solver"), "jgsmc.sim"),
+}  # fmt: skip
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str):
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'jgsmc' has no attribute {name!r}")
+    module = importlib.import_module(home)
+    value = module if name in _MODULES else getattr(module, name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+class _Package(types.ModuleType):
+    """``jgsmc.rollout`` is the function, as it was with eager imports: importing
+    the submodule ``jgsmc.rollout`` sets the package's attribute to the module,
+    and this puts the function of that name there instead."""
+
+    def __setattr__(self, name, value):
+        if name == "rollout" and isinstance(value, types.ModuleType):
+            value = value.rollout
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_HOMES))

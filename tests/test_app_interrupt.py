@@ -265,12 +265,6 @@ def test_after_sigkill_resume_takes_over_the_stale_lock_and_gives_the_same_metri
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "out", "ref"]
 
 
-@pytest.mark.xfail(
-    reason="jgsmc/__init__.py imports JAX (about 1.5 s) before jgsmc.app.cli can install "
-    "its handlers, and a SIGINT during that import is swallowed by it (exit 0) or breaks "
-    "it (ImportError, exit 1); needs a lazy jgsmc/__init__.py (PEP 562), a kernel file",
-    strict=False,
-)
 def test_ctrl_c_while_python_imports_jax_exits_130(tmp_path):
     text = (ROOT / "configs" / "paper.toml").read_text().replace("horizon = 10.0", "horizon = 0.2")
     (tmp_path / "c.toml").write_text(text.replace("t_window = 5.0", "t_window = 0.1"))
