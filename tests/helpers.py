@@ -18,14 +18,15 @@ import tomllib
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 import jgsmc as J
 from jgsmc.checkpoint import residual_bytes as checkpoint_residual_bytes
 from jgsmc.distributions import FieldDist, Sampler, centre
 from tuning.loss import LossSpec, Task, make_loss
-from tuning.optimize import make_gradient
-from tuning.params import gain_map
+from tuning.optimize import as_weight, make_gradient
+from tuning.params import gain_map, unconstrain
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -94,6 +95,10 @@ def pd_problem():
     spec = LossSpec(effort_weight=1e-4)
     vg = make_gradient(task, gm, spec, "reverse")
     evaluate = jax.jit(make_loss(task, gm, spec))
+    # Compile both here, for the batches of 2 the tests use, so that the cost lands on
+    # the fixture that shares them and not on whichever test happens to run first.
+    args = (jnp.asarray(unconstrain(gm)), batch(0), as_weight(spec.effort_weight))
+    jax.block_until_ready((vg(*args), evaluate(*args)))
     return gm, task, spec, vg, evaluate
 
 

@@ -88,6 +88,7 @@ def test_bad_margin_settings_name_their_field(tmp_path, loss, law, field):
     assert err.value.field == field
 
 
+@pytest.mark.slow
 def test_four_link_study_tunes_17_gains_from_a_start_inside_rk4s_limit():
     """configs/tune-4link.toml: every GSMC gain of the 4 joints free (17), and the
     starting loops inside RK4's stability limit at 2 ms on every training arm (the
@@ -114,6 +115,7 @@ def test_four_link_study_tunes_17_gains_from_a_start_inside_rk4s_limit():
 # jgsmc tune: the run folder, and the tuned gains through the config
 
 
+@pytest.mark.slow
 def test_tune_cli_writes_gains_that_load_back_through_the_config(tmp_path):
     cfg = small_config(tmp_path)
     out = tmp_path / "run"
@@ -155,6 +157,7 @@ def test_tune_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
 # jgsmc compare and pareto
 
 
+@pytest.mark.slow
 def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tmp_path):
     from jgsmc.app.compare import run_comparison
     from jgsmc.app.tuning import build_problem

@@ -36,6 +36,7 @@ def test_ideal_controller_satisfies_its_constraint_on_the_nominal_arm(kappa):
     assert np.max(np.abs(np.asarray(r.traj.surface) - expected)) < 1e-9
 
 
+@pytest.mark.slow
 def test_kappa_zero_settles_at_the_offset_note_6_predicts():
     offset = DEG * c0(NOMINAL, 5.0) / 5.0  # e -> c0 / gamma = [-12 deg, +10 deg]
     np.testing.assert_allclose(offset, [-12.0, 10.0], atol=1e-12)
@@ -58,6 +59,7 @@ def test_gsmc_keeps_sigma_inside_the_boundary_layer_under_paper_uncertainty():
     assert float(r.metrics.sigma_in_zeta) == 1.0
 
 
+@pytest.mark.slow
 def test_linear_and_sat_smoothing_agree_inside_the_layer():
     a = run(J.GSMC(smoothing="linear"), J.paper_gsmc_gains(), scn=J.paper_scenario())
     b = run(J.GSMC(smoothing="sat"), J.paper_gsmc_gains(), scn=J.paper_scenario())
@@ -104,6 +106,7 @@ def _sum_constraint(gains, t, q, dq, ref):
     return jnp.ones((1, 2)), b[None], jnp.stack([de + gains.gamma[0] * e, 0.0])
 
 
+@pytest.mark.slow
 def test_ideal_with_a_general_constraint_in_a_rollout():
     r = run(J.Ideal(constraint=_sum_constraint), J.paper_ideal_gains(kappa=0.0), steps=2000)
     c = np.asarray(r.traj.surface)[:, 0]
@@ -142,6 +145,7 @@ def test_torque_limits_are_respected():
     assert float(free.metrics.peak_tau[0]) > 100.0  # the limit really bit
 
 
+@pytest.mark.slow
 def test_held_control_converges_to_continuous_at_first_order():
     # One program per mode (steps is static, dt is not): compare at t = 0.25 s.
     def traj_q(hold, dt):
@@ -187,6 +191,7 @@ def test_eq16_margin_matches_a_direct_evaluation_of_eqs_14_to_16():
     assert bool(inside) == bool(np.linalg.norm(sigma) <= 0.5)
 
 
+@pytest.mark.slow
 def test_ctc_pd_equals_ideal_law_with_matching_gains():
     # gamma = kappa = 5 gives e'' + 10 e' + 25 e = 0, i.e. PD with kp = 25, kd = 10.
     a = run(J.Ideal(), J.paper_ideal_gains(kappa=5.0), scn=J.paper_scenario())

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jgsmc.app.errors import ConfigError
 from jgsmc.app.distributions import parse_distributions
+from jgsmc.app.errors import ConfigError
 from jgsmc.distributions import FIELDS, sample
 from jgsmc.scenario import paper_scenario
 
@@ -162,6 +162,7 @@ def test_bad_distribution_is_refused_naming_the_field(table, field, problem):
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.slow
 def test_shared_leaves_stay_unbatched_and_give_the_same_metrics():
     """montecarlo.simulate(varying=sampler.varying()): the leaves no distribution
     samples are passed once, unbatched; every metric equals the all-batched run."""

@@ -13,6 +13,7 @@ def spd(n: int, seed: int) -> jnp.ndarray:
     return jnp.asarray(m @ m.T + n * np.eye(n))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n, rhs", [(2, ()), (2, (3,)), (3, ()), (4, (2,))])
 def test_spd_solve_matches_lapack_in_value_and_derivatives(n, rhs):
     a = spd(n, n)

@@ -93,6 +93,7 @@ def test_forward_kinematics_tip():
     close(joints[-1], tip, 1e-15)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [3, 5])
 def test_dynamics_identities(n):
     rng = np.random.default_rng(10 + n)
@@ -136,6 +137,7 @@ def test_kinetic_energy_from_link_velocities():
         assert float(t_links) > 0
 
 
+@pytest.mark.slow
 def test_vmap_and_jit_over_parameter_batch():
     n, batch = 3, 8
     rng = np.random.default_rng(5)

@@ -21,6 +21,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -121,6 +122,7 @@ def test_rnea_bias_is_coriolis_times_velocity_plus_gradient_of_potential(arm):
     np.testing.assert_allclose(g, grad_p, rtol=0, atol=1e-12 * lift)
 
 
+@pytest.mark.slow
 @CHECKS
 @given(arms_and_states())
 def test_passive_arm_conserves_energy_under_rk4(arm):

@@ -76,6 +76,7 @@ def _scipy_reference(scn, controller, gains, t_end):
     return sol, unravel
 
 
+@pytest.mark.slow
 def test_agrees_with_scipy_dop853_on_closed_loop():
     scn, gains, t_end = J.paper_scenario(), J.paper_gsmc_gains(), 2.0
     sol, unravel = _scipy_reference(scn, J.GSMC(), gains, t_end)
@@ -98,6 +99,7 @@ def test_energy_conserved_without_input():
     assert float(jnp.max(jnp.abs(r.traj.dq))) > 1.0  # it really moved
 
 
+@pytest.mark.slow
 def test_save_every_decimates_the_same_trajectory():
     kw = dict(dt=1e-3, steps=400)
     gains, scn = J.paper_gsmc_gains(), J.paper_scenario()
@@ -173,6 +175,7 @@ def _loss(gains, scn, steps=1000):
     return jnp.sum(r.final.cost.ise) + 1e-5 * r.final.cost.effort
 
 
+@pytest.mark.slow
 def test_grad_matches_central_differences():
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
     g = jax.jit(jax.grad(_loss))(gains, scn)
@@ -186,6 +189,7 @@ def test_grad_matches_central_differences():
         assert abs(float(flat_g[i] - fd)) <= 1e-6 * max(abs(float(fd)), 1e-8), (i, flat_g[i], fd)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("remat", [True, 10, 25])  # each step; segments of 10 and of 25 steps
 def test_remat_gives_the_same_gradient(remat):
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
@@ -205,6 +209,7 @@ def test_remat_gives_the_same_gradient(remat):
     assert float(jnp.max(jnp.abs(g0 - g1))) <= 1e-12 * float(jnp.max(jnp.abs(g0)))
 
 
+@pytest.mark.slow
 def test_kept_final_steps_give_the_same_gradient():
     # Segments of 10 steps for the first 60, the last 40 kept (what tuning's
     # remat_memory sets up); all kept is remat = 0 (tests/test_tuning.py).
@@ -231,6 +236,7 @@ def test_kept_final_steps_give_the_same_gradient():
     assert float(jnp.max(jnp.abs(g0 - g1))) <= 1e-12 * float(jnp.max(jnp.abs(g0)))
 
 
+@pytest.mark.slow
 def test_segmented_rollout_keeps_the_same_trajectory():
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
     def run(segment, keep_last=0):
@@ -271,6 +277,7 @@ def test_bad_remat_segment_is_refused(remat, save_every, keep, match):
         )
 
 
+@pytest.mark.slow
 def test_vmap_over_uncertainty_samples_matches_loop():
     base = J.paper_scenario()
     amps = jnp.array([0.0, 0.2, 0.5, 1.0])
@@ -303,6 +310,7 @@ def test_vmap_over_uncertainty_samples_matches_loop():
     assert np.ptp(rms[:, 1]) > 1e-3  # the samples really differ
 
 
+@pytest.mark.slow
 def test_float32_rollout_runs_and_is_close_to_float64():
     scn64 = J.paper_scenario()
     scn32 = jax.tree.map(lambda x: x.astype(jnp.float32) if x.dtype == jnp.float64 else x, scn64)
@@ -321,6 +329,7 @@ def test_float32_rollout_runs_and_is_close_to_float64():
     assert float(jnp.max(jnp.abs(r32.final.q - r64.final.q))) < 1e-4
 
 
+@pytest.mark.slow
 def test_planar_plant_reproduces_the_closed_form_rollout():
     kw = dict(dt=1e-3, steps=1000, save=J.SaveAt(None))
     a = J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), J.Sim(**kw))
@@ -330,6 +339,7 @@ def test_planar_plant_reproduces_the_closed_form_rollout():
     assert float(jnp.max(jnp.abs(a.final.q - b.final.q))) < 1e-12
 
 
+@pytest.mark.slow
 def test_three_link_arm_tracks_with_gsmc():
     n = 3
     arm = J.ArmParams(

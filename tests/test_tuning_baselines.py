@@ -14,6 +14,7 @@ def pd():
     return pd_problem()
 
 
+@pytest.mark.slow
 def test_baselines_spend_the_budget_and_improve(pd):
     gm, sim, spec, _, _ = pd
     many = baselines.population_loss(make_loss(sim, gm, spec))

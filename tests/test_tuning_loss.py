@@ -59,6 +59,7 @@ def gsmc_problem():
     return gm, sim, spec, batch(7, 3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["reverse", "forward"])
 def test_gradient_matches_central_differences(gsmc_problem, mode):
     gm, sim, spec, scn = gsmc_problem
@@ -86,6 +87,7 @@ def pd():
     return pd_problem()
 
 
+@pytest.mark.slow
 def test_memory_budget_keeps_the_final_steps_that_fit(pd):
     gm, sim, spec, vg, _ = pd
     theta, lam = jnp.asarray(unconstrain(gm)) + 0.1, jnp.asarray(1e-4)
@@ -107,6 +109,7 @@ def test_memory_budget_keeps_the_final_steps_that_fit(pd):
     assert planned_checkpoint(sim, gm, spec, False, 1e12, theta, four, lam).keep_last == 0
 
 
+@pytest.mark.slow
 def test_memory_budget_keeps_intermediates_not_the_result(pd):
     # (Part of the steps kept: tests/test_rollout.py's keep_last tests.)
     gm, sim, spec, vg, _ = pd

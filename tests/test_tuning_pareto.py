@@ -15,6 +15,7 @@ def pd():
     return pd_problem()
 
 
+@pytest.mark.slow
 def test_vmapped_pareto_sweep_equals_one_tuning_per_lambda(pd):
     gm, _, _, vg, evaluate = pd
     train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
