@@ -20,7 +20,6 @@ and float64 for B = 1 000 up to 1 000 000 (--accelerator none skips them).
 from __future__ import annotations
 
 import argparse
-import datetime
 import importlib.util
 import json
 import os
@@ -494,7 +493,7 @@ def machine() -> str:
 
     return (
         f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-        f"jax {jax.__version__}, {datetime.date.today().isoformat()}"
+        f"jax {jax.__version__}"
     )
 
 
