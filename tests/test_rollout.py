@@ -146,6 +146,7 @@ def test_metrics_integrals_match_trajectory_quadrature():
     np.testing.assert_allclose(r.metrics.max_window, deg * np.max(np.abs(e[w]), axis=0), rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_divergence_is_flagged_not_hidden():
     # A destabilising gain: negative rho pushes sigma away; the state blows up.
     gains = J.paper_gsmc_gains()._replace(rho=jnp.array([-5e4, -5e3]))
@@ -239,6 +240,7 @@ def test_kept_final_steps_give_the_same_gradient():
 @pytest.mark.slow
 def test_segmented_rollout_keeps_the_same_trajectory():
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
+
     def run(segment, keep_last=0):
         sim = J.Sim(1e-3, 100, save=J.SaveAt(5), checkpoint=J.Checkpoint(segment, keep_last))
         return J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, sim)
@@ -387,6 +389,7 @@ def test_three_link_arm_tracks_with_gsmc():
     assert float(jnp.max(r.metrics.max_window)) < 0.5  # degrees, after the move
 
 
+@pytest.mark.slow
 def test_looped_rk4_stages_give_the_unrolled_trajectory():
     """Solver('rk4-loop') runs the four stages as a loop over one copy of the
     field (a quarter of the compile for big arms): the same method, so the
