@@ -429,7 +429,10 @@ def compute_chunk(study: Study, spec, scn, start: int, stop: int) -> dict[str, n
     size = study.chunk_size if len(study.chunks) > 1 else stop - start
     idx = np.minimum(np.arange(start, start + size), stop - 1)
     chunk = jax.tree.map(lambda a: a[idx], scn)
-    res = simulate(study.plant, spec.controller, spec.gains, chunk, study_sim(study))
+    varying = study.sampler.varying()  # unsampled leaves once, unbatched
+    res = simulate(
+        study.plant, spec.controller, spec.gains, chunk, study_sim(study), varying=varying
+    )
     res = _gather(res)
     m = stop - start
     arrays = {f"metric.{k}": v[:m] for k, v in metric_columns(res.metrics).items()}
