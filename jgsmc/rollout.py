@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from jgsmc.controllers.base import ControlOutput
+from jgsmc.controllers.base import ControlOutput, HasDiagnostics
 from jgsmc.integrators import STEPPERS
 from jgsmc.jointvec import apply, largest, split, split_leaves, stack_last, stack_tree
 from jgsmc.linalg import spd_solve
@@ -116,12 +116,11 @@ class FieldAux(NamedTuple):
 def _step_aux(controller, gains, x: SimState, a: FieldAux) -> StepAux:
     """The step-start values; the law's diagnostics (GSMC's Eq. 16 margin) are
     evaluated here once per step, not at every RK4 stage."""
-    diag = getattr(controller, "diagnostics", None)
-    if diag is None:
+    if isinstance(controller, HasDiagnostics):
+        inside, margin = controller.diagnostics(gains, x.ctrl, a.out, x.dq, a.ddq, a.d_true)
+    else:
         dtype = jnp.result_type(x.q[0])
         inside, margin = jnp.zeros((), bool), jnp.full((), jnp.nan, dtype)
-    else:
-        inside, margin = diag(gains, x.ctrl, a.out, x.dq, a.ddq, a.d_true)
     return StepAux(a.q_ref, a.e, a.tau, a.out.surface, inside, margin)
 
 
@@ -217,7 +216,7 @@ def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blow
         max_e=apply(jnp.maximum, stats.max_e, abs(aux_end.e)),
         max_e_window=apply(jnp.maximum, stats.max_e_window, abs(aux_end.e)),
     )
-    has_surface = hasattr(controller, "diagnostics")
+    has_surface = isinstance(controller, HasDiagnostics)
     metrics = summarize(x_final.cost, stats, aux_end.e, t_end, t_window, steps, has_surface)
     x_final, aux_end = stack_tree((x_final, aux_end))
     if traj is not None:

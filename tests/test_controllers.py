@@ -198,3 +198,14 @@ def test_ctc_pd_equals_ideal_law_with_matching_gains():
     pd = J.PDGains(kp=jnp.full(2, 25.0), kd=jnp.full(2, 10.0))
     b = run(J.ComputedTorquePD(), pd, scn=J.paper_scenario())
     assert float(jnp.max(jnp.abs(a.traj.q - b.traj.q))) < 1e-12
+
+
+def test_every_law_and_plant_meets_its_protocol():
+    from jgsmc.controllers import LAWS, Controller, HasDiagnostics, HasLoopRates
+    from jgsmc.plants.base import PlantModel
+
+    for name, (cls, _) in LAWS.items():
+        assert isinstance(cls(), Controller), name
+    assert {n for n, (c, _) in LAWS.items() if isinstance(c(), HasDiagnostics)} == {"gsmc"}
+    assert isinstance(J.GSMC(), HasLoopRates) and not isinstance(J.SMC(), HasLoopRates)
+    assert isinstance(J.TWO_LINK, PlantModel) and isinstance(J.PLANAR, PlantModel)

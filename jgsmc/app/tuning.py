@@ -12,6 +12,7 @@ from typing import Any, NamedTuple
 
 from jgsmc.app.errors import ConfigError, config_errors
 from jgsmc.app.fields import Field, check_keys, choice, integer, number, table
+from jgsmc.controllers.base import HasLoopRates
 from jgsmc.sim import Sim
 from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec, Task, remat_segment
 from tuning.optimize import MODES, OPTIMIZERS, SCHEDULES, OptimSpec
@@ -383,7 +384,7 @@ def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Pr
             f"{label} has no boundary layer zeta",
             "set sigma_weight = 0 for laws other than gsmc",
         )
-    if settings.loss.margin_weight and not hasattr(spec.controller, "loop_rates"):
+    if settings.loss.margin_weight and not isinstance(spec.controller, HasLoopRates):
         raise ConfigError(
             "tuning.loss.margin_weight",
             f"{label}'s law has no loop rates to keep inside RK4's limit",

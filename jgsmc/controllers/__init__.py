@@ -2,7 +2,7 @@
 
 import jax.numpy as jnp
 
-from jgsmc.controllers.base import ControlOutput
+from jgsmc.controllers.base import Controller, ControlOutput, HasDiagnostics, HasLoopRates
 from jgsmc.controllers.ctc import ComputedTorquePD, PDGains
 from jgsmc.controllers.gsmc import GSMC, GSMCGains, GSMCState
 from jgsmc.controllers.ideal import Ideal, IdealGains, udwadia_kalaba_force
@@ -75,6 +75,9 @@ __all__ = [
     "SMC",
     "ComputedTorquePD",
     "ControlOutput",
+    "Controller",
+    "HasDiagnostics",
+    "HasLoopRates",
     "GSMCGains",
     "GSMCState",
     "Ideal",

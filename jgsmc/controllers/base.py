@@ -16,7 +16,7 @@ reading note 8). Stateless laws use ``()``.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 from jax import Array
 
@@ -29,6 +29,40 @@ class ControlOutput(NamedTuple):
     tau: Array
     dstate: Any
     surface: Array
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What ``rollout`` needs of a law. Implement it as a frozen dataclass (hashable:
+    ``jit`` takes the controller as a static argument) holding structure only."""
+
+    def init(self, gains, nominal, t0, q0, dq0) -> Any:
+        """The law's own state at t0 (``()`` for a stateless law)."""
+
+    def output(self, gains, state, t, q, dq, ref, nominal) -> ControlOutput:
+        """The torque, the state's time derivative and the logged surface.
+
+        q, dq, ref's fields and the gains' per-joint leaves are (n,) arrays, or
+        ``jgsmc.jointvec.JV``s inside ``rollout``; write the law with arithmetic
+        and the helpers of ``jgsmc.jointvec``/``jgsmc.linalg`` and it serves both.
+        """
+
+
+@runtime_checkable
+class HasDiagnostics(Protocol):
+    """A law with a sliding surface of GSMC's kind: feeds the ``sigma_in_zeta``
+    and Eq. 16 metrics (otherwise they are NaN)."""
+
+    def diagnostics(self, gains, state, out, dq, ddq_true, d_true) -> tuple[Array, Array]:
+        """(inside the boundary layer, Eq. 16's margin) at one instant."""
+
+
+@runtime_checkable
+class HasLoopRates(Protocol):
+    """A law that can say its closed loop's rates (the tuning loss's stability margin)."""
+
+    def loop_rates(self, gains, d_true) -> Array:
+        """The loop rates [1/s] for the true mass matrix ``d_true``, (k,)."""
 
 
 def check_choice(field: str, value: str, choices) -> None:

@@ -10,7 +10,7 @@ the parameters they are called with.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 from jax import Array
 
@@ -33,3 +33,28 @@ class Plant(NamedTuple):
     gravity: Callable[[ArmParams, Array], Array]
     bias: Callable[[ArmParams, Array, Array], Array]
     potential_energy: Callable[[ArmParams, Array], Array]
+
+
+@runtime_checkable
+class PlantModel(Protocol):
+    """What the rollout and the laws need of an arm model: ``Plant`` records the
+    functions of the planar arms; ``jgsmc.plants.chain.ChainPlant`` (3-D serial
+    chains) has them as methods. Each takes the parameters pytree ``p`` and
+    q, dq as (n,) arrays or ``jgsmc.jointvec.JV``s and answers in that form."""
+
+    name: str
+
+    def mass_matrix(self, p: Any, q: Any) -> Any:
+        """D(q), (n, n), symmetric positive definite."""
+
+    def coriolis(self, p: Any, q: Any, dq: Any) -> Any:
+        """V(q, dq), (n, n), with dD/dt - 2V skew-symmetric."""
+
+    def gravity(self, p: Any, q: Any) -> Any:
+        """G(q) = dP/dq, (n,)."""
+
+    def bias(self, p: Any, q: Any, dq: Any) -> Any:
+        """V dq + G, (n,)."""
+
+    def potential_energy(self, p: Any, q: Any) -> Any:
+        """P(q), ()."""
