@@ -18,12 +18,12 @@
 from __future__ import annotations
 
 import argparse
-import collections
 import importlib.util
-import re
 import sys
 import time
 from pathlib import Path
+
+from jgsmc.hlo import loop_body_kernels, while_bodies
 
 
 def load_peers():
@@ -35,32 +35,6 @@ def load_peers():
         sys.modules["peers"] = module
         spec.loader.exec_module(module)
     return sys.modules["peers"]
-
-
-def while_bodies(hlo: str) -> list[collections.Counter]:
-    """Kernels of each while loop's body, in the order of the HLO text:
-    {(name without its number, shape): count} per loop."""
-    comps, current = {}, None
-    for line in hlo.splitlines():
-        m = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
-        if m and not line.startswith(" "):
-            current = comps.setdefault(m.group(1), [])
-        elif current is not None:
-            current.append(line)
-    out = []
-    for body in re.findall(r"while\(.*?body=%?([\w.\-]+)", hlo):
-        kernels = collections.Counter()
-        for line in comps[body]:
-            m = re.match(r"\s*%?([\w.\-]+) = (\S+) (\w[\w\-]*)\(", line)
-            if m and m.group(3) not in ("get-tuple-element", "constant", "tuple", "parameter"):
-                kernels[(re.sub(r"[.\d]+$", "", m.group(1)), m.group(2).split("{")[0])] += 1
-        out.append(kernels)
-    return out
-
-
-def loop_body_kernels(hlo: str) -> collections.Counter:
-    """Kernels of the first while loop's body (the scan over RK4 steps)."""
-    return while_bodies(hlo)[0]
 
 
 def gradient_census(batch: int, steps: int) -> None:

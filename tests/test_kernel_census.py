@@ -8,33 +8,13 @@ optimised HLO (no timing) and fails if a change brings the mixed shapes back
 or multiplies the kernels.
 """
 
-import collections
-import re
-
 import jax
 import jax.numpy as jnp
 
 import jgsmc as J
+from jgsmc.hlo import loop_body_kernels
 
 CEILING = {"gsmc": 100, "passive": 70}  # measured: 99 and 66 (B = 64, float64, CPU)
-
-
-def loop_body_kernels(hlo: str) -> collections.Counter:
-    """{(kernel name without its number, shape): count} of the first while body."""
-    comps, current = {}, None
-    for line in hlo.splitlines():
-        m = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
-        if m and not line.startswith(" "):
-            current = comps.setdefault(m.group(1), [])
-        elif current is not None:
-            current.append(line)
-    body = re.findall(r"while\(.*?body=%?([\w.\-]+)", hlo)[0]
-    kernels = collections.Counter()
-    for line in comps[body]:
-        m = re.match(r"\s*%?([\w.\-]+) = (\S+) (\w[\w\-]*)\(", line)
-        if m and m.group(3) not in ("get-tuple-element", "constant", "tuple", "parameter"):
-            kernels[(re.sub(r"[.\d]+$", "", m.group(1)), m.group(2).split("{")[0])] += 1
-    return kernels
 
 
 def census(law, gains, batch=64):
