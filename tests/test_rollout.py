@@ -213,7 +213,7 @@ def test_remat_gives_the_same_gradient(remat):
 @pytest.mark.slow
 def test_kept_final_steps_give_the_same_gradient():
     # Segments of 10 steps for the first 60, the last 40 kept (what tuning's
-    # remat_memory sets up); all kept is remat = 0 (tests/test_tuning.py).
+    # remat_memory sets up); all kept is remat = 0 (tests/test_tuning_loss.py).
     remat, keep = 10, 40
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
 
