@@ -9,7 +9,9 @@ Python-call overhead estimated by timing ``pin.integrate(model, q, v)`` (a trivi
 call with two vector arguments and a vector result) and subtracted; and its
 batched ``pin.abaInParallel`` over a ``ModelPool`` with 1 thread and with every
 core. Timings are medians (and minima) over ``--repeats`` rounds, the methods
-alternating within each round, all in this one process; compile time is
+alternating within each round, all in this one process, as wall time and as this
+process's CPU time (XLA may run a batch on several threads); for one core, run
+it under ``taskset -c 0``. Compile time is
 ``lower().compile()`` of each jitted function. ``--no-fences`` traces jgsmc with
 ``spatial.FENCES = False`` (no materialisation points) to show what they buy.
 """
@@ -106,11 +108,13 @@ def main() -> None:
         threads, pool, qt, dqt, taut
     )
     times = {k: [] for k in timed}
+    cpu = {k: [] for k in timed}
     for _ in range(args.repeats):
         for k, f in timed.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             f()
             times[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.process_time() - c0)
 
     ref = pin.abaInParallel(1, pool, qt, dqt, taut).T
     err = float(np.abs(np.asarray(jg["aba"][0](params, qj, dqj, tauj)) - ref).max())
@@ -124,10 +128,16 @@ def main() -> None:
         "compile [s] (trace+lower / XLA):",
         ", ".join(f"{k} {tl:.2f} / {tx:.2f}" for k, (_, tl, tx) in jg.items()),
     )
-    print(f"{'method':42s} {'median [ms]':>12s} {'min [ms]':>10s} {'M states/s':>11s}")
+    print(
+        f"{'method':40s} {'median [ms]':>11s} {'min [ms]':>9s} {'M states/s':>10s}"
+        f" {'(at min)':>9s} {'M states/CPU-s':>15s}"
+    )
     for k, ts in times.items():
-        med = float(np.median(ts))
-        print(f"{k:42s} {1e3 * med:12.2f} {1e3 * min(ts):10.2f} {b / med / 1e6:11.3f}")
+        med, cpu_med = float(np.median(ts)), float(np.median(cpu[k]))
+        print(
+            f"{k:40s} {1e3 * med:11.2f} {1e3 * min(ts):9.2f} {b / med / 1e6:10.3f}"
+            f" {b / min(ts) / 1e6:9.3f} {b / cpu_med / 1e6:15.3f}"
+        )
     loop, trivial = (
         np.median(times["pinocchio aba, Python loop"]),
         np.median(times["pinocchio integrate, Python loop"]),

@@ -150,6 +150,27 @@ def test_panda_matches_pinocchio(hand):
     assert model.flange_translation == (0.0, 0.0, 0.107)
 
 
+def test_aba_derivatives_match_pinocchio():
+    """d ddq / d(q, dq, tau) by jacfwd and jacrev (through the ABA's RNEA-based JVP)
+    against pinocchio.computeABADerivatives, Panda with armature."""
+    model, p = library.panda()
+    pm = _panda_pin()
+    p = _with_armature(pm, p, seed=18)
+    q, dq, _, tau = (x[0] for x in _states(7, seed=19))
+    pd = pm.createData()
+    refs = [np.array(x) for x in pin.computeABADerivatives(pm, pd, q, dq, tau)]
+    refs[2] = np.triu(refs[2]) + np.triu(refs[2], 1).T  # Minv: Pinocchio fills the upper half
+
+    def f(q, dq, tau):
+        return spatial.aba(model, p, q, dq, tau)
+
+    args = tuple(map(jnp.asarray, (q, dq, tau)))
+    for jac in (jax.jacfwd, jax.jacrev):
+        ours = jac(f, argnums=(0, 1, 2))(*args)
+        for mine, ref in zip(ours, refs, strict=True):
+            assert np.abs(np.asarray(mine) - ref).max() < 1e-9 * max(1.0, np.abs(ref).max())
+
+
 def test_ur5_matches_pinocchio():
     model, p = library.ur5()
     pm = pin.buildModelFromUrdf(_urdf(*UR5))

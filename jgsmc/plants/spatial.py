@@ -29,11 +29,14 @@ zero velocities (``gravity``) remove the velocity terms of the RNEA entirely.
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 from jax import Array
+
+from jgsmc.linalg import spd_solve
 
 if TYPE_CHECKING:
     from jgsmc.plants.chain import ChainModel, ChainParams
@@ -524,9 +527,23 @@ def gravity(model: ChainModel, p: ChainParams, q: Array) -> Array:
     return _stack(_rnea(model, p, q, None, None), q)
 
 
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def aba(model: ChainModel, p: ChainParams, q: Array, dq: Array, tau: Array) -> Array:
-    """ddq = D^-1 (tau - V dq - G), shape (n,), by the ABA (pinocchio.aba, armature included)."""
+    """ddq = D^-1 (tau - V dq - G), shape (n,), by the ABA (pinocchio.aba, armature included).
+
+    Differentiated as Pinocchio's computeABADerivatives does, through the RNEA: from
+    rnea(p, q, dq, ddq) = tau, d ddq = D^-1 (d tau - d rnea|_ddq (dp, dq, d dq)). The
+    reverse pass of the ABA itself would store and revisit every articulated inertia
+    (and XLA:CPU compiles it to duplicated, slow code)."""
     return _stack(_aba(model, p, q, dq, tau), q)
+
+
+@aba.defjvp
+def _aba_jvp(model, primals, tangents):
+    (p, q, dq, tau), (t_p, t_q, t_dq, t_tau) = primals, tangents
+    ddq = aba(model, p, q, dq, tau)
+    _, t_rnea = jax.jvp(lambda p, q, dq: rnea(model, p, q, dq, ddq), (p, q, dq), (t_p, t_q, t_dq))
+    return ddq, spd_solve(crba(model, p, q), t_tau - t_rnea)
 
 
 def forward_kinematics(model: ChainModel, q: Array) -> tuple[Array, Array]:
