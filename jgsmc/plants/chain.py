@@ -98,11 +98,12 @@ class ChainModel:
         if n == 0:
             raise ValueError("ChainModel: no joints; a chain needs at least one joint")
         fix = object.__setattr__
-        fix(self, "joint_types", tuple(self.joint_types))
-        fix(
-            self, "joint_names", tuple(self.joint_names) or tuple(f"joint{i + 1}" for i in range(n))
-        )
-        fix(self, "link_names", tuple(self.link_names) or tuple(f"link{i + 1}" for i in range(n)))
+        fix(self, "joint_types", tuple(map(str, self.joint_types)))
+        names = tuple(map(str, self.joint_names)) or tuple(f"joint{i + 1}" for i in range(n))
+        fix(self, "joint_names", names)
+        links = tuple(map(str, self.link_names)) or tuple(f"link{i + 1}" for i in range(n))
+        fix(self, "link_names", links)
+        fix(self, "name", str(self.name))
         for field in ("axes", "rotations", "translations", "joint_names", "link_names"):
             if len(getattr(self, field)) != n:
                 raise ValueError(

@@ -36,15 +36,11 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from jgsmc.fastmath import sincos
 from jgsmc.linalg import spd_solve
 
 if TYPE_CHECKING:
     from jgsmc.plants.chain import ChainModel, ChainParams
-
-
-def _sincos(x):
-    """(sin x, cos x); one call site so that a vectorised sincos can replace it."""
-    return jnp.sin(x), jnp.cos(x)
 
 
 # --- fusion fences ----------------------------------------------------------------------
@@ -188,7 +184,7 @@ def _sandwich(r, s):
 def _joint_rotation(axis, q):
     """Rotation of the child frame in the joint frame by angle q about a unit ``axis``
     (static floats): an elementary rotation for +-x, +-y, +-z, else Rodrigues."""
-    s, c = _fence(_sincos(q), _opaque_one(q))
+    s, c = _fence(sincos(q), _opaque_one(q))  # jgsmc.fastmath: vectorised on CPU
     for k in range(3):
         if abs(axis[k]) == 1.0:
             s = s if axis[k] > 0 else -s

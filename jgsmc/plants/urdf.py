@@ -209,55 +209,30 @@ def load_urdf(
     """
     robot = _parse(source)
     lock = dict(lock) if isinstance(lock, Mapping) else dict.fromkeys(lock, 0.0)
-    for j in lock:
-        if j not in robot.joint_map:
-            raise ValueError(f"lock: joint {j!r} is not in the URDF")
     root, path, children = _tree(robot, root, tip)
-    on_path = {root} | {j.child for j in path}
-    for link in exclude:
-        if link not in robot.link_map or link in on_path:
-            raise ValueError(
-                f"exclude: link {link!r} is not in the URDF or is on the chain from {root!r} to"
-                f" {tip!r}; exclude only links off the chain"
-            )
+    _check_options(robot, lock, exclude, {root} | {j.child for j in path}, root, tip)
     _check_path(path, lock, root, tip)
     moving = [j for j in path if j.type in MOVING and j.name not in lock]
     if not moving:
         raise ValueError(f"no revolute, continuous or prismatic joint between {root!r} and {tip!r}")
-    names = [j.name for j in moving]
-    # The base: links welded to the root up to the first moving joint (fixed or locked).
+    # The base: the links welded to the root up to the first moving joint.
     pose, frames = np.eye(4), {root: np.eye(4)}
     for j in path[: path.index(moving[0])]:
         pose = pose @ _origin(j.origin) @ _motion(j, lock.get(j.name, 0.0))
         frames[j.child] = pose
-    rotations, translations, axes, masses, coms, inertias = [], [], [], [], [], []
+    names, placements, bodies = [j.name for j in moving], [], []
     for k, j in enumerate(moving):
-        placement = frames[j.parent] @ _origin(j.origin)
-        rotations.append(tuple(placement[:3, :3].ravel()))
-        translations.append(tuple(placement[:3, 3]))
-        axes.append(tuple(_axis(j)))
+        placements.append(frames[j.parent] @ _origin(j.origin))
         stop = moving[k + 1] if k + 1 < len(moving) else None
         cluster = _cluster(j.child, children, stop, lock, set(exclude), names)
-        frames = dict(cluster)
-        m, c, inertia = _merged_inertia(robot, cluster, j.child, j.name)
-        masses.append(m)
-        coms.append(c)
-        inertias.append(
-            [
-                inertia[0, 0],
-                inertia[1, 1],
-                inertia[2, 2],
-                inertia[0, 1],
-                inertia[0, 2],
-                inertia[1, 2],
-            ]
-        )
+        frames = dict(cluster)  # every link of body k, in its frame
+        bodies.append(_merged_inertia(robot, cluster, j.child, j.name))
     flange = frames[tip]
     model = ChainModel(
         joint_types=tuple("prismatic" if j.type == "prismatic" else "revolute" for j in moving),
-        axes=tuple(axes),
-        rotations=tuple(rotations),
-        translations=tuple(translations),
+        axes=tuple(tuple(_axis(j)) for j in moving),
+        rotations=tuple(tuple(t[:3, :3].ravel()) for t in placements),
+        translations=tuple(tuple(t[:3, 3]) for t in placements),
         joint_names=tuple(names),
         link_names=tuple(j.child for j in moving),
         flange_rotation=tuple(flange[:3, :3].ravel()),
@@ -265,5 +240,18 @@ def load_urdf(
         gravity=tuple(gravity),
         name=name or getattr(robot.robot, "name", None) or "urdf",
     )
-    params = chain_params(model, masses, coms, inertias, None, gravity)
-    return model, params
+    m, c, inertia = (np.array(x) for x in zip(*bodies, strict=True))
+    packed = inertia[:, [0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]  # (ixx, iyy, izz, ixy, ixz, iyz)
+    return model, chain_params(model, m, c, packed, None, gravity)
+
+
+def _check_options(robot, lock, exclude, on_path, root, tip):
+    for j in lock:
+        if j not in robot.joint_map:
+            raise ValueError(f"lock: joint {j!r} is not in the URDF")
+    for link in exclude:
+        if link not in robot.link_map or link in on_path:
+            raise ValueError(
+                f"exclude: link {link!r} is not in the URDF or is on the chain from {root!r} to"
+                f" {tip!r}; exclude only links off the chain"
+            )
