@@ -80,6 +80,10 @@ class ChainModel:
     flange_rotation, flange_translation: the flange frame in the last link's frame
     gravity:      default gravity vector of ``ChainParams`` [m/s^2], base frame
     name:         the plant's name
+
+    Numbers are stored as Python floats, those within 1e-15 of 0 or +-1 as exactly
+    that (so the algorithms skip them); axes are normalised, rotations must be
+    orthonormal to 1e-9 with det +1. A bad entry is a ``ValueError`` naming the joint.
     """
 
     joint_types: tuple[str, ...]
@@ -118,8 +122,10 @@ class ChainModel:
                     f"joint {name!r}: type {kind!r} is not supported; use one of {JOINT_TYPES}"
                 )
             axis = _floats(self.axes[i], 3, f"joint {name!r} axis")
-            if abs(math.hypot(*axis) - 1.0) > 1e-9:
+            norm = math.hypot(*axis)
+            if abs(norm - 1.0) > 1e-9:
                 raise ValueError(f"joint {name!r}: axis {axis} is not a unit vector; normalise it")
+            axis = tuple(_snap(a / norm) for a in axis)
             rot = _floats(self.rotations[i], 9, f"joint {name!r} placement rotation")
             _check_rotation(rot, f"joint {name!r} placement rotation")
             axes.append(axis)

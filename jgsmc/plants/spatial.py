@@ -4,9 +4,9 @@ Names follow Pinocchio: ``crba`` (D(q)), ``rnea`` (inverse dynamics), ``aba``
 (forward dynamics), ``gravity`` (computeGeneralizedGravity) and ``bias``
 (nonLinearEffects, V(q, dq) dq + G(q)). The algorithms are those of
 Featherstone, *Rigid Body Dynamics Algorithms* (RBDA, Springer 2008): spatial
-vectors (Ch. 2), the recursive Newton-Euler algorithm (Sec. 5.3, Table 5.1),
-the composite-rigid-body algorithm (Sec. 6.2, Table 6.2) and the
-articulated-body algorithm (Sec. 7.3, Table 7.1), all in link coordinates.
+vectors (Ch. 2), the recursive Newton-Euler algorithm (Sec. 5.3),
+the composite-rigid-body algorithm (Sec. 6.2) and the articulated-body
+algorithm (Sec. 7.3, Table 7.1), all in link coordinates.
 
 Why per scalar: under ``jax.vmap`` every intermediate below is one [B] array
 and XLA fuses each link's work into a few elementwise loops over the batch.
@@ -46,13 +46,14 @@ if TYPE_CHECKING:
 # --- fusion fences ----------------------------------------------------------------------
 #
 # XLA:CPU fuses every elementwise op it deems cheap (add, multiply, sin, cos, ...) into
-# each consumer, duplicating it, and emits one loop per materialised value. Unfenced, the
-# 7-joint ABA becomes ~46 000 fused ops (8x its 5 400) in fusions of up to 4 500 ops,
-# and runs 300x slower than fenced (benchmarks/spatial.py --no-fences). A division is
-# "expensive" to XLA and never duplicated, so ``x / one`` with an exact 1 it cannot see
-# through (0 q + 1, not folded for floats) materialises x once, at the cost of one
-# division. The algorithms fence sin/cos and their recursion state at each link, which
-# bounds every fusion by one link's work for any n.
+# each of its consumers, duplicating it, and emits one loop per materialised value.
+# Unfenced, a random 7-joint chain's ABA traces to 5 400 ops but compiles to ~46 000
+# fused ones in fusions of up to 4 500, and the Panda's ABA runs ~400x slower than
+# fenced (387 ms against 0.9 ms at B = 1000; benchmarks/spatial.py --no-fences). XLA
+# never duplicates a division (an "expensive" op), so ``x / one`` with an exact 1 it
+# cannot see through (0 x + 1: not folded for floats, unless fast-math is switched on)
+# materialises x once, for one division. The algorithms fence sin/cos and their
+# recursion state at each link, which bounds every fusion by one link's work for any n.
 
 FENCES = True  # diagnostic switch (benchmarks/spatial.py --no-fences); trace-time
 
@@ -178,7 +179,7 @@ def _sandwich(r, s):
     return _sym_product(_matmul(r, _sym_full(s)), _transpose(r))
 
 
-# --- joint transforms (RBDA Sec. 2.8 Plücker transforms, Sec. 4.4 joint models) ----------
+# --- joint transforms (RBDA Ch. 2: Plücker transforms, Table 2.2; Ch. 4: joint models) -----
 
 
 def _joint_rotation(axis, q):
@@ -204,7 +205,7 @@ def _joint_rotation(axis, q):
 def _joint_steps(model: ChainModel, q: Array) -> list[tuple]:
     """Per joint, the child frame in the parent frame as two steps (R, p), child
     outward: the joint's motion (R_J(q_i), 0) or (1, a q_i), then its fixed
-    placement (R_T, p_T). X_i = X_J X_T (RBDA Eq. 4.7); keeping the steps apart
+    placement (R_T, p_T). X_i = X_J X_T (RBDA Ch. 4); keeping the steps apart
     keeps the traced R_J sparse and the static R_T folded."""
     ident = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
     steps = []
@@ -221,14 +222,14 @@ def _joint_steps(model: ChainModel, q: Array) -> list[tuple]:
 
 
 def _motion_in(step, m):
-    """A motion vector in parent coordinates to child coordinates (RBDA Eq. 2.24):
+    """A motion vector in parent coordinates to child coordinates (RBDA Table 2.2):
     w' = R^T w, v' = R^T (v + w x p)."""
     (r, p), (w, v) = step, m
     return _rot_t(r, w), _rot_t(r, _vadd(v, _cross(w, p)))
 
 
 def _force_out(step, f):
-    """A force in child coordinates to parent coordinates (X^T f, RBDA Eq. 2.25)."""
+    """A force in child coordinates to parent coordinates (X^T f, RBDA Table 2.2)."""
     (r, p), (n, lin) = step, f
     lin = _rot(r, lin)
     return _vadd(_rot(r, n), _cross(p, lin)), lin
@@ -244,23 +245,23 @@ def _force_to_parent(steps, f):
     return _force_out(placement, _force_out(motion, f))
 
 
-# --- spatial cross products and inertias (RBDA Sec. 2.9, 2.13) ------------------------
+# --- spatial cross products and inertias (RBDA Ch. 2) ----------------------------------
 
 
 def _crm(v, m):
-    """v x m for motion vectors (Eq. 2.31)."""
+    """v x m for motion vectors (RBDA Ch. 2)."""
     (w, lin), (mw, mv) = v, m
     return _cross(w, mw), _vadd(_cross(w, mv), _cross(lin, mw))
 
 
 def _crf(v, f):
-    """v x* f for a force f (Eq. 2.32)."""
+    """v x* f = -(v x)^T f for a force f (RBDA Ch. 2)."""
     (w, lin), (n, fl) = v, f
     return _vadd(_cross(w, n), _cross(lin, fl)), _cross(w, fl)
 
 
 def _subspace(model: ChainModel, i: int):
-    """The joint's motion subspace S_i in link coordinates (RBDA Table 4.1), static."""
+    """The joint's motion subspace S_i in link coordinates (RBDA Ch. 4), static."""
     zero = (0.0, 0.0, 0.0)
     axis = model.axes[i]
     return (axis, zero) if model.joint_types[i] == "revolute" else (zero, axis)
@@ -278,7 +279,7 @@ def _scale6(s, x):
 
 def _rigid_bodies(p: ChainParams) -> list[tuple]:
     """Per link (m, h, Ibar): mass, first moment h = m c and the rotational inertia
-    about the link origin, Ibar = I_c + m (c.c 1 - c c^T) (RBDA Eq. 2.63), in link
+    about the link origin, Ibar = I_c + m (c.c 1 - c c^T) (RBDA Ch. 2), in link
     coordinates, as scalars."""
     bodies = []
     for i in range(p.mass.shape[-1]):
@@ -308,7 +309,7 @@ def _rigid_apply(body, m):
 
 def _rigid_out(step, body):
     """A rigid-body inertia in child coordinates to parent coordinates (X^T I X,
-    RBDA Eq. 2.66): rotate, then shift the origin by p."""
+    RBDA Table 2.2): rotate, then shift the origin by p."""
     (r, p), (mass, h, ibar) = step, body
     h, ibar = _rot(r, h), _sandwich(r, ibar)
     hp, pp = _dot(h, p), _vscale(mass, p)
@@ -346,9 +347,9 @@ def _vadd2(x, y):
 
 
 def _rnea(model: ChainModel, p: ChainParams, q, dq, ddq) -> list:
-    """RNEA, RBDA Table 5.1, in link coordinates; dq or ddq None means zero (folded away).
+    """RNEA, RBDA Sec. 5.3, in link coordinates; dq or ddq None means zero (folded away).
     Outward: v_i = X_i v_{i-1} + S_i dq_i, a_i = X_i a_{i-1} + S_i ddq_i + v_i x S_i dq_i
-    from a_0 = -g (Sec. 5.3: gravity as a base acceleration); f_i = I_i a_i + v_i x* I_i v_i.
+    from a_0 = -g (gravity as a fictitious base acceleration); f_i = I_i a_i + v_i x* I_i v_i.
     Inward: tau_i = S_i^T f_i (+ armature_i ddq_i), f_{i-1} += X_i^T f_i."""
     one = _opaque_one(q[0])
     steps, bodies, n = _joint_steps(model, q), _rigid_bodies(p), model.n
@@ -381,7 +382,7 @@ def _rnea(model: ChainModel, p: ChainParams, q, dq, ddq) -> list:
 
 
 def _crba(model: ChainModel, p: ChainParams, q) -> list[list]:
-    """CRBA, RBDA Table 6.2: composite inertias I^c_{i-1} += X_i^T I^c_i X_i inward,
+    """CRBA, RBDA Sec. 6.2: composite inertias I^c_{i-1} += X_i^T I^c_i X_i inward,
     then per column F = I^c_i S_i, H_ii = S_i^T F (+ armature_i) and, walking to the
     base, F = X_j^T F, H_ij = H_ji = S_{j-1}^T F."""
     one = _opaque_one(q[0])
@@ -401,7 +402,7 @@ def _crba(model: ChainModel, p: ChainParams, q) -> list[list]:
 
 def _general_from_rigid(body):
     """A rigid body (m, h, Ibar) as a general spatial inertia (A, B, C) =
-    [[Ibar, h x], [(h x)^T, m 1]] (RBDA Eq. 2.63), A and C packed symmetric."""
+    [[Ibar, h x], [(h x)^T, m 1]] (RBDA Ch. 2), A and C packed symmetric."""
     mass, h, ibar = body
     return ibar, _skew(h), (mass, mass, mass, 0.0, 0.0, 0.0)
 
@@ -417,7 +418,7 @@ def _general_apply(inertia, m):
 
 def _general_out(step, inertia):
     """A general spatial inertia in child coordinates to parent coordinates, X^T I X
-    (RBDA Eq. 2.66, which holds for articulated inertias too): rotate each block, then
+    (RBDA Table 2.2; it holds for articulated inertias too): rotate each block, then
     move the origin by p: A + N + N^T + K (p x)^T, B + K, C with K = (p x) C, N = (p x) B^T."""
     (r, p), (a, b, c) = step, inertia
     a, b, c = _sandwich(r, a), _matmul(_matmul(r, b), _transpose(r)), _sandwich(r, c)
@@ -439,7 +440,7 @@ def _general_add(x, y):
 
 
 def _articulate(inertia, u, ud):
-    """I^a = I^A - U U^T / D (RBDA Eq. 7.41), with ud = U / D."""
+    """I^a = I^A - U U^T / D (RBDA Sec. 7.3), with ud = U / D."""
     (a, b, c), (uw, uv), (dw, dv) = inertia, u, ud
     a = tuple(_sub(a[e], _mul(uw[i], dw[j])) for e, (i, j) in enumerate(_SYM_INDEX))
     b = tuple(tuple(_sub(b[i][j], _mul(uw[i], dv[j])) for j in range(3)) for i in range(3))
@@ -463,7 +464,7 @@ def _aba_outward(model, steps, bodies, dq, one):
 
 def _aba_inward(model, p, steps, tau, cs, ia, pa, one):
     """ABA pass 2: U_i = I^A_i S_i, D_i = S_i^T U_i + armature_i, u_i = tau_i - S_i^T p^A_i;
-    I^a_i = I^A_i - U_i U_i^T / D_i, p^a_i = p^A_i + I^a_i c_i + U_i u_i / D_i (Eqs. 7.41-43)
+    I^a_i = I^A_i - U_i U_i^T / D_i, p^a_i = p^A_i + I^a_i c_i + U_i u_i / D_i (Sec. 7.3)
     added to the parent's, I^A_{i-1} += X_i^T I^a_i X_i, p^A_{i-1} += X_i^T p^a_i."""
     us, dinv, uu = [None] * model.n, [None] * model.n, [None] * model.n
     for i in reversed(range(model.n)):
