@@ -190,21 +190,9 @@ def comparison_figure(doc: dict):
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument(
-        "config",
-        nargs="?",
-        metavar="CONFIG",
-        help="TOML config with a [tuning] section (default: configs/tune.toml)",
-    )
-    parser.add_argument(
-        "--out",
-        metavar="DIR",
-        default="runs/compare",
-        help="where compare.json and compare.png go (default: runs/compare)",
-    )
-    parser.add_argument(
-        "--force", action="store_true", help="replace DIR if it is a jgsmc run folder"
-    )
+    from jgsmc.app.tuning import add_study_arguments
+
+    add_study_arguments(parser, "compare", "compare.json and compare.png")
 
 
 def run(args) -> int:

@@ -57,23 +57,13 @@ DEG = 180.0 / np.pi
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "config",
-        nargs="?",
-        metavar="CONFIG",
-        help="TOML config (default: configs/montecarlo.toml; with --resume, "
-        "the interrupted run's saved config)",
-    )
-    parser.add_argument("--out", metavar="DIR", help="run folder (default: runs/montecarlo-<time>)")
-    parser.add_argument(
-        "--resume",
-        action="store_true",
-        help="complete the interrupted run of DIR (only the missing chunks)",
-    )
-    parser.add_argument(
-        "--force",
-        action="store_true",
-        help="replace DIR if it is a jgsmc run folder (or discard an interrupted run of DIR)",
+    from jgsmc.app.runs import add_resumable_arguments
+
+    add_resumable_arguments(
+        parser,
+        "montecarlo",
+        "TOML config (default: configs/montecarlo.toml)",
+        "complete the interrupted run of DIR (only the missing chunks)",
     )
     parser.add_argument(
         "--check",
@@ -88,21 +78,10 @@ def run(args) -> int:
     """The command. 0 done; 2 bad input (ConfigError, nothing run); 130 interrupted."""
     from jgsmc.app import config as C
     from jgsmc.app import guards, interrupt
-    from jgsmc.app.runs import RunFolder, default_run_dir, fingerprint
+    from jgsmc.app.runs import fingerprint, resumable_folder
 
-    if args.resume and not args.out:
-        raise ConfigError("--resume", "needs the run folder", "pass --out DIR")
-    out = Path(args.out) if args.out else default_run_dir("montecarlo")
-    folder = RunFolder(
-        "montecarlo",
-        out,
-        force=args.force,
-        resume=args.resume,
-        config=args.config,
-        resumable=True,
-        keep=lambda work: any((work / "chunks").glob("*.npz")),
-    )
-    folder.check()
+    folder = resumable_folder("montecarlo", args, lambda work: any((work / "chunks").glob("*.npz")))
+    out = folder.out
     cfg = C.load_config(_config_path(args, folder))
     C.apply_precision(cfg)
     study = load_study(cfg)

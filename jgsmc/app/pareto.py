@@ -145,21 +145,9 @@ def _tracking_label(settings) -> str:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument(
-        "config",
-        nargs="?",
-        metavar="CONFIG",
-        help="TOML config with a [tuning] section (default: configs/tune.toml)",
-    )
-    parser.add_argument(
-        "--out",
-        metavar="DIR",
-        default="runs/pareto",
-        help="where pareto.json and pareto.png go (default: runs/pareto)",
-    )
-    parser.add_argument(
-        "--force", action="store_true", help="replace DIR if it is a jgsmc run folder"
-    )
+    from jgsmc.app.tuning import add_study_arguments
+
+    add_study_arguments(parser, "pareto", "pareto.json and pareto.png")
     parser.add_argument(
         "--mode",
         choices=("vmap", "sequential"),

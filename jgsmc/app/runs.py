@@ -441,3 +441,40 @@ def _finite_or_none(obj):
     if isinstance(obj, (list, tuple)):
         return [_finite_or_none(v) for v in obj]
     return obj
+
+
+def add_resumable_arguments(parser, command: str, config_help: str, resume_help: str) -> None:
+    """CONFIG, --out, --resume and --force of a resumable command (montecarlo, tune)."""
+    parser.add_argument(
+        "config",
+        nargs="?",
+        metavar="CONFIG",
+        help=f"{config_help}; with --resume, the interrupted run's saved config",
+    )
+    parser.add_argument("--out", metavar="DIR", help=f"run folder (default: runs/{command}-<time>)")
+    parser.add_argument("--resume", action="store_true", help=resume_help)
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="replace DIR if it is a jgsmc run folder (or discard an interrupted run of DIR)",
+    )
+
+
+def resumable_folder(command: str, args, keep) -> RunFolder:
+    """The checked ``RunFolder`` of a resumable command (montecarlo, tune) from its
+    --out, --force, --resume and CONFIG arguments; ``keep(work)`` says whether an
+    interrupted run left something worth resuming."""
+    if args.resume and not args.out:
+        raise ConfigError("--resume", "needs the run folder", "pass --out DIR of the run")
+    out = Path(args.out) if args.out else default_run_dir(command)
+    folder = RunFolder(
+        command,
+        out,
+        force=args.force,
+        resume=args.resume,
+        config=args.config,
+        resumable=True,
+        keep=keep,
+    )
+    folder.check()  # before anything is built, and before anything is written
+    return folder

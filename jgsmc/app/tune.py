@@ -20,23 +20,13 @@ CHECKPOINT = "checkpoint.json"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument(
-        "config",
-        nargs="?",
-        metavar="CONFIG",
-        help="TOML config with a [tuning] section (default: configs/tune.toml; with "
-        "--resume, the interrupted run's saved config)",
-    )
-    parser.add_argument("--out", metavar="DIR", help="run folder (default: runs/tune-<time>)")
-    parser.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue the interrupted run of DIR from its last checkpoint",
-    )
-    parser.add_argument(
-        "--force",
-        action="store_true",
-        help="replace DIR if it is a jgsmc run folder (or discard an interrupted run of DIR)",
+    from jgsmc.app.runs import add_resumable_arguments
+
+    add_resumable_arguments(
+        parser,
+        "tune",
+        "TOML config with a [tuning] section (default: configs/tune.toml)",
+        "continue the interrupted run of DIR from its last checkpoint",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -49,22 +39,11 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from jgsmc.app import config as C
     from jgsmc.app import guards, interrupt
-    from jgsmc.app.runs import RunFolder, atomic_write, default_run_dir, fingerprint
+    from jgsmc.app.runs import atomic_write, fingerprint, resumable_folder
     from jgsmc.app.tuning import build_problem, parse_tuning, solve
 
-    if args.resume and not args.out:
-        raise ConfigError("--resume", "needs the run folder", "pass --out DIR of the run")
-    out = Path(args.out) if args.out else default_run_dir("tune")
-    folder = RunFolder(
-        "tune",
-        out,
-        force=args.force,
-        resume=args.resume,
-        config=args.config,
-        resumable=True,
-        keep=lambda work: (work / CHECKPOINT).is_file(),
-    )
-    folder.check()  # before anything is built, and before anything is written
+    folder = resumable_folder("tune", args, lambda work: (work / CHECKPOINT).is_file())
+    out = folder.out
     if args.config:
         path = args.config
     else:

@@ -340,6 +340,25 @@ def _pareto(t: dict, names: list[str]) -> ParetoSpec:
     return ParetoSpec(**values)
 
 
+def add_study_arguments(parser, command: str, files: str) -> None:
+    """CONFIG, --out and --force of a tuning study command (compare, pareto)."""
+    parser.add_argument(
+        "config",
+        nargs="?",
+        metavar="CONFIG",
+        help="TOML config with a [tuning] section (default: configs/tune.toml)",
+    )
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        default=f"runs/{command}",
+        help=f"where {files} go (default: runs/{command})",
+    )
+    parser.add_argument(
+        "--force", action="store_true", help="replace DIR if it is a jgsmc run folder"
+    )
+
+
 def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Problem:
     """The problem for ``label`` (default: ``settings.controller``); JAX from here on."""
     from jgsmc.app import config as C
