@@ -34,10 +34,9 @@ from jgsmc.controllers import LAWS
 from jgsmc.controllers.smc import FORMS
 from jgsmc.controllers.smoothing import SMOOTHING
 from jgsmc.plants import PLANTS
-from jgsmc.sim import Control, SaveAt, Sim
+from jgsmc.sim import CONTROL_MODES, Control, SaveAt, Sim
 
 PRECISIONS = ("float64", "float32")
-CONTROL_MODES = ("continuous", "held")  # jgsmc.sim.CONTROL_MODES
 SECTIONS = ("precision", "simulation", "plant", "scenario", "controller")
 PASS_THROUGH = ("montecarlo", "tuning")  # owned by their commands, not validated here
 _HERE = Path(__file__).resolve().parents[1]  # the jgsmc package folder
