@@ -18,23 +18,10 @@
 from __future__ import annotations
 
 import argparse
-import importlib.util
-import sys
 import time
 from pathlib import Path
 
 from jgsmc.hlo import loop_body_kernels, while_bodies
-
-
-def load_peers():
-    """benchmarks/peers.py as the module ``peers``, imported by its path (benchmarks/
-    is a folder of scripts, not a package) and once per process."""
-    if "peers" not in sys.modules:
-        spec = importlib.util.spec_from_file_location("peers", Path(__file__).with_name("peers.py"))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["peers"] = module
-        spec.loader.exec_module(module)
-    return sys.modules["peers"]
 
 
 def gradient_census(batch: int, steps: int) -> None:
@@ -86,7 +73,7 @@ def main() -> None:
     import jax.numpy as jnp
 
     jax.config.update("jax_enable_x64", True)
-    peers = load_peers()
+    import peers  # benchmarks/peers.py: this script's folder is on sys.path
 
     import jgsmc as J
 

@@ -20,7 +20,6 @@ and float64 for B = 1 000 up to 1 000 000 (--accelerator none skips them).
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import platform
@@ -44,17 +43,6 @@ ACCEL = [(1000, 2000), (10_000, 1000), (100_000, 500), (1_000_000, 200)]
 ACCEL_QUICK = [(1000, 100), (10_000, 50)]
 ACCEL_TARGET = 100e6  # sample-steps/s in float32 (issue 3)
 BEGIN, END = "<!-- montecarlo-benchmark:begin -->", "<!-- montecarlo-benchmark:end -->"
-
-
-def load_peers():
-    """benchmarks/peers.py as the module ``peers``, imported by its path (benchmarks/
-    is a folder of scripts, not a package) and once per process."""
-    if "peers" not in sys.modules:
-        spec = importlib.util.spec_from_file_location("peers", Path(__file__).with_name("peers.py"))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["peers"] = module
-        spec.loader.exec_module(module)
-    return sys.modules["peers"]
 
 
 # ---------------------------------------------------------------------------
@@ -134,8 +122,7 @@ def _evaluate(gains, batched, steps):
 
 def worker_numba(cases, repeats: int) -> list[dict]:
     import numba
-
-    peers = load_peers()
+    import peers  # benchmarks/peers.py: this script's folder is on sys.path
 
     t0 = time.perf_counter()
     kernel = peers.numba_rk4_kernel()
@@ -159,7 +146,7 @@ def worker_numba(cases, repeats: int) -> list[dict]:
 
 
 def worker_numpy(cases, repeats: int) -> list[dict]:
-    peers = load_peers()
+    import peers  # benchmarks/peers.py: this script's folder is on sys.path
 
     out = []
     for batch, _ in cases:
@@ -173,7 +160,7 @@ def worker_numpy(cases, repeats: int) -> list[dict]:
 
 def worker_scipy(samples: int, horizon: float) -> list[dict]:
     """solve_ivp per sample; sample-steps counted as equivalent 1 ms steps."""
-    peers = load_peers()
+    import peers  # benchmarks/peers.py: this script's folder is on sys.path
 
     true, shared, x0 = _peer_inputs(samples)
     out = []
@@ -204,7 +191,7 @@ def _peer_inputs(batch: int):
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    peers = load_peers()
+    import peers  # benchmarks/peers.py: this script's folder is on sys.path
 
     _, batched, gains = _scenarios(batch, "float64")
     return peers.parameters(jax.device_get(batched), jax.device_get(gains))
@@ -216,11 +203,11 @@ def worker_check() -> dict:
     import numpy as np
 
     jax.config.update("jax_enable_x64", True)
+    import peers  # benchmarks/peers.py: this script's folder is on sys.path
+
     import jgsmc as J
     from jgsmc import montecarlo as mc
     from jgsmc.app.distributions import parse_distributions
-
-    peers = load_peers()
 
     dists = {
         "mass_offset": {"dist": "uniform", "low": -0.3, "high": 0.3},

@@ -14,29 +14,15 @@ the forward loss alternately in one process; medians of ``--repeats``.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import statistics
-import sys
 import time
-from pathlib import Path
-
-
-def load_peers():
-    """benchmarks/peers.py as the module ``peers``, imported by its path (benchmarks/
-    is a folder of scripts, not a package) and once per process."""
-    if "peers" not in sys.modules:
-        spec = importlib.util.spec_from_file_location("peers", Path(__file__).with_name("peers.py"))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["peers"] = module
-        spec.loader.exec_module(module)
-    return sys.modules["peers"]
 
 
 def make_loss(true, shared, x0, steps: int, dt: float, remat: int):
     import jax
     import jax.numpy as jnp
+    import peers  # benchmarks/peers.py: this script's folder is on sys.path
 
-    peers = load_peers()
     peers.np = jnp  # peers.field is written with np ufuncs: trace them with jax.numpy
 
     def loss(gains):
@@ -81,7 +67,7 @@ def main() -> None:
     import jax.numpy as jnp
 
     jax.config.update("jax_enable_x64", True)
-    peers = load_peers()
+    import peers  # benchmarks/peers.py: this script's folder is on sys.path
 
     import jgsmc as J
 
