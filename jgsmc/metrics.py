@@ -92,7 +92,7 @@ def update_stats(s: StepStats, k, t, t_window, e, tau, inside, margin, bad) -> S
         in_region=s.in_region + inside,
         eq16_ok=s.eq16_ok + (margin >= 0),
         eq16_min=jnp.minimum(s.eq16_min, margin),
-        bad_step=jnp.where((s.bad_step < 0) & bad, k, s.bad_step).astype(jnp.int32),
+        bad_step=jnp.where((s.bad_step < 0) & bad, k, s.bad_step).astype(s.bad_step.dtype),
     )
 
 
