@@ -33,7 +33,11 @@ _HOMES = {
         ("PLANAR", "TWO_LINK", "ArmParams", "Plant", "add_payload", "paper_arm"), "jgsmc.plants"
     ),
     **dict.fromkeys(("Quintic", "RefPoint", "Sinusoid", "paper_reference"), "jgsmc.reference"),
-    **dict.fromkeys(("Result", "SimState", "Trajectory", "rollout"), "jgsmc.rollout"),
+    **dict.fromkeys(
+        ("Result", "RolloutState", "SimState", "Trajectory", "rollout", "rollout_finish",
+         "rollout_init", "rollout_update"),
+        "jgsmc.rollout",
+    ),
     **dict.fromkeys(
         ("Scenario", "Uncertainty", "no_uncertainty", "paper_scenario", "paper_uncertainty"),
         "jgsmc.scenario",

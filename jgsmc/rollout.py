@@ -33,6 +33,8 @@ from jgsmc.plants.base import Plant
 from jgsmc.scenario import Scenario, external_torque, modulate_masses, static_true_params
 from jgsmc.sim import Sim, check_sim
 
+INT32_MAX = 2**31 - 1
+
 
 class SimState(NamedTuple):
     """What RK4 integrates: the arm, the controller's own state, the metric integrals."""
@@ -171,13 +173,151 @@ def rollout(plant: Plant, controller, gains, scenario: Scenario, sim: Sim) -> Re
         divergence flag and time.
     """
     check_sim(sim)
-    static = sim._replace(dt=None, t_window=None, blowup=None)
-    return _rollout(plant, controller, static, gains, scenario, sim.dt, sim.t_window, sim.blowup)
+    if sim.steps > INT32_MAX:
+        raise ValueError(
+            f"Sim.steps: {sim.steps} is past rollout's int32 step index; run it in "
+            "segments (rollout_init, rollout_update, rollout_finish) with x64 enabled"
+        )
+    static, traced = _split(sim)
+    return _rollout(plant, controller, static, gains, scenario, *traced)
+
+
+class RolloutState(NamedTuple):
+    """A rollout part-way (``rollout_init``/``rollout_update``): the scan carry
+    (per-scalar ``SimState`` and ``StepStats``) after ``k`` steps."""
+
+    carry: Any
+    k: Array
+
+
+def rollout_init(plant: Plant, controller, gains, scenario: Scenario, sim: Sim) -> RolloutState:
+    """The state at t = 0 of a rollout run in segments, for progress reports and
+    interruption between them, and for horizons past 2**31 steps.
+
+    ``rollout_init``, then ``rollout_update`` until ``sim.steps`` steps are done,
+    then ``rollout_finish`` gives the ``Result`` that ``rollout`` gives (the same
+    step function; forward only, ``Sim.checkpoint`` is ignored). The step index
+    is int64 where x64 is enabled, else int32.
+
+    Args:
+        plant, controller, gains, scenario, sim: as for ``rollout``.
+
+    Returns:
+        A ``RolloutState`` with ``k = 0``.
+    """
+    check_sim(sim)
+    index = jax.dtypes.canonicalize_dtype(jnp.int64)
+    if sim.steps > jnp.iinfo(index).max:
+        raise ValueError(
+            f"Sim.steps: {sim.steps} is past the {index} step index; enable x64 "
+            "(jax.config.update('jax_enable_x64', True)) for int64 step indices"
+        )
+    static, traced = _split(sim)
+    return _init(plant, controller, static, gains, scenario, *traced)
+
+
+def rollout_update(
+    plant: Plant, controller, gains, scenario: Scenario, sim: Sim, state: RolloutState, steps: int
+):
+    """Advance ``state`` by ``steps`` steps (one compiled program per distinct
+    ``steps``; waits for the previous segment to check the count).
+
+    Args:
+        plant, controller, gains, scenario, sim: as given to ``rollout_init``.
+        state: the ``RolloutState`` so far.
+        steps: steps to take, a multiple of ``sim.save.every``, at most those left.
+
+    Returns:
+        ``(state, saved)``: the new state, and the segment's saved step-start
+        values (stacked arrays, for ``rollout_finish``; None with
+        ``SaveAt(every=None)``).
+    """
+    every, done = sim.save.every, int(state.k)
+    if not isinstance(steps, int) or steps < 1 or (every and steps % every):
+        raise ValueError(f"steps: {steps!r} must be an integer >= 1 and a multiple of {every}")
+    if done + steps > sim.steps:
+        raise ValueError(f"steps: {steps} would pass Sim.steps={sim.steps} ({done} done)")
+    static, traced = _split(sim)
+    return _update(plant, controller, static, steps, gains, scenario, *traced, state)
+
+
+def rollout_finish(
+    plant: Plant, controller, gains, scenario: Scenario, sim: Sim, state: RolloutState, saved
+) -> Result:
+    """The ``Result`` of a rollout run in segments.
+
+    Args:
+        plant, controller, gains, scenario, sim: as given to ``rollout_init``.
+        state: the ``RolloutState`` after all ``sim.steps`` steps.
+        saved: the ``saved`` values of every ``rollout_update``, in order.
+
+    Returns:
+        The ``Result`` that ``rollout`` gives for the same arguments.
+    """
+    if int(state.k) != sim.steps:
+        raise ValueError(f"state: {int(state.k)} of Sim.steps={sim.steps} steps done")
+    if sim.save.every is None:
+        saved = None
+    else:
+        saved = jax.tree.map(lambda *parts: jnp.concatenate(parts), *saved)
+    static, traced = _split(sim)
+    return _finish(plant, controller, static, gains, scenario, *traced, state.carry, saved)
+
+
+def _split(sim: Sim):
+    """(the static structure of ``sim``, its traced fields)."""
+    return sim._replace(dt=None, t_window=None, blowup=None), (sim.dt, sim.t_window, sim.blowup)
+
+
+@partial(jax.jit, static_argnums=(0, 1, 2))
+def _init(plant, controller, static, gains, scenario, dt, t_window, blowup) -> RolloutState:
+    loop = _closed_loop(plant, controller, static, gains, scenario, dt, t_window, blowup)
+    index = jax.dtypes.canonicalize_dtype(jnp.int64)
+    return RolloutState(loop.init(index), jnp.zeros((), index))
+
+
+@partial(jax.jit, static_argnums=(0, 1, 2, 3))
+def _update(plant, controller, static, steps, gains, scenario, dt, t_window, blowup, state):
+    loop = _closed_loop(plant, controller, static, gains, scenario, dt, t_window, blowup)
+    ks = state.k + jnp.arange(steps, dtype=state.k.dtype)
+    every, unroll = static.save.every, static.solver.unroll
+    carry, traj = _scan_block(loop.step, state.carry, ks, every, unroll)
+    return RolloutState(carry, state.k + steps), None if traj is None else stack_last(traj)
+
+
+@partial(jax.jit, static_argnums=(0, 1, 2))
+def _finish(plant, controller, static, gains, scenario, dt, t_window, blowup, carry, saved):
+    loop = _closed_loop(plant, controller, static, gains, scenario, dt, t_window, blowup)
+    return loop.finish(*carry, saved)
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2))
 def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blowup) -> Result:
-    steps, save_every = static.steps, static.save.every
+    loop = _closed_loop(plant, controller, static, gains, scenario, dt, t_window, blowup)
+    ck = static.checkpoint
+    (x_final, stats), traj = _scan_steps(
+        loop.step,
+        loop.init(jnp.int32),
+        static.steps,
+        static.save.every,
+        static.solver.unroll,
+        int(ck.segment),
+        int(ck.keep_last),
+    )
+    return loop.finish(x_final, stats, None if traj is None else stack_last(traj))
+
+
+class _Loop(NamedTuple):
+    """The closed loop of one rollout, traced: ``step(carry, k)`` is one scan step;
+    ``init(index dtype)`` the carry at t = 0; ``finish(x, stats, saved)`` the
+    ``Result`` from the last carry and the saved step-start values (stacked)."""
+
+    step: Any
+    init: Any
+    finish: Any
+
+
+def _closed_loop(plant, controller, static: Sim, gains, scenario, dt, t_window, blowup) -> _Loop:
     noisy, hold = static.control.measurement_noise, static.control.held
     dtype = jnp.result_type(scenario.q0)
     n = scenario.q0.shape[-1]
@@ -200,29 +340,30 @@ def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blow
         stats = update_stats(stats, k, t, t_window, aux.e, aux.tau, aux.inside, aux.margin, bad)
         return (x_new, stats), (t, x.q, x.dq, aux)
 
-    ctrl0 = controller.init(gains, scenario.nominal, 0.0, scenario.q0, scenario.dq0)
-    cost0 = split_leaves(zero_integrals(n, dtype), n)
-    x0 = SimState(scenario.q0, scenario.dq0, ctrl0, cost0)
-    carry0 = (x0, split_leaves(init_stats(n, dtype), n))
-    ck = static.checkpoint
-    (x_final, stats), traj = _scan_steps(
-        step, carry0, steps, save_every, static.solver.unroll, int(ck.segment), int(ck.keep_last)
-    )
+    def init(index_dtype):
+        ctrl0 = controller.init(gains, scenario.nominal, 0.0, scenario.q0, scenario.dq0)
+        cost0 = split_leaves(zero_integrals(n, dtype), n)
+        x0 = SimState(scenario.q0, scenario.dq0, ctrl0, cost0)
+        stats0 = split_leaves(init_stats(n, dtype), n)
+        return x0, stats0._replace(bad_step=jnp.asarray(-1, index_dtype))
 
-    # The end point: one more field evaluation, for the trajectory and the stats.
-    t_end = steps * dt
-    aux_end = _step_aux(controller, gains, x_final, field(None, None, t_end, x_final)[1])
-    stats = stats._replace(
-        max_e=apply(jnp.maximum, stats.max_e, abs(aux_end.e)),
-        max_e_window=apply(jnp.maximum, stats.max_e_window, abs(aux_end.e)),
-    )
-    has_surface = isinstance(controller, HasDiagnostics)
-    metrics = summarize(x_final.cost, stats, aux_end.e, t_end, t_window, steps, has_surface)
-    x_final, aux_end = stack_tree((x_final, aux_end))
-    if traj is not None:
-        traj = _to_trajectory(stack_last(traj), t_end, x_final, aux_end)
-    diverged_time = jnp.where(stats.bad_step >= 0, (stats.bad_step + 1) * dt, jnp.nan)
-    return Result(traj, metrics, x_final, metrics.diverged, diverged_time)
+    def finish(x_final, stats, saved):
+        # The end point: one more field evaluation, for the trajectory and the stats.
+        steps = static.steps
+        t_end = steps * dt
+        aux_end = _step_aux(controller, gains, x_final, field(None, None, t_end, x_final)[1])
+        stats = stats._replace(
+            max_e=apply(jnp.maximum, stats.max_e, abs(aux_end.e)),
+            max_e_window=apply(jnp.maximum, stats.max_e_window, abs(aux_end.e)),
+        )
+        has_surface = isinstance(controller, HasDiagnostics)
+        metrics = summarize(x_final.cost, stats, aux_end.e, t_end, t_window, steps, has_surface)
+        x_final, aux_end = stack_tree((x_final, aux_end))
+        traj = None if saved is None else _to_trajectory(saved, t_end, x_final, aux_end)
+        diverged_time = jnp.where(stats.bad_step >= 0, (stats.bad_step + 1) * dt, jnp.nan)
+        return Result(traj, metrics, x_final, metrics.diverged, diverged_time)
+
+    return _Loop(step, init, finish)
 
 
 def _scan_steps(step, carry0, steps, save_every, unroll, remat, keep_last=0):
@@ -233,7 +374,7 @@ def _scan_steps(step, carry0, steps, save_every, unroll, remat, keep_last=0):
     transposes the tail from its stored intermediates and recomputes only the
     head: a share keep_last / steps less recomputation for keep_last steps'
     worth of intermediates (docs/performance.md)."""
-    ks = jnp.arange(steps, dtype=jnp.int32)
+    ks = jnp.arange(steps, dtype=jnp.int32)  # rollout refuses steps past int32
     if not remat or not keep_last or keep_last == steps:
         return _scan_head(step, carry0, ks, save_every, unroll, 0 if keep_last else remat)
     head, tail = ks[: steps - keep_last], ks[steps - keep_last :]
@@ -303,4 +444,16 @@ def _to_trajectory(traj, t_end, x_final: SimState, aux_end: StepAux) -> Trajecto
     )
 
 
-__all__ = ["ControlOutput", "Metrics", "Result", "SimState", "StepStats", "Trajectory", "rollout"]
+__all__ = [
+    "ControlOutput",
+    "Metrics",
+    "Result",
+    "RolloutState",
+    "SimState",
+    "StepStats",
+    "Trajectory",
+    "rollout",
+    "rollout_finish",
+    "rollout_init",
+    "rollout_update",
+]

@@ -403,3 +403,37 @@ def test_looped_rk4_stages_give_the_unrolled_trajectory():
     np.testing.assert_allclose(runs[1].traj.tau, runs[0].traj.tau, rtol=1e-12, atol=1e-12)
     for a, b in zip(runs[0].metrics, runs[1].metrics, strict=True):
         np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-11)
+
+
+def test_rollout_in_segments_equals_one_call():
+    # 600 steps as 250 + 250 + 100 (two compiled segment lengths): the same
+    # step function from the same carry, so metrics, final state, divergence
+    # and trajectory equal one rollout call to rounding; the step index is
+    # int64 under x64.
+    sim = J.Sim(dt=2e-3, steps=600, t_window=0.5, save=J.SaveAt(5))
+    args = (J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), sim)
+    whole = J.rollout(*args)
+    state, saved = J.rollout_init(*args), []
+    assert state.k.dtype == jnp.int64
+    for length in (250, 250, 100):
+        state, part = J.rollout_update(*args, state, length)
+        saved.append(part)
+    parts = J.rollout_finish(*args, state, saved)
+    for a, b in zip(jax.tree.leaves(whole), jax.tree.leaves(parts), strict=True):
+        np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=0, atol=1e-12)
+    assert parts.traj.q.shape == (600 // 5 + 1, 2)
+
+
+def test_rollout_segments_refuse_a_wrong_count():
+    sim = J.Sim(dt=1e-3, steps=100, save=J.SaveAt(10))
+    args = (J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), sim)
+    state = J.rollout_init(*args)
+    with pytest.raises(ValueError, match="multiple of 10"):
+        J.rollout_update(*args, state, 15)
+    with pytest.raises(ValueError, match="would pass Sim.steps=100"):
+        J.rollout_update(*args, state, 110)
+    state, part = J.rollout_update(*args, state, 50)
+    with pytest.raises(ValueError, match="50 of Sim.steps=100"):
+        J.rollout_finish(*args, state, [part])
+    with pytest.raises(ValueError, match="int32 step index"):
+        J.rollout(*args[:-1], sim._replace(steps=2**31, save=J.SaveAt(None)))
