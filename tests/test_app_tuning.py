@@ -8,7 +8,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import ROOT, SAMPLER, SAMPLER_TABLE, small_config
+from helpers import ROOT, SAMPLER, SAMPLER_TABLE
+from helpers import small_config as _small_config
 
 import jgsmc as J
 from jgsmc.app import config as C
@@ -18,6 +19,13 @@ from jgsmc.app.errors import ConfigError
 from jgsmc.app.tuning import parse_tuning
 from tuning.loss import make_loss, start_rates
 from tuning.params import unconstrain
+
+
+def small_config(tmp_path, **tuning):
+    """helpers.small_config with configs/tune.toml's stability margin off: its PD law
+    has no loop rates (``tuning.loss.margin_weight`` is GSMC's)."""
+    tuning["loss"] = {"margin_weight": 0.0} | tuning.get("loss", {})
+    return _small_config(tmp_path, **tuning)
 
 
 def test_the_tests_sampler_is_what_the_config_table_reads_to():
@@ -162,7 +170,8 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
     from jgsmc.app.compare import run_comparison
     from jgsmc.app.tuning import build_problem
 
-    cfg = C.load_config(small_config(tmp_path, optimizer={"steps": 2}))
+    baselines = {"random_popsize": 16, "budgets": [10, 15, 40]}
+    cfg = C.load_config(small_config(tmp_path, optimizer={"steps": 2}, baselines=baselines))
     settings = parse_tuning(cfg)
     problem = build_problem(cfg, settings)
     # Two gradients do not buy one population of 16 random-search candidates x 2 arms.
@@ -182,6 +191,25 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
     for name, hit in doc["within_of_best"]["0.001"].items():
         assert hit is None or hit["wall"] <= doc[name]["wall"]
     assert any(hit is not None for hit in doc["within_of_best"]["0.001"].values())
+    # The start's and every method's held-out arms, one loss each; the test loss is their mean.
+    for name in ("start", "gradient", "cma-es", "random"):
+        per = doc[name]["test_per_arm"]
+        assert len(per) == settings.data.test_batch
+        assert doc[name]["test"] == pytest.approx(np.mean(per))
+        assert doc[name]["test_worst"] == max(per)
+    # by_budget: 10 and 15 of the 20 steps, and the end (40 is past it): each a prefix.
+    rows = doc["by_budget"]
+    assert [r["steps"] for r in rows] == [10, 15, 20]
+    end = rows[-1]
+    assert end["budget_rollouts"] == budget and end["gradient"]["best"] == doc["gradient"]["best"]
+    assert end["cma-es"]["best"] == doc["cma-es"]["best"]
+    assert end["cma-es"]["test_worst"] == doc["cma-es"]["test_worst"]
+    assert end["within_of_best"] == doc["within_of_best"]
+    for a, b in zip(rows, rows[1:], strict=False):
+        assert a["budget_rollouts"] < b["budget_rollouts"]
+        assert a["gradient"]["best"] >= b["gradient"]["best"]
+        if a["cma-es"] is not None:
+            assert a["cma-es"]["best"] >= b["cma-es"]["best"]
 
 
 def test_within_of_best_times_each_method_against_the_lowest_loss_found():

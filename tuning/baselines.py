@@ -24,12 +24,15 @@ from jgsmc.errors import invalid
 
 
 class SearchResult(NamedTuple):
-    """history: one dict per generation: rollouts spent, wall time [s], best loss so far."""
+    """history: one dict per generation: rollouts spent, wall time [s], best loss so far;
+    thetas: the best point so far after each generation (so a shorter budget's result
+    is a prefix of a longer one's: the search does not depend on its budget)."""
 
     method: str
     best_theta: np.ndarray
     best_loss: float
     history: list
+    thetas: tuple = ()
 
 
 def population_loss(loss: Callable) -> Callable:
@@ -61,7 +64,7 @@ def _finite_or_worst(f: np.ndarray) -> np.ndarray:
 
 def _search(method, propose, tell, evaluate_many, scenarios, lam, budget, batch, popsize):
     """The shared loop: propose a population, evaluate it, record best-so-far."""
-    best_theta, best, spent, history = None, math.inf, 0, []
+    best_theta, best, spent, history, thetas = None, math.inf, 0, [], []
     t0 = time.perf_counter()
     while spent + popsize * batch <= budget:
         x = propose()
@@ -72,7 +75,8 @@ def _search(method, propose, tell, evaluate_many, scenarios, lam, budget, batch,
         if i >= 0 and f[i] < best:
             best, best_theta = float(f[i]), np.asarray(x[i], np.float64)
         history.append({"rollouts": spent, "wall": time.perf_counter() - t0, "best": best})
-    return SearchResult(method, best_theta, best, history)
+        thetas.append(best_theta)
+    return SearchResult(method, best_theta, best, history, tuple(thetas))
 
 
 def cma_es(

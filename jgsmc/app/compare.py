@@ -7,8 +7,9 @@ budget in rollouts is (loss-and-gradient evaluations) x (batch) x (the measured
 cost of one gradient in forward rollouts, ``baselines.gradient_cost``). CMA-ES
 and random search then get that many rollouts on the same batch. Every method
 is compiled before its clock starts, so the wall times compare the searches,
-not the compilers. Writes compare.json (curves and the summary) and
-compare.png (best training loss so far against rollouts and against wall time).
+not the compilers. Writes compare.json (curves and the summary), compare.png (best training loss so
+far against rollouts and against wall time) and ecdf.png (the held-out per-arm
+losses of each method's gains and of the starting gains).
 """
 
 from __future__ import annotations
@@ -40,13 +41,20 @@ def first_reaching(curve: list[dict], target: float):
 
 
 def run_comparison(problem, settings, *, log=print) -> dict:
-    """All three methods on ``problem``; the curves and the summary as a dict."""
-    from jgsmc.app.config import gains_to_dict
+    """Every method on ``problem``; the curves and the summary as a dict.
+
+    With ``[tuning.baselines] budgets``, ``by_budget`` repeats the summary as if
+    every method had stopped after N optimiser steps' worth of rollouts: the
+    gradient run's first N evaluations, the baselines' generations that fit in N
+    of them (neither search depends on its budget except where it stops, so this
+    is the run at budget N), each method's best point there judged on the
+    held-out arms.
+    """
     from jgsmc.app.tuning import datasets, objective
     from tuning import baselines
     from tuning.loss import make_loss
     from tuning.optimize import as_weight, tune
-    from tuning.params import constrain, unconstrain
+    from tuning.params import unconstrain
 
     vg, evaluate = objective(problem, settings.loss, settings.optim)
     train, test = datasets(problem, settings.data._replace(fresh=False))
@@ -54,30 +62,42 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     theta0 = jnp.asarray(unconstrain(problem.gm))
     cost = baselines.gradient_cost(vg, evaluate, (theta0, batch, lam))
     log(f"one gradient costs {cost:.2f} forward rollouts")
+    points = []  # every point the gradient run evaluated, in order
+
+    def recorded(theta, scenarios, lam):
+        points.append(np.asarray(theta, np.float64))
+        return vg(theta, scenarios, lam)
+
+    t = time.perf_counter()
     result = tune(
-        vg, evaluate, theta0, settings.optim._replace(fresh_samples=False), train=train, lam=lam
+        recorded,
+        evaluate,
+        theta0,
+        settings.optim._replace(fresh_samples=False),
+        train=train,
+        lam=lam,
     )
+    log(f"gradient: best {result.best_loss:.6g} in {time.perf_counter() - t:.0f} s")
     grad_curve = gradient_curve(result, settings.data.train_batch, cost)
     budget = int(grad_curve[-1]["rollouts"])
     bs = settings.baselines
     cma_pop = bs.popsize or _cma_popsize(theta0.size)
     _check_budget(budget, settings, cma_pop)
     many = baselines.population_loss(make_loss(problem.task, problem.gm, settings.loss))
+    searches = [
+        ("cma-es", baselines.cma_es, cma_pop, {"sigma0": bs.sigma0, "popsize": bs.popsize or None})
+    ]
+    if bs.random_popsize:
+        searches.append(
+            (
+                "random",
+                baselines.random_search,
+                bs.random_popsize,
+                {"scale": bs.random_scale, "popsize": bs.random_popsize},
+            )
+        )
     runs = {}
-    for name, fn, pop, extra in (
-        (
-            "cma-es",
-            baselines.cma_es,
-            cma_pop,
-            {"sigma0": bs.sigma0, "popsize": bs.popsize or None},
-        ),
-        (
-            "random",
-            baselines.random_search,
-            bs.random_popsize,
-            {"scale": bs.random_scale, "popsize": bs.random_popsize},
-        ),
-    ):
+    for name, fn, pop, extra in searches:
         jax.block_until_ready(many(jnp.tile(theta0, (pop, 1)), batch, lam))  # compile first
         t = time.perf_counter()
         runs[name] = fn(
@@ -91,21 +111,81 @@ def run_comparison(problem, settings, *, log=print) -> dict:
             **extra,
         )
         log(f"{name}: best {runs[name].best_loss:.6g} in {time.perf_counter() - t:.0f} s")
-    doc = _summary(result, grad_curve, runs, cost, budget)
-    for name, theta in (
-        ("gradient", result.best_theta),
-        ("cma-es", runs["cma-es"].best_theta),
-        ("random", runs["random"].best_theta),
-    ):
-        doc[name]["gains"] = gains_to_dict(jax.device_get(constrain(problem.gm, theta)))
+
+    def held_out(theta) -> dict:
         # The held-out arms: each method's best point on data none of them tuned on;
         # the median and the worst arm too, since one failing arm can set the mean.
-        value, aux = evaluate(jnp.asarray(theta), test, lam)
-        per = np.asarray(aux.per_sample)
-        doc[name]["test"] = float(value)
-        doc[name]["test_median"] = float(np.median(per))
-        doc[name]["test_worst"] = float(np.max(per))
+        # The mean of the per-arm losses whatever the training risk measure.
+        _, aux = evaluate(jnp.asarray(theta), test, lam)
+        per = np.asarray(aux.per_sample, np.float64)
+        return {
+            "test": float(np.mean(per)),
+            "test_median": float(np.median(per)),
+            "test_worst": float(np.max(per)),
+        }
+
+    def judged(theta) -> dict:
+        from jgsmc.app.config import gains_to_dict
+        from tuning.params import constrain
+
+        _, aux = evaluate(jnp.asarray(theta), test, lam)
+        per = np.asarray(aux.per_sample, np.float64)
+        return held_out(theta) | {
+            "gains": gains_to_dict(jax.device_get(constrain(problem.gm, theta))),
+            "test_per_arm": per.tolist(),
+        }
+
+    doc = _summary(result, grad_curve, runs, cost, budget)
+    doc["gradient"] |= judged(result.best_theta)
+    for name, run in runs.items():
+        doc[name] |= judged(run.best_theta)
+    doc["start"] = judged(theta0)  # the config's own gains (the paper's)
+    doc["by_budget"] = [
+        _at_budget(n, result, points, runs, settings.data.train_batch, cost, held_out)
+        for n in bs.budgets
+        if n < len(result.history)
+    ] + [
+        _at_budget(
+            len(result.history), result, points, runs, settings.data.train_batch, cost, held_out
+        )
+    ]
     return doc
+
+
+def _best_prefix(result, points, n: int):
+    """The gradient run's best accepted point among its first n evaluations (as
+    ``tuning.optimize`` picks it: the lowest loss, the first of equals)."""
+    best, theta = np.inf, None
+    for h, p in zip(result.history[:n], points[:n], strict=True):
+        if h["accepted"] and h["loss"] < best:
+            best, theta = h["loss"], p
+    return best, theta
+
+
+def _at_budget(n: int, result, points, runs, batch: int, cost: float, held_out) -> dict:
+    """The comparison as if the gradient run had stopped after n evaluations and
+    every baseline at that budget: final losses, times to within 1 % and 0.1 %
+    of the best either found, and held-out results."""
+    grad = gradient_curve(result, batch, cost)[:n]
+    budget = grad[-1]["rollouts"]
+    best, theta = _best_prefix(result, points, n)
+    row = {
+        "steps": n,
+        "budget_rollouts": int(budget),
+        "gradient": {"best": best, "wall": grad[-1]["wall"]} | held_out(theta),
+    }
+    curves = {"gradient": grad}
+    for name, run in runs.items():
+        k = sum(1 for p in run.history if p["rollouts"] <= budget)
+        if not k:
+            row[name] = None
+            continue
+        if name == "cma-es":  # within_of_best: of the gradient and CMA-ES, as at the end
+            curves[name] = run.history[:k]
+        row[name] = {"best": run.history[k - 1]["best"], "wall": run.history[k - 1]["wall"]}
+        row[name] |= held_out(run.thetas[k - 1])
+    row["within_of_best"] = within_of_best(curves)
+    return row
 
 
 def _check_budget(budget: int, settings, cma_popsize: int) -> None:
@@ -132,13 +212,24 @@ def _summary(result, grad_curve, runs, cost, budget) -> dict:
     doc = {
         "gradient_cost_rollouts": cost,
         "budget_rollouts": budget,
-        "gradient": {"best": result.best_loss, "wall": grad_curve[-1]["wall"], "curve": grad_curve},
-        "cma-es": {"best": cma.best_loss, "wall": cma_wall, "curve": cma.history},
-        "random": {
-            "best": runs["random"].best_loss,
-            "wall": runs["random"].history[-1]["wall"],
-            "curve": runs["random"].history,
+        "gradient": {
+            "best": result.best_loss,
+            "wall": grad_curve[-1]["wall"],
+            "curve": grad_curve,
+            "evaluations": len(result.history),
+            # Rejected steps: non-finite loss or gradient, or an exploding gradient.
+            "rejected": [
+                {
+                    "step": h["step"],
+                    "loss": h["loss"],
+                    "grad_norm": h["grad_norm"],
+                    "finite": bool(np.isfinite(h["loss"]) and np.isfinite(h["grad_norm"])),
+                }
+                for h in result.history
+                if not h["accepted"]
+            ],
         },
+        "cma-es": {"best": cma.best_loss, "wall": cma_wall, "curve": cma.history},
         "gradient_reaches_cma_final": None
         if reach is None
         else {
@@ -148,6 +239,13 @@ def _summary(result, grad_curve, runs, cost, budget) -> dict:
         },
         "within_of_best": within_of_best({"gradient": grad_curve, "cma-es": cma.history}),
     }
+    if "random" in runs:
+        rnd = runs["random"]
+        doc["random"] = {
+            "best": rnd.best_loss,
+            "wall": rnd.history[-1]["wall"],
+            "curve": rnd.history,
+        }
     return doc
 
 
@@ -175,6 +273,8 @@ def comparison_figure(doc: dict):
     fig = Figure(figsize=(9.0, 3.6), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)
     for name, style in (("gradient", "-"), ("cma-es", "--"), ("random", ":")):
+        if name not in doc:
+            continue
         curve = doc[name]["curve"]
         best = [p["best"] for p in curve]
         axes[0].plot([p["rollouts"] for p in curve], best, style, label=name)
@@ -189,10 +289,69 @@ def comparison_figure(doc: dict):
     return fig
 
 
+ECDF_LABELS = {
+    "start": "start (the config's gains)",
+    "gradient": "gradient",
+    "cma-es": "CMA-ES",
+    "random": "random search",
+}
+
+
+def ecdf_figure(doc: dict, title: str = ""):
+    """The empirical CDF of the held-out per-arm loss of each method's best point
+    and of the starting gains: the fraction of held-out arms at or below a loss.
+    The right end of each curve is its worst arm."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 3.8), layout="constrained")
+    ax = fig.add_subplot()
+    for name, style in (("start", ":"), ("gradient", "-"), ("cma-es", "--"), ("random", "-.")):
+        if name not in doc or "test_per_arm" not in doc[name]:
+            continue
+        x = np.sort(np.asarray(doc[name]["test_per_arm"], np.float64))
+        y = np.arange(1, x.size + 1) / x.size
+        label = f"{ECDF_LABELS[name]}: mean {np.mean(x):.4g}, worst {x[-1]:.4g}"
+        ax.step(x, y, style, where="post", label=label)
+    ax.set_xscale("log")
+    ax.set_xlabel("held-out per-arm loss (log scale)", fontsize=9)
+    ax.set_ylabel("fraction of held-out arms ≤ loss", fontsize=9)
+    ax.grid(True, lw=0.4, alpha=0.5, which="both")
+    ax.legend(fontsize=7, loc="lower right")
+    if title:
+        ax.set_title(title, fontsize=9)
+    return fig
+
+
+def budget_lines(doc: dict) -> list[str]:
+    """One line per budget of ``by_budget``: each method's final training loss, its
+    time to within 1 % and 0.1 % of the best either found, and its held-out mean
+    and worst arm."""
+
+    def when(hit):
+        return "never" if hit is None else f"{hit['wall']:.1f} s"
+
+    lines = []
+    for row in doc["by_budget"]:
+        parts = [f"{row['steps']} steps ({row['budget_rollouts']} rollouts):"]
+        for name in ("gradient", "cma-es"):
+            r = row.get(name)
+            if r is None:
+                parts.append(f"{name} not one generation")
+                continue
+            w = row["within_of_best"]
+            parts.append(
+                f"{name} {r['best']:.7g} (1 % {when(w['0.01'].get(name))}, "
+                f"0.1 % {when(w['0.001'].get(name))}; held out mean {r['test']:.5g}, "
+                f"worst {r['test_worst']:.4g})"
+            )
+        lines.append(" ".join(parts))
+    return lines
+
+
 def add_arguments(parser) -> None:
     from jgsmc.app.tuning import add_study_arguments
 
-    add_study_arguments(parser, "compare", "compare.json and compare.png")
+    add_study_arguments(parser, "compare", "compare.json, compare.png and ecdf.png")
 
 
 def run(args) -> int:
@@ -216,20 +375,40 @@ def run(args) -> int:
         interrupt.check()
         write_json(work / "compare.json", doc)
         save(comparison_figure(doc), work / "compare.png")
-    for k in ("gradient", "cma-es", "random"):
+        save(ecdf_figure(doc, Path(args.config or "configs/tune.toml").name), work / "ecdf.png")
+    for k in ("start", "gradient", "cma-es", "random"):
+        if k not in doc:
+            continue
+        if k == "start":
+            d = doc[k]
+            print(
+                f"start: test loss {d['test']:.7g} (median {d['test_median']:.7g}, "
+                f"worst arm {d['test_worst']:.4g})"
+            )
+            continue
         print(
             f"{k}: training loss {doc[k]['best']:.7g}, test loss {doc[k]['test']:.7g} "
             f"(median {doc[k]['test_median']:.7g}, worst arm {doc[k]['test_worst']:.4g}), "
             f"{doc[k]['wall']:.1f} s"
         )
+    rej = doc["gradient"]["rejected"]
+    nonfinite = sum(1 for r in rej if not r["finite"])
+    print(
+        f"gradient: {len(rej)} of {doc['gradient']['evaluations']} steps rejected "
+        f"({nonfinite} for a non-finite loss or gradient)"
+    )
     print(f"gradient reaches CMA-ES's final loss: {doc['gradient_reaches_cma_final']}")
     print(f"within a tolerance of the best loss found: {doc['within_of_best']}")
+    for line in budget_lines(doc):
+        print(line)
     print(f"results in {out}")
     return 0
 
 
 __all__ = [
+    "budget_lines",
     "comparison_figure",
+    "ecdf_figure",
     "first_reaching",
     "gradient_curve",
     "run_comparison",

@@ -72,7 +72,11 @@ def study(config: str | None, out: Path, mode: str | None = None, force: bool = 
     settings = parse_tuning(cfg)
     guards.check_tune(cfg, settings)
     C.apply_precision(cfg)
-    problems = {label: build_problem(cfg, settings, label) for label in settings.pareto.controllers}
+    # The stability margin is GSMC's (its loop rates); the other laws are swept without it.
+    marginless = settings._replace(loss=settings.loss._replace(margin_weight=0.0))
+    problems = {
+        label: build_problem(cfg, marginless, label) for label in settings.pareto.controllers
+    }
     interrupt.set_message("interrupted; nothing was written")
     with folder.staged({"fingerprint": fingerprint(cfg)}) as work:
         doc = _sweep(settings, problems, mode, objective, datasets, unconstrain)
@@ -95,7 +99,7 @@ def _sweep(settings, problems, mode, objective, datasets, unconstrain) -> dict:
     for label in ps.controllers:
         interrupt.check()
         problem = problems[label]
-        vg, evaluate = objective(problem, settings.loss, spec)
+        vg, evaluate = objective(problem, _loss_for(settings.loss, problem), spec)
         train, test = datasets(problem, settings.data)
         theta0 = unconstrain(problem.gm)
         t0 = time.perf_counter()
@@ -110,6 +114,15 @@ def _sweep(settings, problems, mode, objective, datasets, unconstrain) -> dict:
         doc["controllers"][label] = _controller_doc(problem, fronts[label], starts[label], wall)
         print(f"{label}: {len(ps.lambdas)} tunings in {wall:.0f} s", file=sys.stderr)
     return doc | {"_fronts": fronts, "_starts": starts}
+
+
+def _loss_for(loss, problem):
+    """The sweep's loss for this law: without the margin term if it has no loop rates."""
+    from jgsmc.controllers.base import HasLoopRates
+
+    if isinstance(problem.spec.controller, HasLoopRates):
+        return loss
+    return loss._replace(margin_weight=0.0)
 
 
 def _controller_doc(problem, points, start, wall) -> dict:

@@ -34,12 +34,16 @@ class DataSpec(NamedTuple):
 
 class BaselineSpec(NamedTuple):
     """CMA-ES's initial step size and population (0: cma's default); random search's
-    spread and population; all in theta units (log-gains for the 'log' map)."""
+    spread and population (0: no random search); all in theta units (log-gains for the
+    'log' map). budgets: the optimiser step counts (each <= steps) at which ``jgsmc
+    compare`` also reports the comparison as if the run had stopped there (those
+    below the steps the gradient ran; empty: only at its end)."""
 
     sigma0: float = 0.5
     popsize: int = 0
     random_scale: float = 1.0
     random_popsize: int = 16
+    budgets: tuple = ()
 
 
 class ParetoSpec(NamedTuple):
@@ -317,7 +321,19 @@ def _data(t: dict) -> DataSpec:
 
 def _baselines(t: dict) -> BaselineSpec:
     kinds = {"sigma0": _POS, "popsize": int, "random_scale": _POS, "random_popsize": int}
-    return BaselineSpec(**_read(t, BaselineSpec()._asdict(), "tuning.baselines", kinds))
+    values = _read(t, BaselineSpec()._asdict(), "tuning.baselines", kinds)
+    budgets = values["budgets"]
+    ok = isinstance(budgets, (list, tuple)) and all(
+        isinstance(b, int) and not isinstance(b, bool) and b >= 1 for b in budgets
+    )
+    if not ok:
+        raise ConfigError(
+            "tuning.baselines.budgets",
+            f"is {budgets!r}, expected a list of optimiser step counts >= 1",
+            "write e.g. budgets = [60, 120, 240]",
+        )
+    values["budgets"] = tuple(sorted(set(budgets)))
+    return BaselineSpec(**values)
 
 
 def _pareto(t: dict, names: list[str]) -> ParetoSpec:

@@ -1,0 +1,249 @@
+"""The tuning studies behind docs/tuning.md, run one after another.
+
+Each named run is ``jgsmc compare`` (``jgsmc.app.compare.run_comparison``) on a
+shipped config, as it is or with a few ``[tuning]`` keys changed (the VARIANTS
+table below: the risk measure, the number of training arms, the budget), and
+writes runs/study/NAME/compare.json and ecdf.png. A variant with
+``data.fresh = true`` cannot be compared at equal budget on one training batch,
+so it runs the gradient alone: a fresh draw of training arms per step, the best
+point picked on 64 validation arms (seed 2, neither the training nor the test
+draw), judged on the config's held-out test arms; its compare.json has the
+gradient's entry only.
+
+    python benchmarks/tuning_study.py --list
+    python benchmarks/tuning_study.py 4link-mean 4link-cvar       # these runs, in order
+    python benchmarks/tuning_study.py --summary                   # the table of what ran
+
+A run whose compare.json exists is skipped (--force reruns it). Run it on an
+otherwise idle machine: the baselines' budget is the gradient's measured cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "runs" / "study"
+
+# name -> (config, {dotted [tuning] key: value}, what it tests)
+VARIANTS = {
+    "2link": ("configs/tune.toml", {}, "the shipped 2-link config (480 steps, budget table)"),
+    "2link-60-cvar": (
+        "configs/tune.toml",
+        {"optimizer.steps": 60, "baselines.budgets": [], "loss.risk": "cvar", "loss.alpha": 0.8},
+        "CVaR of the worst 20 % of the training arms",
+    ),
+    "2link-60-smoothmax": (
+        "configs/tune.toml",
+        {
+            "optimizer.steps": 60,
+            "baselines.budgets": [],
+            "loss.risk": "smoothmax",
+            "loss.temperature": 0.001,
+        },
+        "smooth max at T = 0.001 (the loss's scale is 0.008)",
+    ),
+    "2link-60-mean": (
+        "configs/tune.toml",
+        {"optimizer.steps": 60, "baselines.budgets": [], "loss.risk": "mean"},
+        "the mean, 60 steps",
+    ),
+    "4link": ("configs/tune-4link.toml", {}, "the shipped 4-link config"),
+    "4link-60-mean-16": (
+        "configs/tune-4link.toml",
+        {
+            "optimizer.steps": 60,
+            "baselines.budgets": [],
+            "loss.risk": "mean",
+            "data.train_batch": 16,
+        },
+        "the mean over 16 fixed arms (the over-fitting study)",
+    ),
+    "4link-60-cvar-16": (
+        "configs/tune-4link.toml",
+        {
+            "optimizer.steps": 60,
+            "baselines.budgets": [],
+            "loss.risk": "cvar",
+            "loss.alpha": 0.8,
+            "data.train_batch": 16,
+        },
+        "CVaR of the worst 20 % of 16 fixed arms",
+    ),
+    "4link-60-smoothmax-16": (
+        "configs/tune-4link.toml",
+        {
+            "optimizer.steps": 60,
+            "baselines.budgets": [],
+            "loss.risk": "smoothmax",
+            "loss.temperature": 0.01,
+            "data.train_batch": 16,
+        },
+        "smooth max at T = 0.01 over 16 fixed arms (the loss's scale is 0.02)",
+    ),
+    "4link-60-mean-32": (
+        "configs/tune-4link.toml",
+        {
+            "optimizer.steps": 60,
+            "baselines.budgets": [],
+            "loss.risk": "mean",
+            "data.train_batch": 32,
+        },
+        "the mean over 32 fixed arms",
+    ),
+    "4link-60-cvar-32": (
+        "configs/tune-4link.toml",
+        {
+            "optimizer.steps": 60,
+            "baselines.budgets": [],
+            "loss.risk": "cvar",
+            "loss.alpha": 0.8,
+            "data.train_batch": 32,
+        },
+        "CVaR of the worst 20 % of 32 fixed arms",
+    ),
+    "4link-60-mean-16-fresh": (
+        "configs/tune-4link.toml",
+        {
+            "optimizer.steps": 60,
+            "baselines.budgets": [],
+            "loss.risk": "mean",
+            "data.train_batch": 16,
+            "data.fresh": True,
+        },
+        "the mean over a fresh draw of 16 arms per step (the gradient alone)",
+    ),
+}
+
+
+def load(config: str, overrides: dict):
+    from jgsmc.app import config as C
+
+    cfg = C.load_config(ROOT / config)
+    tuning = copy.deepcopy(cfg.sections["tuning"])
+    for key, value in overrides.items():
+        *path, last = key.split(".")
+        t = tuning
+        for p in path:
+            t = t.setdefault(p, {})
+        t[last] = value
+    cfg.sections["tuning"] = tuning
+    cfg.raw["tuning"] = tuning
+    return cfg
+
+
+def fresh_gradient(problem, settings) -> dict:
+    """The gradient alone on fresh training draws, picked on validation arms."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jgsmc.app.tuning import datasets, objective
+    from tuning.optimize import as_weight, tune
+    from tuning.params import unconstrain
+
+    vg, evaluate = objective(problem, settings.loss, settings.optim)
+    train, test = datasets(problem, settings.data)
+    sample = jax.jit(problem.sampler.sample, static_argnums=1)
+    validation = sample(jax.random.key(2), 64)
+    lam = as_weight(settings.loss.effort_weight)
+    theta0 = jnp.asarray(unconstrain(problem.gm))
+    t = time.perf_counter()
+    result = tune(vg, evaluate, theta0, settings.optim, train=train, test=validation, lam=lam)
+    wall = time.perf_counter() - t
+    doc = {}
+    for name, theta in (("gradient", result.best_theta), ("start", theta0)):
+        _, aux = evaluate(jnp.asarray(theta), test, lam)
+        per = np.asarray(aux.per_sample, np.float64)
+        doc[name] = {
+            "test": float(np.mean(per)),
+            "test_median": float(np.median(per)),
+            "test_worst": float(np.max(per)),
+            "test_per_arm": per.tolist(),
+        }
+    doc["gradient"] |= {
+        "best_validation": result.best_loss,
+        "wall": wall,
+        "evaluations": len(result.history),
+        "rejected": [h["step"] for h in result.history if not h["accepted"]],
+    }
+    return doc
+
+
+def run_one(name: str, force: bool) -> None:
+    from jgsmc.app import config as C
+    from jgsmc.app import guards
+    from jgsmc.app.compare import ecdf_figure, run_comparison
+    from jgsmc.app.mc_plots import save
+    from jgsmc.app.runs import write_json
+    from jgsmc.app.tuning import build_problem, parse_tuning
+
+    config, overrides, what = VARIANTS[name]
+    out = OUT / name
+    if (out / "compare.json").is_file() and not force:
+        print(f"{name}: done already ({out / 'compare.json'})", file=sys.stderr)
+        return
+    print(f"{name}: {config} {overrides}: {what}", file=sys.stderr)
+    cfg = load(config, overrides)
+    settings = parse_tuning(cfg)
+    guards.check_tune(cfg, settings)
+    C.apply_precision(cfg)
+    problem = build_problem(cfg, settings)
+    t = time.perf_counter()
+    if settings.data.fresh:
+        doc = fresh_gradient(problem, settings)
+    else:
+        doc = run_comparison(problem, settings, log=lambda s: print(f"  {s}", file=sys.stderr))
+    doc["study"] = {"name": name, "config": config, "overrides": overrides, "what": what}
+    doc["study"]["wall_s"] = time.perf_counter() - t
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "compare.json", doc)
+    save(ecdf_figure(doc, f"{name}: {config} {overrides or ''}"), out / "ecdf.png")
+    print(f"{name}: {summary_line(doc)}", file=sys.stderr)
+
+
+def summary_line(doc: dict) -> str:
+    parts = []
+    for name in ("start", "gradient", "cma-es"):
+        d = doc.get(name)
+        if d:
+            train = f"train {d['best']:.6g}, " if "best" in d else ""
+            parts.append(
+                f"{name}: {train}held out mean {d['test']:.5g} median {d['test_median']:.5g} "
+                f"worst {d['test_worst']:.4g}"
+            )
+    return "; ".join(parts)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("names", nargs="*", help="runs of VARIANTS, in order")
+    ap.add_argument("--list", action="store_true", help="the runs and what each tests")
+    ap.add_argument("--summary", action="store_true", help="one line per finished run")
+    ap.add_argument("--force", action="store_true", help="rerun runs that finished")
+    args = ap.parse_args(argv)
+    if args.list:
+        for name, (config, overrides, what) in VARIANTS.items():
+            print(f"{name}: {config} {json.dumps(overrides)}: {what}")
+        return 0
+    if args.summary:
+        for name in VARIANTS:
+            path = OUT / name / "compare.json"
+            if path.is_file():
+                print(f"{name}: {summary_line(json.loads(path.read_text()))}")
+        return 0
+    unknown = [n for n in args.names if n not in VARIANTS]
+    if unknown:
+        ap.error(f"unknown runs {unknown}; --list shows them")
+    for name in args.names:
+        run_one(name, args.force)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
