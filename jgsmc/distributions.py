@@ -1,13 +1,14 @@
 """Uncertainty distributions for Monte-Carlo studies: the data, its support, sampling.
 
 A ``Sampler`` holds a centre ``Scenario`` and, per sampled field of
-``jgsmc.scenario.Uncertainty`` (plus the initial state ``q0`` and ``dq0``), a
-``FieldDist``: how the field spreads around its centre, the value the
-scenario already has. ``low``, ``high``, ``mean`` and ``std`` describe the
-deviation from the centre (absolute, or relative: centre (1 + x)); 'fixed'
-replaces the centre with ``value``. Sampling is a pure function of a key: the
-same key gives the same samples, and each field draws from its own sub-key, so
-adding a field leaves the others' draws unchanged.
+``jgsmc.scenario.Uncertainty`` (or ``ChainUncertainty`` for a 3-D chain), plus
+the initial state ``q0`` and ``dq0``, a ``FieldDist``: how the field spreads
+around its centre, the value the scenario already has. ``low``, ``high``,
+``mean`` and ``std`` describe the deviation from the centre (absolute, or
+relative: centre (1 + x)); 'fixed' replaces the centre with ``value``.
+Sampling is a pure function of a key: the same key gives the same samples, and
+each field draws from its own sub-key, so adding a field leaves the others'
+draws unchanged.
 
 Reading these from a ``[montecarlo.distributions]`` table, with the checks
 that keep every sample physical, is the application's job
@@ -24,9 +25,18 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from jgsmc.scenario import Scenario, Uncertainty
+from jgsmc.scenario import ChainUncertainty, Scenario, Uncertainty
 
 FIELDS = Uncertainty._fields + ("q0", "dq0")
+# A 3-D chain's scenario (``ChainUncertainty``): its own fields; the payload's mount is
+# the model's, not sampled.
+CHAIN_FIELDS = tuple(
+    f for f in ChainUncertainty._fields if f not in ("mount_rotation", "mount_translation")
+) + ("q0", "dq0")
+# Each field draws from key fold_in(key, index): the planar fields keep their indices
+# (so their draws, and the noise keys at len(FIELDS), are what they were), the chain's
+# own fields come after.
+_CHAIN_ONLY = tuple(f for f in CHAIN_FIELDS if f not in FIELDS)
 KINDS = {
     "uniform": ("low", "high", "relative"),
     "normal": ("mean", "std", "relative"),
@@ -60,6 +70,17 @@ class Sampler(NamedTuple):
     def varying(self) -> Scenario:
         """``varying(sampler)``: which leaves the samples differ in."""
         return varying(self)
+
+
+def fields_of(base: Scenario) -> tuple[str, ...]:
+    """The fields a ``Sampler`` around ``base`` may sample (planar or chain)."""
+    return CHAIN_FIELDS if isinstance(base.uncertainty, ChainUncertainty) else FIELDS
+
+
+def _field_index(field: str) -> int:
+    if field in FIELDS:
+        return FIELDS.index(field)
+    return len(FIELDS) + 1 + _CHAIN_ONLY.index(field)
 
 
 def centre(base: Scenario, name: str) -> np.ndarray:
@@ -111,13 +132,13 @@ def _sample(base: Scenario, kinds, numbers, key, n: int) -> Scenario:
     dtype = jnp.result_type(base.q0)
     values = {}
     for (field, kind, relative), (low, high, mean, std, value) in zip(kinds, numbers, strict=True):
-        sub = jax.random.fold_in(key, FIELDS.index(field))
+        sub = jax.random.fold_in(key, _field_index(field))
         owner = base if field in ("q0", "dq0") else base.uncertainty
         c = jnp.asarray(getattr(owner, field), dtype)
         x = _draw(kind, sub, (n,) + c.shape, dtype, low, high, mean, std, value)
         values[field] = x if kind == "fixed" else (c * (1 + x) if relative else c + x)
     noise = jax.random.split(jax.random.fold_in(key, len(FIELDS)), n)
-    drawn = {k: v for k, v in values.items() if k in Uncertainty._fields}
+    drawn = {k: v for k, v in values.items() if k in base.uncertainty._fields}
     return batched._replace(
         uncertainty=batched.uncertainty._replace(**drawn),
         q0=values.get("q0", batched.q0),
@@ -138,7 +159,7 @@ def varying(sampler: Sampler) -> Scenario:
     """
     fields = {d.field for d in sampler.dists}
     mask = jax.tree.map(lambda _: False, sampler.base)
-    unc = mask.uncertainty._replace(**{f: True for f in fields if f in Uncertainty._fields})
+    unc = mask.uncertainty._replace(**{f: True for f in fields if f in mask.uncertainty._fields})
     return mask._replace(uncertainty=unc, q0="q0" in fields, dq0="dq0" in fields, key=True)
 
 
@@ -178,12 +199,14 @@ def _fmt(x: np.ndarray) -> str:
 
 
 __all__ = [
+    "CHAIN_FIELDS",
     "FIELDS",
     "KINDS",
     "FieldDist",
     "Sampler",
     "centre",
     "describe",
+    "fields_of",
     "sample",
     "support",
     "varying",

@@ -16,6 +16,8 @@ from jax import Array
 
 from jgsmc.fastmath import cos
 from jgsmc.jointvec import apply
+from jgsmc.plants import chain
+from jgsmc.plants.chain import ChainModel, ChainParams
 from jgsmc.plants.params import ArmParams, add_payload, paper_arm
 from jgsmc.reference import Quintic, Sinusoid, paper_reference
 
@@ -56,19 +58,66 @@ class Uncertainty(NamedTuple):
     noise_dq: Array
 
 
+class ChainUncertainty(NamedTuple):
+    """How a 3-D chain's true arm (``jgsmc.plants.chain``) departs from the nominal one.
+
+    Shapes (n,) unless noted; ``no_chain_uncertainty(model)`` gives the neutral one.
+
+    mass_offset, armature_offset: relative, true = nominal (1 + offset), per link.
+    com_offset, inertia_offset: relative, per link (n,) (the whole vector / tensor
+        scales, so it stays physical) or per entry, (n, 3) and (n, 6).
+    payload_mass: () [kg]; payload_com (3,) [m] and payload_inertia (6,) [kg m^2],
+        packed (ixx, iyy, izz, ixy, ixz, iyz) about its centre of mass, both in the
+        payload frame; mount_rotation (3, 3) and mount_translation (3,): that frame
+        in the last link's frame (the model's flange; constants, not sampled).
+    mod_amp, mod_freq, mod_phase, dist_amp, dist_freq, dist_phase: as ``Uncertainty``.
+    viscous, coulomb, coulomb_vel (): viscous and smooth Coulomb friction, as
+        ``Uncertainty``; coulomb_asym: asymmetry a, |a| < 1: F_c (1 + a) moving
+        forward, F_c (1 - a) backward; stribeck: extra breakaway friction F_s [N m],
+        fading with exp(-(dq / stribeck_vel)^2) (``chain.joint_friction``).
+    noise_q, noise_dq: as ``Uncertainty``.
+    """
+
+    mass_offset: Array
+    com_offset: Array
+    inertia_offset: Array
+    armature_offset: Array
+    payload_mass: Array
+    payload_com: Array
+    payload_inertia: Array
+    mount_rotation: Array
+    mount_translation: Array
+    mod_amp: Array
+    mod_freq: Array
+    mod_phase: Array
+    dist_amp: Array
+    dist_freq: Array
+    dist_phase: Array
+    viscous: Array
+    coulomb: Array
+    coulomb_asym: Array
+    coulomb_vel: Array
+    stribeck: Array
+    stribeck_vel: Array
+    noise_q: Array
+    noise_dq: Array
+
+
 class Scenario(NamedTuple):
     """One closed-loop experiment, minus the controller and its gains.
 
-    nominal: the model the controller uses (D~, V~, G~ of Eq. 4).
-    uncertainty: how the true arm differs (Eq. 2's Delta terms).
+    nominal: the model the controller uses (D~, V~, G~ of Eq. 4): ``ArmParams``
+        for the planar arms, ``ChainParams`` for a 3-D chain.
+    uncertainty: how the true arm differs (Eq. 2's Delta terms): ``Uncertainty``
+        with ``ArmParams``, ``ChainUncertainty`` with ``ChainParams``.
     reference: a ``Sinusoid`` or ``Quintic`` (any pytree with __call__(t)).
     q0, dq0: the arm's initial state, (n,) each.
     tau_max: actuator torque limits, (n,) [N m]; inf for none.
     key: PRNG key for measurement noise (jax.random.key_data form, uint32 (2,)).
     """
 
-    nominal: ArmParams
-    uncertainty: Uncertainty
+    nominal: ArmParams | ChainParams
+    uncertainty: Uncertainty | ChainUncertainty
     reference: Sinusoid | Quintic
     q0: Array
     dq0: Array
@@ -99,6 +148,60 @@ def no_uncertainty(n: int) -> Uncertainty:
     )
 
 
+def no_chain_uncertainty(model: ChainModel) -> ChainUncertainty:
+    """A chain's true arm equals the nominal one; the payload mount is the model's flange."""
+    n = model.n
+    z = jnp.zeros(n)
+    return ChainUncertainty(
+        mass_offset=z,
+        com_offset=z,
+        inertia_offset=z,
+        armature_offset=z,
+        payload_mass=jnp.zeros(()),
+        payload_com=jnp.zeros(3),
+        payload_inertia=jnp.zeros(6),
+        mount_rotation=jnp.asarray(model.flange_rotation, float).reshape(3, 3),
+        mount_translation=jnp.asarray(model.flange_translation, float),
+        mod_amp=z,
+        mod_freq=z,
+        mod_phase=z,
+        dist_amp=z,
+        dist_freq=z,
+        dist_phase=z,
+        viscous=z,
+        coulomb=z,
+        coulomb_asym=z,
+        coulomb_vel=jnp.array(0.01, dtype=float),
+        stribeck=z,
+        stribeck_vel=jnp.full(n, 0.1, dtype=float),
+        noise_q=z,
+        noise_dq=z,
+    )
+
+
+def chain_scenario(
+    model: ChainModel,
+    nominal: ChainParams,
+    reference,
+    q0,
+    dq0=None,
+    uncertainty: ChainUncertainty | None = None,
+    tau_max=None,
+    seed: int = 0,
+) -> Scenario:
+    """A ``Scenario`` for a 3-D chain; the uncertainty defaults to none, tau_max to inf."""
+    n = model.n
+    return Scenario(
+        nominal=nominal,
+        uncertainty=no_chain_uncertainty(model) if uncertainty is None else uncertainty,
+        reference=reference,
+        q0=jnp.asarray(q0, float),
+        dq0=jnp.zeros(n) if dq0 is None else jnp.asarray(dq0, float),
+        tau_max=jnp.full(n, jnp.inf) if tau_max is None else jnp.asarray(tau_max, float),
+        key=jax.random.key_data(jax.random.key(seed)),
+    )
+
+
 def paper_uncertainty() -> Uncertainty:
     """Section 4.1: Delta m_i = 0.1 m~_i cos(pi t), Delta f_i = 0.5 cos(5 t) N m."""
     return no_uncertainty(2)._replace(
@@ -123,9 +226,12 @@ def paper_scenario() -> Scenario:
     )
 
 
-def static_true_params(scn: Scenario) -> ArmParams:
-    """The true arm's constant part: nominal with offsets and payload applied."""
+def static_true_params(scn: Scenario) -> ArmParams | ChainParams:
+    """The true arm's constant part: nominal with offsets and payload applied
+    (for a chain, ``ChainPlant.static_true_params``: ``chain.perturbed_params``)."""
     p, u = scn.nominal, scn.uncertainty
+    if isinstance(u, ChainUncertainty):
+        return chain.perturbed_params(p, u)
     scaled = p._replace(
         mass=p.mass * (1 + u.mass_offset),
         length=p.length * (1 + u.length_offset),
@@ -137,7 +243,8 @@ def static_true_params(scn: Scenario) -> ArmParams:
 
 def modulate_masses(p: ArmParams, u: Uncertainty, t: Array) -> ArmParams:
     """m_i(t) = m_i (1 + a_i cos(w_i t + p_i)). The paper puts m_i(t) into D, V, G
-    as if it were constant (no dm/dt term); reading note 3: the faithful reading."""
+    as if it were constant (no dm/dt term); reading note 3: the faithful reading.
+    The same for ``ChainParams`` with a ``ChainUncertainty`` (``chain.modulated_masses``)."""
     return p._replace(mass=p.mass * (1 + u.mod_amp * apply(cos, u.mod_freq * t + u.mod_phase)))
 
 
@@ -147,20 +254,26 @@ def true_params(scn: Scenario, t: Array) -> ArmParams:
 
 
 def external_torque(scn: Scenario, t: Array, dq: Array) -> Array:
-    """Everything on Eq. 1's left side besides D, V, G: f(t) plus joint friction."""
+    """Everything on Eq. 1's left side besides D, V, G: f(t) plus joint friction
+    (for a chain, ``ChainPlant.external_torque``: Stribeck and asymmetric Coulomb too)."""
     u = scn.uncertainty
+    if isinstance(u, ChainUncertainty):
+        return chain.disturbance(u, t) + chain.joint_friction(u, dq)
     f = u.dist_amp * apply(cos, u.dist_freq * t + u.dist_phase)
     friction = u.viscous * dq + u.coulomb * apply(jnp.tanh, dq / u.coulomb_vel)
     return f + friction
 
 
 __all__ = [
+    "ChainUncertainty",
     "Quintic",
     "Scenario",
     "Sinusoid",
     "Uncertainty",
+    "chain_scenario",
     "external_torque",
     "modulate_masses",
+    "no_chain_uncertainty",
     "no_uncertainty",
     "paper_scenario",
     "paper_uncertainty",

@@ -26,6 +26,8 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from jgsmc.fastmath import cos
+from jgsmc.jointvec import JV, apply, like, stack_tree
 from jgsmc.plants import spatial
 
 JOINT_TYPES = ("revolute", "prismatic")
@@ -218,13 +220,73 @@ def add_payload(p: ChainParams, model: ChainModel, mass, com=None, inertia=None)
     in every argument but ``model``.
     """
     dtype = p.mass.dtype
-    rf = jnp.asarray(model.flange_rotation, dtype).reshape(3, 3)
-    tf = jnp.asarray(model.flange_translation, dtype)
-    mass = jnp.asarray(mass, dtype)
-    c_pay = tf + rf @ (jnp.zeros(3, dtype) if com is None else jnp.asarray(com, dtype))
-    i_pay = (
-        rf @ _sym(jnp.zeros(6, dtype) if inertia is None else jnp.asarray(inertia, dtype)) @ rf.T
+    com = jnp.zeros(3, dtype) if com is None else com
+    inertia = jnp.zeros(6, dtype) if inertia is None else inertia
+    return _merge_payload(p, mass, com, inertia, model.flange_rotation, model.flange_translation)
+
+
+def reflected_inertia(gear, rotor_inertia) -> Array:
+    """The armature G^2 J_m [kg m^2] of a rotor of inertia J_m behind a gear of ratio G
+    (joint speed = motor speed / G): what ``ChainParams.armature`` holds, Pinocchio's
+    ``model.armature``."""
+    gear = jnp.asarray(gear, float)
+    return gear**2 * jnp.asarray(rotor_inertia, float)
+
+
+def with_actuators(p: ChainParams, gear, rotor_inertia) -> ChainParams:
+    """``p`` with the reflected rotor inertias G^2 J_m added to its armature."""
+    return p._replace(armature=p.armature + reflected_inertia(gear, rotor_inertia))
+
+
+def joint_torque_limits(gear=1.0, motor=None, joint=None, n: int | None = None) -> Array:
+    """Joint torque limits [N m] from a motor-side limit (times |G|) and/or a joint-side
+    one; the smaller where both are given, inf where neither is."""
+    limits = []
+    if motor is not None:
+        limits.append(jnp.abs(jnp.asarray(gear, float)) * jnp.asarray(motor, float))
+    if joint is not None:
+        limits.append(jnp.asarray(joint, float))
+    if not limits:
+        return jnp.full(() if n is None else (n,), jnp.inf)
+    out = limits[0] if len(limits) == 1 else jnp.minimum(*limits)
+    return out if n is None else jnp.broadcast_to(out, (n,))
+
+
+def _per_link(offset, width: int) -> Array:
+    """A relative offset given per link (n,) or per entry (n, width), as (n, width)."""
+    offset = jnp.asarray(offset)
+    return offset[..., None] if offset.ndim == 1 else offset
+
+
+def perturbed_params(nominal: ChainParams, u) -> ChainParams:
+    """The true arm's constant part: ``nominal`` with the relative offsets of ``u`` (a
+    ``jgsmc.scenario.ChainUncertainty``) and its flange payload applied.
+
+    mass, armature: true = nominal (1 + offset), per link; com (n, 3) and inertia
+    (n, 6) scale by (1 + offset), an offset given per link (n,) or per entry.
+    Scaling a link's whole inertia keeps it physical. The payload (``payload_mass``,
+    ``payload_com``, ``payload_inertia``, given in the frame ``mount_rotation``,
+    ``mount_translation`` of the last link: the flange) is merged into the last link
+    by the parallel-axis theorem. Differentiable in every field.
+    """
+    p = nominal._replace(
+        mass=nominal.mass * (1 + u.mass_offset),
+        com=nominal.com * (1 + _per_link(u.com_offset, 3)),
+        inertia=nominal.inertia * (1 + _per_link(u.inertia_offset, 6)),
+        armature=nominal.armature * (1 + u.armature_offset),
     )
+    return _merge_payload(
+        p, u.payload_mass, u.payload_com, u.payload_inertia, u.mount_rotation, u.mount_translation
+    )
+
+
+def _merge_payload(p: ChainParams, mass, com, inertia, rotation, translation) -> ChainParams:
+    dtype = p.mass.dtype
+    rf = jnp.asarray(rotation, dtype).reshape(3, 3)
+    tf = jnp.asarray(translation, dtype)
+    mass = jnp.asarray(mass, dtype)
+    c_pay = tf + rf @ jnp.asarray(com, dtype)
+    i_pay = rf @ _sym(jnp.asarray(inertia, dtype)) @ rf.T
     m_link, c_link, i_link = p.mass[-1], p.com[-1], _sym(p.inertia[-1])
     m_new = m_link + mass
     safe = jnp.where(m_new > 0, m_new, 1.0)
@@ -235,6 +297,36 @@ def add_payload(p: ChainParams, model: ChainModel, mass, com=None, inertia=None)
         com=p.com.at[-1].set(c_new),
         inertia=p.inertia.at[-1].set(_packed(i_new)),
     )
+
+
+def modulated_masses(p: ChainParams, u, t) -> ChainParams:
+    """m_i(t) = m_i (1 + a_i cos(w_i t + p_i)), as for the planar arms (no dm/dt term)."""
+    return p._replace(mass=p.mass * (1 + u.mod_amp * apply(cos, u.mod_freq * t + u.mod_phase)))
+
+
+def joint_friction(u, dq):
+    """Joint friction [N m] of ``u`` (a ``ChainUncertainty``) at joint velocity dq:
+
+    b_v dq + F_c s (1 + a s) + F_s exp(-(dq / v_s)^2) s,  s = tanh(dq / v_c)
+
+    viscous b_v; smooth Coulomb F_c (``coulomb``, ``coulomb_vel`` v_c, as the planar
+    arms) whose asymmetry a (``coulomb_asym``, |a| < 1) makes it F_c (1 + a) moving
+    forward and F_c (1 - a) backward; Stribeck: the extra breakaway friction F_s
+    (``stribeck``) fading over ``stribeck_vel`` v_s. Smooth, so differentiable.
+    """
+    s = apply(jnp.tanh, dq / u.coulomb_vel)
+    x = dq / u.stribeck_vel
+    stribeck = u.stribeck * apply(jnp.exp, -(x * x)) * s
+    return u.viscous * dq + u.coulomb * s * (1 + u.coulomb_asym * s) + stribeck
+
+
+def disturbance(u, t):
+    """f(t) = b cos(v t + r), entering Eq. 1 as +f (as the planar arms)."""
+    return u.dist_amp * apply(cos, u.dist_freq * t + u.dist_phase)
+
+
+def _dtype_of(q):
+    return jnp.result_type(q[0]) if isinstance(q, JV) else q.dtype
 
 
 @dataclass(frozen=True)
@@ -248,6 +340,11 @@ class ChainPlant:
     potential_energy(p, q) -> ()     P
     inverse_dynamics(p, q, dq, ddq)  tau, RNEA
     forward_dynamics(p, q, dq, tau)  ddq, ABA
+
+    q, dq may be (n,) arrays or ``jgsmc.jointvec.JV``s (inside ``rollout``); the
+    answer has their form. The plant also knows how its true arm departs from the
+    nominal one (``static_true_params``, ``true_params``, ``external_torque``, for a
+    ``jgsmc.scenario.ChainUncertainty``).
     """
 
     model: ChainModel
@@ -261,25 +358,66 @@ class ChainPlant:
         return self.model.n
 
     def mass_matrix(self, p: ChainParams, q: Array) -> Array:
-        return spatial.crba(self.model, p, q)
+        return _rows(spatial._crba(self.model, p, q), q)
 
     def coriolis(self, p: ChainParams, q: Array, dq: Array) -> Array:
+        form = q
+        p, q, dq = stack_tree((p, q, dq))
         dd = jax.jacfwd(self.mass_matrix, argnums=1)(p, q)  # dd[i, j, k] = dD_ij / dq_k
         # V_ij = sum_k 1/2 (dD_ij/dq_k + dD_ik/dq_j - dD_jk/dq_i) dq_k
         christoffel = 0.5 * (dd + jnp.swapaxes(dd, 1, 2) - jnp.transpose(dd, (2, 0, 1)))
-        return christoffel @ dq
+        v = christoffel @ dq
+        return like(tuple(tuple(v[i, j] for j in range(self.n)) for i in range(self.n)), form)
 
     def gravity(self, p: ChainParams, q: Array) -> Array:
-        return spatial.gravity(self.model, p, q)
+        return _vector(spatial._rnea(self.model, p, q, None, None), q)
 
     def bias(self, p: ChainParams, q: Array, dq: Array) -> Array:
-        return spatial.bias(self.model, p, q, dq)
+        return _vector(spatial._rnea(self.model, p, q, dq, None), q)
 
     def potential_energy(self, p: ChainParams, q: Array) -> Array:
         return spatial.potential_energy(self.model, p, q)
 
     def inverse_dynamics(self, p: ChainParams, q: Array, dq: Array, ddq: Array) -> Array:
+        if isinstance(q, JV):
+            return _vector(spatial._rnea(self.model, p, q, dq, ddq), q)
         return spatial.rnea(self.model, p, q, dq, ddq)
 
     def forward_dynamics(self, p: ChainParams, q: Array, dq: Array, tau: Array) -> Array:
+        if isinstance(q, JV):
+            return _vector(spatial._aba(self.model, p, q, dq, tau), q)
         return spatial.aba(self.model, p, q, dq, tau)
+
+    # --- the true arm (jgsmc.scenario.ChainUncertainty) -------------------------------
+
+    def static_true_params(self, nominal: ChainParams, u) -> ChainParams:
+        """Offsets and the flange payload applied (``perturbed_params``)."""
+        return perturbed_params(nominal, u)
+
+    def true_params(self, nominal: ChainParams, u, t) -> ChainParams:
+        """The true arm at time t: ``static_true_params`` with the masses modulated."""
+        return modulated_masses(perturbed_params(nominal, u), u, t)
+
+    def external_torque(self, u, t, dq):
+        """Eq. 1's f(t) plus the joint friction (``joint_friction``)."""
+        return disturbance(u, t) + joint_friction(u, dq)
+
+
+def _fixed(x, dtype):
+    return jnp.asarray(x, dtype) if isinstance(x, float) else x
+
+
+def _vector(values, q):
+    """Scalars of the per-scalar algorithms in q's form (a JV, or a stacked (n,) array)."""
+    if isinstance(q, JV):
+        dtype = _dtype_of(q)
+        return JV(_fixed(x, dtype) for x in values)
+    return spatial._stack(values, q)
+
+
+def _rows(rows, q):
+    """A matrix of scalars in q's form (a JV of JVs, or a stacked (n, n) array)."""
+    if isinstance(q, JV):
+        dtype = _dtype_of(q)
+        return JV(JV(_fixed(x, dtype) for x in row) for row in rows)
+    return jnp.stack([spatial._stack(row, q) for row in rows])

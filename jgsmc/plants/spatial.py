@@ -282,7 +282,7 @@ def _rigid_bodies(p: ChainParams) -> list[tuple]:
     about the link origin, Ibar = I_c + m (c.c 1 - c c^T) (RBDA Ch. 2), in link
     coordinates, as scalars."""
     bodies = []
-    for i in range(p.mass.shape[-1]):
+    for i in range(len(p.mass)):
         m, c, ic = p.mass[i], [p.com[i, k] for k in range(3)], p.inertia[i]
         cc = [[m * c[a] * c[b] for b in range(3)] for a in range(3)]
         ibar = (
@@ -577,7 +577,7 @@ def potential_energy(model: ChainModel, p: ChainParams, q: Array) -> Array:
     for i, (r, t) in enumerate(_poses(model, q)):
         c = _vadd(t, _rot(r, [p.com[i, k] for k in range(3)]))
         terms.append(_mul(-p.mass[i], _dot(g, c)))
-    return jnp.asarray(_add(*terms), q.dtype)
+    return jnp.asarray(_add(*terms), jnp.result_type(q[0]))
 
 
 __all__ = (
