@@ -40,10 +40,13 @@ two branches, on any platform. All have the analytic JVP (d sin = cos dx,
 d cos = -sin dx, from the same evaluation), itself differentiable, so
 ``jvp``, ``grad``, ``jacfwd`` and ``jacrev`` work to any order.
 
-Cost under jit: when sin and cos both leave a jitted function, XLA:CPU makes
-one loop per output and each recomputes the reduction and both polynomials
-(``sin`` alone costs half of ``sincos``); when one fused expression consumes
-both, as in the dynamics, they are computed once.
+Cost under jit: the polynomial path ends in a fusion fence (``fence``):
+XLA:CPU computes sin x and cos x once each, in one loop per output that is
+used (each loop evaluates the reduction and both polynomials), and its
+consumers read them. Unfenced, XLA deems the multiplies and adds cheap and
+copies the whole evaluation into every loop that consumes it: in a batched
+GSMC rollout step 133 evaluations instead of 40, three fifths of the step's
+work (``benchmarks/kernels.py --work``).
 """
 
 from __future__ import annotations
@@ -167,6 +170,28 @@ def _kernels(y: Array, lo: Array, k: _Consts) -> tuple[Array, Array]:
     return s, c
 
 
+def opaque_one(x: Array) -> Array:
+    """An exact 1 of x's shape that XLA cannot constant-fold: ``0 x + 1`` (XLA
+    does not simplify ``0 x`` for floats, which is nan for non-finite x, unless
+    fast-math is switched on). NaN where x is not finite."""
+    return 0.0 * x + 1.0
+
+
+def fence(xs, one: Array):
+    """The arrays ``xs`` (a tuple), each materialised once by XLA:CPU.
+
+    XLA fuses every op it deems cheap (add, multiply, select, ...) into each of
+    its consumers, copying it, and never copies a division: ``x / one`` with an
+    exact 1 it cannot see through (``opaque_one``) is computed in one loop that
+    its consumers read. The value is x itself (a division by 1 is exact); where
+    ``one`` is nan (``opaque_one`` of a non-finite value) it is nan. Costs one
+    division per element and a memory round trip; pays wherever a value feeds
+    several loops (a divide, a square root, a carried state) that would each
+    recompute it.
+    """
+    return tuple(x / one for x in xs)
+
+
 def _poly_impl(x: Array) -> tuple[Array, Array]:
     """sin x and cos x by the reduction and polynomials, nan beyond the domain."""
     dtype = np.dtype(np.float64 if x.dtype == np.float64 else np.float32)
@@ -185,6 +210,9 @@ def _poly_impl(x: Array) -> tuple[Array, Array]:
     ok = jnp.abs(xc) <= k.domain
     sin_x = jnp.where(ok, sin_x, np.nan)
     cos_x = jnp.where(ok, cos_x, np.nan)
+    # Computed once, not copied into every consumer (module docstring); opaque_one
+    # is nan only where x is not finite, where the result is nan already.
+    sin_x, cos_x = fence((sin_x, cos_x), opaque_one(xc))
     return sin_x.astype(x.dtype), cos_x.astype(x.dtype)
 
 
