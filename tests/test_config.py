@@ -18,6 +18,7 @@ import jgsmc as J
 from jgsmc.app import config as C
 from jgsmc.app.errors import ConfigError
 from jgsmc.controllers import LAWS
+from jgsmc.scenario import ChainUncertainty
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -347,3 +348,167 @@ def test_pyproject_lists_every_package():
             if folder.is_dir() and folder.name != "__pycache__" and any(folder.glob("*.py")):
                 found.add(".".join(folder.relative_to(ROOT).parts))
     assert found == listed, "make [tool.setuptools] packages in pyproject.toml match the folders"
+
+
+# --- 3-D chains: [plant] model = "urdf" | "dh" | "puma560" | "panda" | "ur5" ------------
+
+TWO_JOINT_URDF = """<robot name="two">
+  <link name="base"/>
+  <link name="l1"><inertial><mass value="2.0"/><origin xyz="0 0 0.1"/>
+    <inertia ixx="0.02" iyy="0.02" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="l2"><inertial><mass value="1.0"/><origin xyz="0.1 0 0"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.005" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="tool"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <axis xyz="0 0 1"/><limit effort="10" velocity="1" lower="-3" upper="3"/></joint>
+  <joint name="j2" type="{j2}"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0 0 0.3" rpy="1.5707963267948966 0 0"/><axis xyz="0 0 1"/>
+    <limit effort="10" velocity="1" lower="-3" upper="3"/></joint>
+  <joint name="tool_joint" type="fixed"><parent link="l2"/><child link="tool"/>
+    <origin xyz="0.2 0 0"/></joint>
+</robot>
+"""
+
+
+def chain_doc(plant: dict, n: int) -> dict:
+    return {
+        "plant": plant,
+        "scenario": {
+            "q0": [0.1] * n,
+            "reference": {"kind": "sinusoid", "amplitude": 0.1},
+            "uncertainty": {"payload_mass": 0.5, "stribeck": 0.2, "coulomb_asym": 0.1},
+        },
+        "controller": [{"law": "ctc_pd", "gains": {"kp": 100.0, "kd": 20.0}}],
+    }
+
+
+def test_urdf_model_loads_relative_to_the_config_and_builds_a_chain(tmp_path):
+    (tmp_path / "two.urdf").write_text(TWO_JOINT_URDF.format(j2="revolute"))
+    doc = chain_doc(
+        {
+            "model": "urdf",
+            "path": "two.urdf",
+            "tip": "tool",
+            "gear": [10.0, 20.0],
+            "rotor_inertia": [1e-4, 2e-4],
+            "motor_torque_max": [0.5, 0.2],
+        },  # fmt: skip
+        2,
+    )
+    doc["scenario"]["tau_max"] = [3.0, 10.0]
+    cfg = C.config_from_dict(doc, tmp_path / "run.toml")
+    assert cfg.is_chain and cfg.n_joints == 2
+    assert cfg.raw["plant"]["path"] == str(tmp_path / "two.urdf")
+    assert C.config_from_dict(cfg.raw).raw == cfg.raw  # the resolved document loads back
+    plant, scn = C.build_plant(cfg), C.build_scenario(cfg)
+    assert plant.model.joint_names == ("j1", "j2") and plant.model.flange_translation[0] == 0.2
+    # armature G^2 J; joint limit min(tau_max, |G| motor limit)
+    np.testing.assert_allclose(scn.nominal.armature, [100 * 1e-4, 400 * 2e-4], rtol=1e-15)
+    np.testing.assert_allclose(scn.tau_max, [3.0, 4.0], rtol=1e-15)
+    assert isinstance(scn.uncertainty, ChainUncertainty)
+    np.testing.assert_allclose(scn.uncertainty.mount_translation, [0.2, 0.0, 0.0])
+    assert float(scn.uncertainty.payload_mass) == 0.5
+    np.testing.assert_allclose(scn.uncertainty.stribeck, [0.2, 0.2])
+
+
+@pytest.mark.parametrize(
+    "plant, field, message",
+    [
+        ({"path": "missing.urdf", "tip": "tool"}, "plant.path", "does not exist"),
+        ({"path": "two.urdf", "tip": "gripper"}, "plant.tip", "gripper"),
+        ({"path": "floating.urdf", "tip": "tool"}, "plant.tip", "'floating'"),
+        ({"path": "two.urdf"}, "plant.tip", "is required"),
+        ({"path": "two.urdf", "tip": "tool", "mass": [1.0]}, "plant.mass", "not a key"),
+        ({"path": "two.urdf", "tip": "tool", "gear": [1.0]}, "plant.gear", "expected 2"),
+    ],
+)
+def test_bad_urdf_models_are_refused_in_one_line(tmp_path, plant, field, message):
+    (tmp_path / "two.urdf").write_text(TWO_JOINT_URDF.format(j2="revolute"))
+    (tmp_path / "floating.urdf").write_text(TWO_JOINT_URDF.format(j2="floating"))
+    with pytest.raises(ConfigError) as e:
+        C.config_from_dict(chain_doc({"model": "urdf", **plant}, 2), tmp_path / "run.toml")
+    assert e.value.field == field and message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_bad_urdf_exits_2_from_the_command_line(tmp_path, capsys):
+    from jgsmc.app import cli
+
+    (tmp_path / "two.urdf").write_text(TWO_JOINT_URDF.format(j2="floating"))
+    doc = chain_doc({"model": "urdf", "path": "two.urdf", "tip": "tool"}, 2)
+    (tmp_path / "run.toml").write_text(C.to_toml(doc))
+    assert cli.main(["simulate", str(tmp_path / "run.toml"), "--check"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "plant.tip" in err and "'j2'" in err
+    assert "Traceback" not in err
+
+
+def test_dh_table_model_matches_the_kernels_dh_loader():
+    from jgsmc.plants.dh import DH, chain_from_dh, params_from_dh
+
+    links = [
+        {"a": 0.0, "alpha": 1.5707963267948966, "d": 0.3, "mass": 2.0, "com": [0.0, -0.1, 0.0],
+         "inertia": [0.02, 0.01, 0.02, 0.0, 0.0, 0.0]},
+        {"a": 0.4, "mass": 1.5, "com": [-0.2, 0.0, 0.0], "inertia": [0.01, 0.03, 0.03, 0, 0, 0]},
+        {"kind": "prismatic", "theta": 0.3, "mass": 0.5, "inertia": [1e-3, 1e-3, 1e-3, 0, 0, 0]},
+    ]  # fmt: skip
+    cfg = C.config_from_dict(chain_doc({"model": "dh", "links": links}, 3))
+    plant, scn = C.build_plant(cfg), C.build_scenario(cfg)
+    rows = [DH(0.0, 1.5707963267948966, 0.3), DH(0.4), DH(theta=0.3, kind="prismatic")]
+    model = chain_from_dh(rows)
+    assert plant.model == model
+    p = params_from_dh(
+        rows,
+        [2.0, 1.5, 0.5],
+        [[0, -0.1, 0], [-0.2, 0, 0], [0, 0, 0]],
+        [[0.02, 0.01, 0.02, 0, 0, 0], [0.01, 0.03, 0.03, 0, 0, 0], [1e-3, 1e-3, 1e-3, 0, 0, 0]],
+    )
+    for a, b in zip(scn.nominal, p, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-15, atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    "links, field, message",
+    [
+        ([], "plant.links", "non-empty array"),
+        ([{"mass": 1.0}], "plant.links[0].inertia", "required"),
+        ([{"mass": 1.0, "inertia": [1, 1, 1, 0, 0, 0], "kind": "ball"}], "plant.links[0].kind", ""),
+        ([{"mass": 1.0, "inertia": [1, 1, 1]}], "plant.links[0].inertia", "expected 6"),
+    ],
+)
+def test_bad_dh_tables_are_refused(links, field, message):
+    with pytest.raises(ConfigError) as e:
+        C.config_from_dict(chain_doc({"model": "dh", "links": links}, 1))
+    assert e.value.field == field and message in str(e.value)
+
+
+def test_chain_uncertainty_schema_covers_the_kernels_and_planar_keys_are_refused():
+    settable = tuple(
+        f for f in ChainUncertainty._fields if f not in ("mount_rotation", "mount_translation")
+    )
+    assert tuple(C.CHAIN_UNCERTAINTY_FIELDS) == settable
+    doc = chain_doc({"model": "puma560"}, 6)
+    doc["scenario"]["uncertainty"]["length_offset"] = 0.1  # planar only
+    with pytest.raises(ConfigError) as e:
+        C.config_from_dict(doc)
+    assert e.value.field == "scenario.uncertainty.length_offset"
+    doc = base()
+    doc["plant"]["tip"] = "tool"
+    with pytest.raises(ConfigError) as e:
+        C.config_from_dict(doc)
+    assert e.value.field == "plant.tip" and "planar model" in str(e.value)
+
+
+def test_shipped_models_by_name():
+    cfg = C.config_from_dict(chain_doc({"model": "puma560"}, 6))
+    assert cfg.n_joints == 6 and C.build_plant(cfg).name == "puma560"
+    # the Puma's own armature G^2 J_m is the default, rotor_inertia adds to it
+    np.testing.assert_allclose(C.build_scenario(cfg).nominal.armature[1], 107.815**2 * 200e-6)
+
+
+def test_panda_toml_loads_with_four_laws_payload_and_friction():
+    cfg = C.load_config(ROOT / "configs" / "panda.toml")
+    assert cfg.n_joints == 7 and C.build_plant(cfg).name == "panda"
+    assert [c["law"] for c in cfg.raw["controller"]] == ["gsmc", "smc", "robust", "ctc_pd"]
+    u = C.build_scenario(cfg).uncertainty
+    assert float(u.payload_mass) > 0 and float(np.min(u.viscous)) > 0
+    assert float(np.min(u.stribeck)) > 0 and float(np.min(u.coulomb_asym)) > 0

@@ -27,6 +27,8 @@ from jgsmc.plants.chain import (  # noqa: E402
     ChainPlant,
     add_payload,
     chain_params,
+    joint_torque_limits,
+    with_actuators,
 )
 from jgsmc.plants.dh import DH, chain_from_dh, params_from_dh  # noqa: E402
 from jgsmc.plants.params import paper_arm  # noqa: E402
@@ -148,6 +150,28 @@ def test_panda_matches_pinocchio(hand):
     _assert_close(_ours(model, p, states), _theirs(pm, states))
     # the flange is panda_link8, 0.107 m along link 7's z
     assert model.flange_translation == (0.0, 0.0, 0.107)
+
+
+def test_gear_and_rotor_inertia_are_pinocchios_armature():
+    """Reflected rotor inertia G^2 J_m on D's diagonal: Pinocchio's model.armature."""
+    model, p = library.ur5()
+    gear = np.array([101.0, 101.0, 101.0, -121.0, 121.0, 50.0])  # sign: the motor's direction
+    rotor = np.array([3.0e-5, 3.0e-5, 2.0e-5, 1.0e-5, 1.0e-5, 0.5e-5])
+    pm = pin.buildModelFromUrdf(_urdf(*UR5))
+    pm.armature = gear**2 * rotor
+    ours = with_actuators(p, gear, rotor)
+    np.testing.assert_allclose(ours.armature, pm.armature, rtol=1e-15)
+    states = _states(6, seed=4)
+    _assert_close(_ours(model, ours, states), _theirs(pm, states))
+    # with no rotor the model is unchanged; the armature is the whole difference in D
+    plain = _ours(model, p, states)["crba"]
+    geared = _ours(model, ours, states)["crba"]
+    np.testing.assert_allclose(geared - plain, np.broadcast_to(np.diag(pm.armature), plain.shape),
+                               rtol=1e-12, atol=1e-12)  # fmt: skip
+    # motor-side limits reach the joint times |G|; the smaller of both sides wins
+    limits = joint_torque_limits(gear, motor=0.5, joint=[40.0] * 6)
+    np.testing.assert_allclose(limits, np.minimum(np.abs(gear) * 0.5, 40.0), rtol=1e-15)
+    assert np.isinf(np.asarray(joint_torque_limits(n=6))).all()
 
 
 def test_aba_derivatives_match_pinocchio():

@@ -58,7 +58,13 @@ class Config:
 
     @property
     def n_joints(self) -> int:
-        return len(self.raw["plant"]["mass"])
+        plant = self.raw["plant"]
+        return len(plant["mass"]) if "mass" in plant else len(plant["gear"])
+
+    @property
+    def is_chain(self) -> bool:
+        """A 3-D serial chain (``jgsmc.plants.chain``), not a planar arm."""
+        return self.raw["plant"]["model"] in CHAIN_MODELS
 
 
 class ControllerSpec(NamedTuple):
@@ -81,6 +87,39 @@ _PLANT = {
     "inertia": Field(True, None, "> 0"),
     "gravity": Field(False, 9.81, ">= 0"),
 }
+
+# 3-D serial chains (jgsmc.plants.chain): shipped models, a URDF, or a DH table.
+LIBRARY_MODELS = ("puma560", "panda", "ur5")
+CHAIN_MODELS = LIBRARY_MODELS + ("urdf", "dh")
+MODELS = tuple(PLANTS) + CHAIN_MODELS
+# Actuators and gravity of every chain model (per joint unless noted).
+_CHAIN_PLANT = {
+    "gravity": Field(False, None, size=3),  # default: the model's, (0, 0, -9.81)
+    "armature": Field(True, None, ">= 0"),  # default: the model's (Puma 560: G^2 J_m)
+    "gear": Field(True, 1.0),
+    "rotor_inertia": Field(True, 0.0, ">= 0"),
+    "motor_torque_max": Field(True, math.inf, "> 0", finite=False),
+}
+_URDF_KEYS = ("path", "tip", "root", "lock")
+_DH_KEYS = ("convention", "links")
+# One [[plant.links]] row of a DH table: the DH parameters and the link's inertia, in
+# its DH frame (as Corke's tables list them).
+_DH_LINK = {
+    "a": Field(False, 0.0),
+    "alpha": Field(False, 0.0),
+    "d": Field(False, 0.0),
+    "theta": Field(False, 0.0),
+    "mass": Field(False, None, "> 0"),
+    "com": Field(False, (0.0, 0.0, 0.0), size=3),
+    "inertia": Field(False, None, size=6),
+}
+PLANT_KEYS = (
+    ("model",)
+    + tuple(_PLANT)
+    + _URDF_KEYS
+    + _DH_KEYS
+    + tuple(k for k in _CHAIN_PLANT if k not in _PLANT)
+)
 
 _REFERENCES = {
     # Theta_d = offset + amplitude sin(frequency t + phase) (jgsmc.reference.Sinusoid)
@@ -115,6 +154,32 @@ UNCERTAINTY_FIELDS = {
     "viscous": Field(True, 0.0, ">= 0"),
     "coulomb": Field(True, 0.0, ">= 0"),
     "coulomb_vel": Field(False, 0.01, "> 0"),
+    "noise_q": Field(True, 0.0, ">= 0"),
+    "noise_dq": Field(True, 0.0, ">= 0"),
+}
+
+# Every field of jgsmc.scenario.ChainUncertainty a config sets (the payload's mount is
+# the model's flange); the defaults are no_chain_uncertainty(model).
+CHAIN_UNCERTAINTY_FIELDS = {
+    "mass_offset": Field(True, 0.0, "> -1"),
+    "com_offset": Field(True, 0.0),
+    "inertia_offset": Field(True, 0.0, "> -1"),
+    "armature_offset": Field(True, 0.0, "> -1"),
+    "payload_mass": Field(False, 0.0, ">= 0"),
+    "payload_com": Field(False, (0.0, 0.0, 0.0), size=3),
+    "payload_inertia": Field(False, (0.0,) * 6, size=6),
+    "mod_amp": Field(True, 0.0, "in (-1, 1)"),
+    "mod_freq": Field(True, 0.0),
+    "mod_phase": Field(True, 0.0),
+    "dist_amp": Field(True, 0.0),
+    "dist_freq": Field(True, 0.0),
+    "dist_phase": Field(True, 0.0),
+    "viscous": Field(True, 0.0, ">= 0"),
+    "coulomb": Field(True, 0.0, ">= 0"),
+    "coulomb_asym": Field(True, 0.0, "in (-1, 1)"),
+    "coulomb_vel": Field(False, 0.01, "> 0"),
+    "stribeck": Field(True, 0.0, ">= 0"),
+    "stribeck_vel": Field(True, 0.1, "> 0"),
     "noise_q": Field(True, 0.0, ">= 0"),
     "noise_dq": Field(True, 0.0, ">= 0"),
 }
@@ -179,13 +244,14 @@ def config_from_dict(doc: dict, path: str | Path | None = None) -> Config:
     check_keys(doc, SECTIONS + PASS_THROUGH, "", "top-level")
     precision = choice(doc.get("precision", "float64"), "precision", PRECISIONS)
     sim_raw, sim = _simulation(table(doc, "simulation", required=False), "simulation")
-    plant = _plant(table(doc, "plant"), "plant")
-    n = len(plant["mass"])
+    plant = _plant(table(doc, "plant"), "plant", path)
+    chain = plant["model"] in CHAIN_MODELS
+    n = len(plant["gear"]) if chain else len(plant["mass"])
     raw = {
         "precision": precision,
         "simulation": sim_raw,
         "plant": plant,
-        "scenario": _scenario(table(doc, "scenario"), "scenario", n),
+        "scenario": _scenario(table(doc, "scenario"), "scenario", n, chain),
         "controller": _controllers(doc.get("controller"), n),
     }
     sections = {k: doc[k] for k in PASS_THROUGH if k in doc}
@@ -218,9 +284,10 @@ def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
     dt = number(t.get("dt", 0.001), f"{where}.dt", Field(False, bound="> 0"))
     horizon = number(t.get("horizon", 10.0), f"{where}.horizon", Field(False, bound="> 0"))
     ratio = horizon / dt
-    from jgsmc.app.guards import check_steps
+    from jgsmc.app.guards import EXACT_MAX, check_steps
 
-    check_steps(ratio, dt, horizon, f"{where}.horizon")  # before any loop over the steps
+    # Before any loop over the steps; each command checks its own index limit.
+    check_steps(ratio, dt, horizon, f"{where}.horizon", EXACT_MAX)
     steps = round(ratio)
     if steps < 1 or abs(ratio - steps) > 1e-9 * steps:
         raise ConfigError(
@@ -270,9 +337,18 @@ def divisor_near(steps: int, target: int) -> int:
     return 1
 
 
-def _plant(t: dict, where: str) -> dict:
-    check_keys(t, ("model",) + tuple(_PLANT), where)
-    model = choice(t.get("model", "two_link"), f"{where}.model", tuple(PLANTS))
+def _plant(t: dict, where: str, path=None) -> dict:
+    check_keys(t, PLANT_KEYS, where)
+    model = choice(t.get("model", "two_link"), f"{where}.model", MODELS)
+    if model in CHAIN_MODELS:
+        return _chain_plant(t, where, model, path)
+    for key in t:
+        if key not in ("model",) + tuple(_PLANT):
+            raise ConfigError(
+                f"{where}.{key}",
+                f"is not a key of the planar model {model!r}",
+                f"remove it, or use a 3-D model ({', '.join(CHAIN_MODELS)})",
+            )
     if "mass" not in t:
         raise ConfigError(f"{where}.mass", "is required", "add mass = [m1, m2, ...] (kg)")
     n = len(as_list(t["mass"], f"{where}.mass"))
@@ -291,13 +367,144 @@ def _plant(t: dict, where: str) -> dict:
     return {"model": model, **_fields(t, _PLANT, where, n)}
 
 
-def _scenario(t: dict, where: str, n: int) -> dict:
+def _chain_plant(t: dict, where: str, model: str, path) -> dict:
+    """A 3-D chain's [plant]: the model's source, checked by loading it, and its actuators."""
+    allowed = {"urdf": _URDF_KEYS, "dh": _DH_KEYS}.get(model, ())
+    allowed = ("model",) + allowed + tuple(_CHAIN_PLANT)
+    for key in t:
+        if key not in allowed:
+            raise ConfigError(
+                f"{where}.{key}",
+                f"is not a key of model {model!r}",
+                f"allowed keys: {', '.join(allowed)}",
+            )
+    out: dict = {"model": model}
+    if model == "urdf":
+        for key in ("path", "tip"):
+            if key not in t:
+                raise ConfigError(
+                    f"{where}.{key}", "is required for model 'urdf'", f'add {key} = "..."'
+                )
+        out["path"] = _string(t["path"], f"{where}.path")
+        resolved = Path(out["path"]).expanduser()
+        if not resolved.is_absolute() and path is not None:
+            resolved = Path(path).resolve().parent / resolved
+        out["path"] = str(resolved)
+        out["tip"] = _string(t["tip"], f"{where}.tip")
+        if "root" in t:
+            out["root"] = _string(t["root"], f"{where}.root")
+        lock = as_list(t.get("lock", []), f"{where}.lock")
+        out["lock"] = [_string(x, f"{where}.lock") for x in lock]
+    elif model == "dh":
+        out["convention"] = choice(
+            t.get("convention", "standard"), f"{where}.convention", ("standard", "modified")
+        )
+        out["links"] = _dh_links(t.get("links"), f"{where}.links")
+    chain_model, params = _load_chain(out, where)
+    n = chain_model.n
+    for key, f in _CHAIN_PLANT.items():
+        if key in t:
+            out[key] = vector(t[key], f"{where}.{key}", n, f)
+        elif key == "gravity":
+            out[key] = [float(x) for x in chain_model.gravity]
+        elif key == "armature":
+            out[key] = [float(x) for x in params[3]]
+        else:
+            out[key] = [f.default] * n
+    return out
+
+
+def _string(v, where: str) -> str:
+    if not isinstance(v, str) or not v:
+        raise ConfigError(where, f"is {type_name(v)}, expected a non-empty string", 'write "..."')
+    return v
+
+
+def _dh_links(items, where: str) -> list[dict]:
+    if not isinstance(items, list) or not items or not all(isinstance(x, dict) for x in items):
+        raise ConfigError(
+            where,
+            "expected a non-empty array of tables",
+            "add one [[plant.links]] table per joint (a, alpha, d, theta, mass, com, inertia)",
+        )
+    out = []
+    for i, row in enumerate(items):
+        w = f"{where}[{i}]"
+        check_keys(row, ("kind",) + tuple(_DH_LINK), w)
+        kind = choice(row.get("kind", "revolute"), f"{w}.kind", ("revolute", "prismatic"))
+        rest = {k: v for k, v in row.items() if k != "kind"}
+        out.append({"kind": kind, **_fields(rest, _DH_LINK, w, 1)})
+    return out
+
+
+_CHAIN_CACHE: dict = {}
+
+
+def _load_chain(plant: dict, where: str = "plant"):
+    """(ChainModel, (mass, com, inertia, armature) as NumPy) of a resolved chain [plant]:
+    loaded once per source; a bad file, link or joint is a ``ConfigError``."""
+    model = plant["model"]
+    key = (model, plant.get("path"), plant.get("tip"), plant.get("root"))
+    key += (tuple(plant.get("lock", ())), repr(plant.get("links")), plant.get("convention"))
+    if key not in _CHAIN_CACHE:
+        _CHAIN_CACHE[key] = _load_chain_uncached(plant, where)
+    return _CHAIN_CACHE[key]
+
+
+def _load_chain_uncached(plant: dict, where: str):
+    import jax
+
+    with jax.enable_x64(True):  # the loaders build float64 arrays whatever the precision
+        return _load_chain_x64(plant, where)
+
+
+def _load_chain_x64(plant: dict, where: str):
+    import numpy as np
+
+    from jgsmc.plants import library
+
+    model = plant["model"]
+    try:
+        if model in LIBRARY_MODELS:
+            chain_model, p = getattr(library, model)()
+        elif model == "urdf":
+            from jgsmc.plants.urdf import load_urdf
+
+            chain_model, p = load_urdf(
+                plant["path"], plant["tip"], root=plant.get("root"), lock=plant.get("lock", ())
+            )
+        else:
+            from jgsmc.plants.dh import DH, chain_from_dh, params_from_dh
+
+            rows = [DH(r["a"], r["alpha"], r["d"], r["theta"], r["kind"]) for r in plant["links"]]
+            conv = plant["convention"]
+            chain_model = chain_from_dh(rows, conv)
+            p = params_from_dh(
+                rows,
+                [r["mass"] for r in plant["links"]],
+                [r["com"] for r in plant["links"]],
+                [r["inertia"] for r in plant["links"]],
+                convention=conv,
+            )
+    except FileNotFoundError as e:  # example-robot-data's URDFs not installed
+        raise ConfigError(f"{where}.model", _one_line(e)) from None
+    except ImportError as e:  # yourdfpy missing
+        raise ConfigError(f"{where}.model", _one_line(e)) from None
+    except ValueError as e:  # a bad path, an unknown link, an unsupported joint, a bad row
+        field = {"urdf": "path" if "does not exist" in str(e) else "tip", "dh": "links"}
+        raise ConfigError(f"{where}.{field.get(model, 'model')}", _one_line(e)) from None
+    arrays = tuple(np.asarray(x, dtype=np.float64) for x in (p.mass, p.com, p.inertia, p.armature))
+    return chain_model, arrays
+
+
+def _scenario(t: dict, where: str, n: int, chain: bool = False) -> dict:
     check_keys(t, tuple(_SCENARIO) + ("seed", "reference", "uncertainty"), where)
     out = _fields({k: v for k, v in t.items() if k in _SCENARIO}, _SCENARIO, where, n)
     out["seed"] = integer(t.get("seed", 0), f"{where}.seed", minimum=0)
     out["reference"] = _reference(table(t, "reference", where), f"{where}.reference", n)
     unc = table(t, "uncertainty", where, required=False)
-    out["uncertainty"] = _fields(unc, UNCERTAINTY_FIELDS, f"{where}.uncertainty", n)
+    schema = CHAIN_UNCERTAINTY_FIELDS if chain else UNCERTAINTY_FIELDS
+    out["uncertainty"] = _fields(unc, schema, f"{where}.uncertainty", n)
     return out
 
 
@@ -391,7 +598,10 @@ def _fields(t: dict, fields: dict[str, Field], where: str, n: int, what: str = "
                 path, f"required {what or 'value'} is missing", f"add {key} = {example}"
             )
         value = t.get(key, f.default)
-        out[key] = vector(value, path, n, f) if f.per_joint else number(value, path, f)
+        if f.size:
+            out[key] = vector(list(value) if isinstance(value, tuple) else value, path, n, f)
+        else:
+            out[key] = vector(value, path, n, f) if f.per_joint else number(value, path, f)
     return out
 
 
@@ -422,8 +632,42 @@ def _dtype(cfg: Config):
 
 
 def build_plant(cfg: Config):
-    """The ``Plant`` record of ``plant.model`` (the true arm's and the nominal model)."""
+    """The ``Plant`` record of ``plant.model`` (the true arm's and the nominal model);
+    a ``ChainPlant`` for a 3-D model."""
+    if cfg.is_chain:
+        from jgsmc.plants.chain import ChainPlant
+
+        return ChainPlant(_load_chain(cfg.raw["plant"])[0])
     return PLANTS[cfg.raw["plant"]["model"]]
+
+
+def _chain_scenario(cfg: Config, arr):
+    import jax
+
+    from jgsmc.plants.chain import ChainParams, joint_torque_limits, reflected_inertia
+    from jgsmc.scenario import ChainUncertainty, Scenario, no_chain_uncertainty
+
+    plant, scn = cfg.raw["plant"], cfg.raw["scenario"]
+    model, (mass, com, inertia, _) = _load_chain(plant)
+    armature = arr(plant["armature"]) + arr(
+        reflected_inertia(plant["gear"], plant["rotor_inertia"])
+    )
+    nominal = ChainParams(arr(mass), arr(com), arr(inertia), armature, arr(plant["gravity"]))
+    base = no_chain_uncertainty(model)
+    unc = ChainUncertainty(
+        **{k: arr(scn["uncertainty"].get(k, getattr(base, k))) for k in ChainUncertainty._fields}
+    )
+    tau_max = arr(scn["tau_max"])
+    motor = joint_torque_limits(plant["gear"], motor=plant["motor_torque_max"], n=model.n)
+    return Scenario(
+        nominal=nominal,
+        uncertainty=unc,
+        reference=None,
+        q0=arr(scn["q0"]),
+        dq0=arr(scn["dq0"]),
+        tau_max=arr(jax.numpy.minimum(tau_max, arr(motor))),
+        key=jax.random.key_data(jax.random.key(scn["seed"])),
+    )
 
 
 def build_scenario(cfg: Config):
@@ -439,6 +683,8 @@ def build_scenario(cfg: Config):
     ref = dict(scn["reference"])
     kind = ref.pop("kind")
     reference = (Sinusoid if kind == "sinusoid" else Quintic)(**{k: arr(v) for k, v in ref.items()})
+    if cfg.is_chain:
+        return _chain_scenario(cfg, arr)._replace(reference=reference)
     return Scenario(
         nominal=ArmParams(**{k: arr(plant[k]) for k in ArmParams._fields}),
         uncertainty=Uncertainty(**{k: arr(v) for k, v in scn["uncertainty"].items()}),

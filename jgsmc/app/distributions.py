@@ -3,6 +3,7 @@
     mass_offset = { dist = "uniform", low = -0.1, high = 0.1 }        # centre + U(low, high)
     dist_amp    = { dist = "normal", std = 0.1, relative = true }    # centre (1 + N(0, std))
     payload     = { dist = "truncnormal", std = 0.2, low = 0, high = 0.5 }
+    payload_mass = { dist = "uniform", low = 0, high = 2 }           # a 3-D chain's fields
     noise_q     = { dist = "fixed", value = 1e-3 }                   # replaces the centre
 
 A number applies to every joint, a list gives one value per joint. A
@@ -18,12 +19,12 @@ import math
 
 import numpy as np
 
-from jgsmc.app.config import UNCERTAINTY_FIELDS
+from jgsmc.app.config import CHAIN_UNCERTAINTY_FIELDS, UNCERTAINTY_FIELDS
 from jgsmc.app.errors import ConfigError
 from jgsmc.app.fields import BOUNDS, Field, check_keys, vector
 from jgsmc.app.fields import number as check_number
-from jgsmc.distributions import FIELDS, KINDS, FieldDist, Sampler, centre, support
-from jgsmc.scenario import Scenario
+from jgsmc.distributions import KINDS, FieldDist, Sampler, centre, fields_of, support
+from jgsmc.scenario import ChainUncertainty, Scenario
 
 # What leaving a field's range would mean, for the error message.
 _MEANING = {
@@ -38,6 +39,12 @@ _MEANING = {
     "coulomb_vel": "a Coulomb velocity scale <= 0",
     "noise_q": "a negative noise level",
     "noise_dq": "a negative noise level",
+    # 3-D chains (ChainUncertainty)
+    "armature_offset": "a negative rotor inertia",
+    "payload_mass": "a negative payload",
+    "coulomb_asym": "a Coulomb level that changes sign with the direction",
+    "stribeck": "friction that adds energy",
+    "stribeck_vel": "a Stribeck velocity scale <= 0",
 }
 
 
@@ -45,7 +52,7 @@ def parse_distributions(table: dict, base: Scenario, where: str = "montecarlo.di
     """Validate a ``[montecarlo.distributions]`` table against ``base`` -> ``Sampler``."""
     if not isinstance(table, dict):
         raise ConfigError(where, "is not a table", f"write it as a [{where}] table")
-    check_keys(table, FIELDS, where)
+    check_keys(table, fields_of(base), where)
     dists = tuple(_parse_field(name, spec, base, f"{where}.{name}") for name, spec in table.items())
     return Sampler(base, dists)
 
@@ -89,7 +96,8 @@ def _parse_field(name: str, spec, base: Scenario, where: str) -> FieldDist:
             f"{np.ravel(d.low)[j]} is above high = {np.ravel(d.high)[j]}",
             "make low <= high",
         )
-    _check_support(d, c, where)
+    chain = isinstance(base.uncertainty, ChainUncertainty)
+    _check_support(d, c, where, CHAIN_UNCERTAINTY_FIELDS if chain else UNCERTAINTY_FIELDS)
     return d
 
 
@@ -122,10 +130,10 @@ def _require(spec: dict, keys: tuple[str, ...], where: str) -> None:
             )
 
 
-def _check_support(d: FieldDist, c: np.ndarray, where: str) -> None:
-    if d.field not in UNCERTAINTY_FIELDS or not UNCERTAINTY_FIELDS[d.field].bound:
+def _check_support(d: FieldDist, c: np.ndarray, where: str, schema=UNCERTAINTY_FIELDS) -> None:
+    if d.field not in schema or not schema[d.field].bound:
         return
-    bound = UNCERTAINTY_FIELDS[d.field].bound
+    bound = schema[d.field].bound
     lo, hi = support(d, c)
     for x in (*np.ravel(lo), *np.ravel(hi)):
         if not BOUNDS[bound](x):

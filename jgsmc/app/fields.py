@@ -21,6 +21,7 @@ class Field(NamedTuple):
     default: float | None = None
     bound: str = ""  # a key of BOUNDS; "" allows any finite number
     finite: bool = True
+    size: int = 0  # a fixed-length vector (a 3-D point, a packed inertia) when > 0
 
 
 BOUNDS = {
@@ -47,7 +48,15 @@ def number(v, field: str, f: Field) -> float:
 
 
 def vector(v, field: str, n: int, f: Field) -> list[float]:
-    """A per-joint list of n numbers; a single number applies to every joint."""
+    """A per-joint list of n numbers; a single number applies to every joint.
+    A fixed-size field (``f.size``) is a list of exactly that many numbers."""
+    if f.size:
+        items = as_list(v, field)
+        if len(items) != f.size:
+            raise ConfigError(
+                field, f"has {len(items)} entries, expected {f.size}", f"give {f.size} numbers"
+            )
+        return [number(x, field, f) for x in items]
     if isinstance(v, (int, float)) and not isinstance(v, bool):
         return [number(v, field, f)] * n
     items = as_list(v, field)
