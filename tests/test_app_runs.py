@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from jgsmc.app import cli, simulate
@@ -218,7 +219,7 @@ ALL_FROZEN = 'frozen = ["gamma", "kappa", "l", "rho", "zeta"]'
         (("frozen = []", 'frozen = ["nosuch"]'), "tuning.frozen"),
         (("frozen = []", ALL_FROZEN), "tuning.frozen"),
         (('dist = "uniform"', 'dist = "uniformm"'), "tuning.distributions"),
-        (("steps = 100", "steps = 0"), "tuning.optimizer.steps"),
+        (("\nsteps = ", "\nsteps = 0  # "), "tuning.optimizer.steps"),  # the first: optimizer's
     ],
 )
 def test_bad_tuning_input_writes_nothing(replace, field, tmp_path, capsys, no_compute):
@@ -326,11 +327,13 @@ def test_a_second_writer_is_refused_by_the_lock_and_a_dead_ones_lock_is_taken_ov
 @pytest.mark.parametrize(
     "old, new, needle",
     [
-        ("horizon = 10.0", "horizon = 3e6", "int32"),  # 3e9 steps
-        ("horizon = 10.0", "horizon = 1e9", "int32"),  # 1e12 steps
-        ("dt = 0.001", "dt = 1e-12", "int32"),
-        ("dt = 0.001", "dt = 5e-324", "int32"),  # horizon / dt = inf
-        ("horizon = 10.0", "horizon = 1e6", "this machine has available"),  # 1e9 steps
+        # float64 runs in segments with int64 step indices: 3e9 and 1e12 steps
+        # pass the index check and are refused for their trajectories' memory.
+        ("horizon = 10.0", "horizon = 3e6", "this machine has available"),
+        ("horizon = 10.0", "horizon = 1e9", "this machine has available"),
+        ("dt = 0.001", "dt = 1e-12", "this machine has available"),
+        ("dt = 0.001", "dt = 1e-20", "float64 time grid"),  # 1e21 steps: past 2**53
+        ("dt = 0.001", "dt = 5e-324", "float64 time grid"),  # horizon / dt = inf
     ],
 )
 def test_size_guards_refuse_in_one_line_before_any_work(
@@ -344,6 +347,51 @@ def test_size_guards_refuse_in_one_line_before_any_work(
     assert time.perf_counter() - start < 5
     assert "steps" in err or "needs about" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["big.toml"]
+
+
+def test_float32_keeps_the_int32_step_index(tmp_path, capsys, no_compute):
+    text = PAPER.replace('precision = "float64"', 'precision = "float32"')
+    cfg = write(tmp_path / "f32.toml", text.replace("horizon = 10.0", "horizon = 3e6"))
+    refused(["simulate", str(cfg), "--out", str(tmp_path / "o")], capsys, "int32 step index")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f32.toml"]
+
+
+def test_a_long_float64_horizon_with_sparse_saving_is_accepted(tmp_path, capsys, no_compute):
+    # 3e9 steps (past int32) saved every 1e6: legitimate in float64 (int64
+    # step indices, in segments); --check validates it without running it.
+    text = PAPER.replace("horizon = 10.0", "horizon = 3e6").replace(
+        "save_every = 10 ", "save_every = 1000000 "
+    )
+    cfg = write(tmp_path / "long.toml", text)
+    assert cli.main(["simulate", str(cfg), "--out", str(tmp_path / "o"), "--check"]) == 0
+    assert "3,000,000,000 steps" in capsys.readouterr().out
+
+
+def test_a_long_run_goes_in_segments_with_progress(tmp_path, capsys, monkeypatch):
+    # 300 steps in five segments of 60: progress lines (not a terminal), and
+    # the metrics of one rollout call.
+    monkeypatch.setattr(simulate, "SEGMENT_STEPS", 80)
+    monkeypatch.setattr(simulate, "_REPORT_EVERY", 0.0)
+    head = short_paper("0.3").split("[[controller]]")[0]
+    text = head.replace("save_every = 10 ", "save_every = 20 ")
+    text += '[[controller]]\nname = "PD"\nlaw = "passive"\n'  # the cheapest compile
+    cfg = write(tmp_path / "c.toml", text)
+    assert cli.main(["simulate", str(cfg), "--out", str(tmp_path / "seg")]) == 0
+    err = capsys.readouterr().err
+    assert "of 300 steps" in err and "s left" in err, err
+    monkeypatch.setattr(simulate, "SEGMENT_STEPS", 10**6)
+    assert cli.main(["simulate", str(cfg), "--out", str(tmp_path / "one")]) == 0
+    seg = json.loads((tmp_path / "seg" / "metrics.json").read_text())
+    one = json.loads((tmp_path / "one" / "metrics.json").read_text())
+    for name, rec in one["controllers"].items():
+        for key, value in rec.items():
+            if isinstance(value, (float, list)):
+                np.testing.assert_allclose(seg["controllers"][name][key], value, rtol=1e-12)
+            else:
+                assert seg["controllers"][name][key] == value, key
+    assert list(simulate.segment_lengths(300, 20, 80)) == [60] * 5
+    assert list(simulate.segment_lengths(340, 20, 80)) == [80] * 4 + [20]  # 17 blocks: prime
+    assert list(simulate.segment_lengths(10**7, 10, 2**15)) == [31250] * 320
 
 
 def test_a_billion_samples_are_refused_and_nothing_is_left_behind(tmp_path, capsys, no_compute):

@@ -1,8 +1,10 @@
 """Size guards and the run-relative divergence bound, from a config, before any work.
 
-Sizes: the rollout indexes its steps with int32 (``jnp.arange(steps,
-dtype=int32)`` in jgsmc/rollout.py), so a horizon past 2**31 - 1 steps would
-wrap; and what a run holds in memory (its step index, trajectories, sampled
+Sizes: ``jgsmc.rollout`` indexes its steps with int32, so Monte-Carlo and
+tuning horizons past 2**31 - 1 steps are refused; ``simulate`` runs in
+segments (``rollout_init``/``rollout_update``) with int64 step indices in
+float64 (float32 keeps int32), up to 2**53 steps, where t = k dt stays exact.
+And what a run holds in memory (its step index, trajectories, sampled
 scenarios, chunk results) is estimated from the config and compared with the
 memory this machine has available. Either is refused in one line naming the
 size and the fix, before JAX compiles anything.
@@ -23,6 +25,7 @@ import os
 from jgsmc.app.errors import ConfigError
 
 INT32_MAX = 2**31 - 1
+EXACT_MAX = 2**53  # steps: past this k dt (float64) no longer names every step
 BOUND_FACTOR = 100.0
 # Floats per saved point of a Trajectory: t, and q, dq, q_ref, e, tau, surface per joint.
 _TRAJ_FLOATS = (1, 6)
@@ -51,16 +54,24 @@ def run_sim(cfg, sim=None):
     return sim._replace(blowup=blowup_bound(cfg.raw))
 
 
-def check_steps(steps: float, dt: float, horizon: float, where: str) -> None:
-    """Refuse a step count (horizon / dt, or its rounding) past the rollout's
-    int32 step index; also inf, from a subnormal dt."""
-    if not steps <= INT32_MAX + 0.5:
+def check_steps(
+    steps: float, dt: float, horizon: float, where: str, limit: int = INT32_MAX
+) -> None:
+    """Refuse a step count (horizon / dt, or its rounding) past ``limit``: the
+    one-shot rollout's int32 step index by default; also inf, from a subnormal dt."""
+    if not steps <= limit + 0.5:
+        index = {INT32_MAX: "int32 step index", EXACT_MAX: "float64 time grid"}
         raise ConfigError(
             where,
             f"{horizon:g} s at dt = {dt:g} s is {steps:.3g} steps, past the rollout's "
-            f"int32 step index ({INT32_MAX:.3g} steps)",
-            f"raise dt or shorten the horizon to at most {INT32_MAX * dt:.4g} s",
+            f"{index.get(limit, 'step limit')} ({limit:.3g} steps)",
+            f"raise dt or shorten the horizon to at most {limit * dt:.4g} s",
         )
+
+
+def simulate_step_limit(cfg) -> int:
+    """``simulate``'s step limit: int64 indices in float64 (to 2**53), int32 in float32."""
+    return EXACT_MAX if cfg.precision == "float64" else INT32_MAX
 
 
 def available_memory() -> int:
@@ -113,7 +124,7 @@ def trajectory_bytes(cfg, steps: int, every: int | None, count: int = 1) -> floa
 
 
 def index_bytes(steps: int) -> float:
-    """The rollout's int32 step index (``jnp.arange(steps)``), materialised by XLA."""
+    """The one-shot rollout's int32 step index (``jnp.arange(steps)``), materialised by XLA."""
     return 4.0 * steps
 
 
@@ -127,15 +138,16 @@ def scenario_floats(cfg) -> int:
 
 
 def check_simulate(cfg, controllers: int) -> None:
-    """``jgsmc simulate``: step index, and every controller's trajectory (kept
-    for the figures; about twice, for the host copies and the stacked arrays)."""
+    """``jgsmc simulate``: step count, and every controller's trajectory (kept
+    for the figures; about twice, for the host copies and the stacked arrays).
+    It runs in segments, so no step index of the whole horizon is held."""
     sim = cfg.simulation
-    check_steps(sim.steps, sim.dt, sim.horizon, "simulation.horizon")
+    limit = simulate_step_limit(cfg)
+    check_steps(sim.steps, sim.dt, sim.horizon, "simulation.horizon", limit)
     traj = trajectory_bytes(cfg, sim.steps, sim.save.every, controllers)
     check_memory(
-        index_bytes(sim.steps) + 2 * traj,
-        f"{controllers} trajectories of {sim.steps // sim.save.every + 1:,} saved points "
-        f"and a {sim.steps:,}-step index",
+        2 * traj,
+        f"{controllers} trajectories of {sim.steps // sim.save.every + 1:,} saved points",
         "simulation.save_every",
         "raise save_every, raise dt or shorten the horizon",
     )
@@ -184,6 +196,7 @@ def check_tune(cfg, settings) -> None:
 
 __all__ = [
     "BOUND_FACTOR",
+    "EXACT_MAX",
     "INT32_MAX",
     "available_memory",
     "blowup_bound",
@@ -194,4 +207,5 @@ __all__ = [
     "check_tune",
     "human_bytes",
     "run_sim",
+    "simulate_step_limit",
 ]

@@ -80,40 +80,109 @@ def _bound(cfg) -> float:
     return blowup_bound(cfg.raw)
 
 
+# Steps per rollout segment: a few tenths of a second of a 2-link run, so
+# progress, its ETA and Ctrl-C's check come about every second at most.
+SEGMENT_STEPS = 2**15
+_REPORT_EVERY = 10.0  # s between progress lines when stderr is not a terminal
+
+
 def run_controllers(cfg) -> list:
     """[(ControllerSpec, Result as numpy)] for every controller of ``cfg``, in order."""
     import jax
-    from tqdm import tqdm
 
     from jgsmc.app import config as C
     from jgsmc.app import interrupt
     from jgsmc.app.guards import run_sim
-    from jgsmc.rollout import rollout
 
     plant, scenario, sim = C.build_plant(cfg), C.build_scenario(cfg), run_sim(cfg)
     specs = C.build_controllers(cfg)
-    # On a terminal: a bar over every controller's steps, its ETA from the finished
-    # controllers (one rollout is one XLA call: it cannot report from inside).
-    bar = tqdm(
-        total=sim.steps * len(specs),
-        unit="step",
-        unit_scale=True,
-        desc="simulate",
-        file=sys.stderr,
-        disable=not sys.stderr.isatty(),
-    )
-    say = bar.write if not bar.disable else (lambda s: print(s, file=sys.stderr, flush=True))
     runs = []
-    with bar:
+    with Progress(sim.steps * len(specs)) as progress:
         for spec in specs:
             interrupt.check()
             start = time.perf_counter()
-            say(f"  {spec.label}: {sim.steps:,} steps ...")
-            result = jax.device_get(rollout(plant, spec.controller, spec.gains, scenario, sim))
-            say(f"  {spec.label}: {time.perf_counter() - start:.1f} s")
-            bar.update(sim.steps)
+            progress.say(f"  {spec.label}: {sim.steps:,} steps ...")
+            args = (plant, spec.controller, spec.gains, scenario, sim)
+            result = jax.device_get(_rollout_in_segments(args, progress))
+            progress.say(f"  {spec.label}: {time.perf_counter() - start:.1f} s")
             runs.append((spec, result))
     return runs
+
+
+def _rollout_in_segments(args, progress):
+    """``rollout(*args)``, in segments of about ``SEGMENT_STEPS`` for a long run:
+    progress after each, and a stop between them."""
+    from jgsmc.app import interrupt
+    from jgsmc.rollout import rollout, rollout_finish, rollout_init, rollout_update
+
+    sim = args[-1]
+    if sim.steps <= SEGMENT_STEPS:
+        result = rollout(*args)
+        progress.update(sim.steps)
+        return result
+    state, saved = rollout_init(*args), []
+    for length in segment_lengths(sim.steps, sim.save.every, SEGMENT_STEPS):
+        interrupt.check()
+        state, part = rollout_update(*args, state, length)
+        saved.append(part)
+        progress.update(length)
+    return rollout_finish(*args, state, saved)
+
+
+def segment_lengths(steps: int, every: int | None, target: int):
+    """Lengths (multiples of ``every``) that add up to ``steps``, near ``target``:
+    all equal where a divisor of the run lies within a factor 2 below ``target``
+    (one program compiles), else equal but the last (two)."""
+    unit = every or 1
+    blocks = steps // unit
+    per = max(1, min(blocks, round(target / unit)))
+    per = next((d for d in range(per, per // 2, -1) if blocks % d == 0), per)
+    full, rest = divmod(blocks, per)
+    yield from [per * unit] * full
+    if rest:
+        yield rest * unit
+
+
+class Progress:
+    """Steps done over all controllers: a tqdm bar with its ETA on a terminal;
+    elsewhere (a log) a plain line every ``_REPORT_EVERY`` seconds."""
+
+    def __init__(self, total: int):
+        from tqdm import tqdm
+
+        self.total, self.done, self.start, self.last = total, 0, time.perf_counter(), 0.0
+        self.bar = tqdm(
+            total=total,
+            unit="step",
+            unit_scale=True,
+            desc="simulate",
+            file=sys.stderr,
+            disable=not sys.stderr.isatty(),
+        )
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.bar.close()
+
+    def say(self, line: str) -> None:
+        if self.bar.disable:
+            print(line, file=sys.stderr, flush=True)
+        else:
+            self.bar.write(line, file=sys.stderr)
+
+    def update(self, steps: int) -> None:
+        self.bar.update(steps)
+        self.done += steps
+        now = time.perf_counter() - self.start
+        if self.bar.disable and now - self.last >= _REPORT_EVERY and self.done < self.total:
+            self.last = now
+            eta = now * (self.total - self.done) / self.done
+            self.say(
+                f"  {self.done / self.total:.0%} of {self.total:,} steps, "
+                f"{now:.0f} s so far, about {eta:.0f} s left"
+            )
 
 
 def _row(spec, result):
