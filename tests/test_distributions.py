@@ -182,3 +182,32 @@ def test_shared_leaves_stay_unbatched_and_give_the_same_metrics():
     for a, b in zip(jax.tree.leaves(full), jax.tree.leaves(shared), strict=True):
         np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-13)
     assert np.ptp(np.asarray(full.rms)[:, 0]) > 0  # the samples do differ
+
+
+def test_a_chains_fields_are_sampled_around_its_scenario():
+    """configs/panda-montecarlo.toml's distributions on the Panda's ChainUncertainty."""
+    from pathlib import Path
+
+    from jgsmc.app import config as C
+    from jgsmc.distributions import CHAIN_FIELDS, varying
+
+    cfg = C.load_config(Path(__file__).resolve().parents[1] / "configs/panda-montecarlo.toml")
+    base = C.build_scenario(cfg)
+    table = cfg.sections["montecarlo"]["distributions"]
+    sampler = parse_distributions(table, base)
+    assert set(table) <= set(CHAIN_FIELDS)
+    u = jax.device_get(sampler.sample(jax.random.key(3), 400).uncertainty)
+    assert u.payload_mass.shape == (400,) and u.payload_com.shape == (400, 3)
+    assert np.all((u.payload_mass >= 0) & (u.payload_mass <= 2)) and np.ptp(u.payload_mass) > 1.9
+    np.testing.assert_array_less(np.abs(u.payload_com - np.array([0, 0, 0.08])), 0.05 + 1e-12)
+    v0 = np.asarray(base.uncertainty.viscous)
+    assert np.all((u.viscous >= 0.5 * v0 - 1e-12) & (u.viscous <= 1.5 * v0 + 1e-12))
+    assert u.mount_rotation.shape == (400, 3, 3)  # constants broadcast, never sampled
+    np.testing.assert_array_equal(u.mount_rotation[7], np.asarray(base.uncertainty.mount_rotation))
+    mask = varying(sampler)
+    assert mask.uncertainty.payload_mass and not mask.uncertainty.mount_rotation
+    # a support leaving the physical range is refused here too
+    with pytest.raises(ConfigError, match="negative payload"):
+        parse_distributions({"payload_mass": {"dist": "uniform", "low": -1.5, "high": 0}}, base)
+    with pytest.raises(ConfigError, match="unknown key"):
+        parse_distributions({"payload": {"dist": "uniform", "low": 0, "high": 1}}, base)
