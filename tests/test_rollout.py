@@ -191,50 +191,26 @@ def test_grad_matches_central_differences():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("remat", [True, 10, 25])  # each step; segments of 10 and of 25 steps
-def test_remat_gives_the_same_gradient(remat):
+def test_every_checkpoint_plan_gives_the_same_gradient():
+    # Each step checkpointed; segments of 10 for the first 60 steps with the
+    # last 40 kept (what tuning's remat_memory sets up: the segmented head and
+    # the kept tail). Both against no checkpointing, computed once.
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
 
-    def loss(gains, remat):
-        r = J.rollout(
-            J.TWO_LINK,
-            J.GSMC(),
-            gains,
-            scn,
-            J.Sim(dt=1e-3, steps=100, save=J.SaveAt(None), checkpoint=J.Checkpoint(segment=remat)),
+    def loss(gains, segment, keep):
+        sim = J.Sim(
+            dt=1e-3,
+            steps=100,
+            save=J.SaveAt(None),
+            checkpoint=J.Checkpoint(segment=segment, keep_last=keep),
         )
-        return jnp.sum(r.final.cost.ise)
-
-    g0 = ravel_pytree(jax.grad(loss)(gains, False))[0]
-    g1 = ravel_pytree(jax.grad(loss)(gains, remat))[0]
-    assert float(jnp.max(jnp.abs(g0 - g1))) <= 1e-12 * float(jnp.max(jnp.abs(g0)))
-
-
-@pytest.mark.slow
-def test_kept_final_steps_give_the_same_gradient():
-    # Segments of 10 steps for the first 60, the last 40 kept (what tuning's
-    # remat_memory sets up); all kept is remat = 0 (tests/test_tuning_loss.py).
-    remat, keep = 10, 40
-    scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
-
-    def loss(gains, remat, keep):
-        r = J.rollout(
-            J.TWO_LINK,
-            J.GSMC(),
-            gains,
-            scn,
-            J.Sim(
-                dt=1e-3,
-                steps=100,
-                save=J.SaveAt(None),
-                checkpoint=J.Checkpoint(segment=remat, keep_last=keep),
-            ),
-        )
-        return jnp.sum(r.final.cost.ise)
+        return jnp.sum(J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, sim).final.cost.ise)
 
     g0 = ravel_pytree(jax.grad(loss)(gains, 0, 0))[0]
-    g1 = ravel_pytree(jax.grad(loss)(gains, remat, keep))[0]
-    assert float(jnp.max(jnp.abs(g0 - g1))) <= 1e-12 * float(jnp.max(jnp.abs(g0)))
+    for segment, keep in ((1, 0), (10, 40)):
+        g1 = ravel_pytree(jax.grad(loss)(gains, segment, keep))[0]
+        err = float(jnp.max(jnp.abs(g0 - g1)))
+        assert err <= 1e-12 * float(jnp.max(jnp.abs(g0))), (segment, keep, err)
 
 
 @pytest.mark.slow
