@@ -1,7 +1,9 @@
-"""Plant models: the paper's closed-form two-link arm and a general n-link arm."""
+"""Plant models: the paper's closed-form two-link arm, a general n-link planar arm, and
+3-D serial chains (``chain.ChainPlant``: URDF, DH tables, the shipped models of ``library``)."""
 
 from jgsmc.plants import planar, two_link
 from jgsmc.plants.base import Plant
+from jgsmc.plants.chain import ChainModel, ChainParams, ChainPlant
 from jgsmc.plants.params import ArmParams, add_payload, paper_arm
 
 TWO_LINK = Plant(
@@ -24,4 +26,15 @@ PLANAR = Plant(
 
 PLANTS = {TWO_LINK.name: TWO_LINK, PLANAR.name: PLANAR}
 
-__all__ = ["ArmParams", "PLANAR", "PLANTS", "Plant", "TWO_LINK", "add_payload", "paper_arm"]
+__all__ = [
+    "ArmParams",
+    "ChainModel",
+    "ChainParams",
+    "ChainPlant",
+    "PLANAR",
+    "PLANTS",
+    "Plant",
+    "TWO_LINK",
+    "add_payload",
+    "paper_arm",
+]
