@@ -13,6 +13,10 @@ gradient's entry only.
     python benchmarks/tuning_study.py --list
     python benchmarks/tuning_study.py 4link-mean 4link-cvar       # these runs, in order
     python benchmarks/tuning_study.py --summary                   # the table of what ran
+    python benchmarks/tuning_study.py --figures docs/img 2link 4link  # their figures, copied
+
+``--figures DIR`` draws each named run's compare.png and ecdf.png again from its
+compare.json into DIR as compare-NAME.png and ecdf-NAME.png (docs/img's figures).
 
 A run whose compare.json exists is skipped (--force reruns it). Run it on an
 otherwise idle machine: the baselines' budget is the gradient's measured cost.
@@ -207,6 +211,22 @@ def run_one(name: str, force: bool) -> None:
     print(f"{name}: {summary_line(doc)}", file=sys.stderr)
 
 
+def figures(names: list[str], out: Path) -> None:
+    from jgsmc.app.compare import comparison_figure, ecdf_figure
+    from jgsmc.app.mc_plots import save
+
+    out.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        doc = json.loads((OUT / name / "compare.json").read_text())
+        config = doc["study"]["config"]
+        overrides = doc["study"]["overrides"]
+        title = f"{config} {json.dumps(overrides)}" if overrides else config
+        save(ecdf_figure(doc, title), out / f"ecdf-{name}.png")
+        if "cma-es" in doc:
+            save(comparison_figure(doc), out / f"compare-{name}.png")
+        print(f"{name}: {out / f'ecdf-{name}.png'}", file=sys.stderr)
+
+
 def summary_line(doc: dict) -> str:
     parts = []
     for name in ("start", "gradient", "cma-es"):
@@ -226,6 +246,7 @@ def main(argv=None) -> int:
     ap.add_argument("--list", action="store_true", help="the runs and what each tests")
     ap.add_argument("--summary", action="store_true", help="one line per finished run")
     ap.add_argument("--force", action="store_true", help="rerun runs that finished")
+    ap.add_argument("--figures", metavar="DIR", help="draw the named runs' figures into DIR")
     args = ap.parse_args(argv)
     if args.list:
         for name, (config, overrides, what) in VARIANTS.items():
@@ -240,6 +261,9 @@ def main(argv=None) -> int:
     unknown = [n for n in args.names if n not in VARIANTS]
     if unknown:
         ap.error(f"unknown runs {unknown}; --list shows them")
+    if args.figures:
+        figures(args.names, Path(args.figures))
+        return 0
     for name in args.names:
         run_one(name, args.force)
     return 0

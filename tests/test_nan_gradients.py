@@ -10,6 +10,8 @@ the operations whose derivative is undefined at a point (sqrt at 0, the 2 x 2
 eigenvalue at a repeated one) are written so that it is finite there.
 """
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,6 +20,8 @@ import pytest
 from jgsmc.integrators import REAL_AXIS_LIMIT
 from jgsmc.linalg import max_eigenvalue_sym, safe_sqrt
 from tuning.loss import LossSpec, margin_penalty, start_rates, tracking_term
+
+ROOT = Path(__file__).resolve().parents[1]
 
 # Step 5's theta of `jgsmc tune configs/tune.toml` (gamma, kappa, l, rho, zeta-logit),
 # recorded from the run whose gradient was NaN at a finite loss of 0.0129.
@@ -73,3 +77,32 @@ def test_the_nan_steps_of_tune_toml_lie_past_rk4s_limit_and_the_margin_sees_it()
     assert at_5[6, -1] == pytest.approx(3.66, abs=0.01) and at_5[6, -1] > REAL_AXIS_LIMIT["rk4"]
     penalty = np.asarray(margin_penalty(at_5 / dt, dt, 0.5))
     assert penalty[6] > 1.0 and np.asarray(margin_penalty(start / dt, dt, 0.5)).max() == 0.0
+
+
+SHIPPED_TUNING = sorted(p.name for p in (ROOT / "configs").glob("tune*.toml"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SHIPPED_TUNING)
+def test_each_shipped_tuning_config_tunes_without_a_rejected_step_when_shortened(name):
+    """Every configs/tune*.toml as shipped (margin, risk, optimiser), over 0.1 s and 2
+    arms for 4 steps: no step rejected. (The full runs' rejections are counted by
+    ``jgsmc compare``: compare.json's gradient.rejected, quoted in docs/tuning.md.)"""
+    from jgsmc.app import config as C
+    from jgsmc.app.tuning import build_problem, parse_tuning, solve
+
+    cfg = C.load_config(ROOT / "configs" / name)
+    C.apply_precision(cfg)
+    settings = parse_tuning(cfg)
+    dt = settings.dt
+    short = settings._replace(
+        horizon=50 * dt,
+        steps=50,
+        loss=settings.loss._replace(t_window=25 * dt),
+        optim=settings.optim._replace(steps=4, batch=2, test_every=100),
+        data=settings.data._replace(train_batch=2, test_batch=2),
+    )
+    problem = build_problem(cfg, short)
+    result = solve(problem, short)
+    assert [h["accepted"] for h in result.history] == [True] * 4, result.history
+    assert np.isfinite(result.best_loss)
