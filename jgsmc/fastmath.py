@@ -46,7 +46,7 @@ used (each loop evaluates the reduction and both polynomials), and its
 consumers read them. Unfenced, XLA deems the multiplies and adds cheap and
 copies the whole evaluation into every loop that consumes it: in a batched
 GSMC rollout step 133 evaluations instead of 40, three fifths of the step's
-work (``benchmarks/kernels.py --work``).
+work (the op census of ``benchmarks/kernels.py``).
 """
 
 from __future__ import annotations
@@ -177,6 +177,7 @@ def opaque_one(x: Array) -> Array:
     return 0.0 * x + 1.0
 
 
+@jax.custom_jvp
 def fence(xs, one: Array):
     """The arrays ``xs`` (a tuple), each materialised once by XLA:CPU.
 
@@ -187,9 +188,17 @@ def fence(xs, one: Array):
     ``one`` is nan (``opaque_one`` of a non-finite value) it is nan. Costs one
     division per element and a memory round trip; pays wherever a value feeds
     several loops (a divide, a square root, a carried state) that would each
-    recompute it.
+    recompute it. A consumer that divides the fenced value dissolves the fence
+    (XLA rewrites (x / one) / y as x / (one y)); one that multiplies keeps it.
     """
     return tuple(x / one for x in xs)
+
+
+@fence.defjvp
+def _fence_jvp(primals, tangents):
+    # The tangents fenced alike (forward mode keeps the same loops); ``one`` is 1.
+    (xs, one), (dxs, _) = primals, tangents
+    return fence(xs, one), fence(dxs, one)
 
 
 def _poly_impl(x: Array) -> tuple[Array, Array]:
@@ -199,19 +208,25 @@ def _poly_impl(x: Array) -> tuple[Array, Array]:
     xc = x.astype(dtype)  # float16 and bfloat16 are computed in float32
     j, y, lo = _reduce(xc, k)
     s, c = _kernels(y, lo, k)
-    # Quadrant j mod 4: sin x = s, c, -s, -c and cos x = c, -s, -c, s.
-    q = j.astype(np.int64 if dtype == np.float64 else np.int32)
-    swap = (q & 1) == 1
+    # Quadrant j mod 4: sin x = s, c, -s, -c and cos x = c, -s, -c, s. Its bits
+    # from floats (j is integral; halving and floor are exact): no conversion to
+    # an integer vector (about 7% of a batched GSMC step, in one A/B run).
+    half = jnp.floor(0.5 * j)
+    swap = j != 2.0 * half  # bit 0 of j
+    neg_sin = half != 2.0 * jnp.floor(0.5 * half)  # bit 1
+    neg_cos = neg_sin != swap  # bit 1 of j + 1
     sin_x = jnp.where(swap, c, s)
     cos_x = jnp.where(swap, s, c)
-    sin_x = jnp.where((q & 2) == 2, -sin_x, sin_x)
-    cos_x = jnp.where(((q + 1) & 2) == 2, -cos_x, cos_x)
+    sin_x = jnp.where(neg_sin, -sin_x, sin_x)
+    cos_x = jnp.where(neg_cos, -cos_x, cos_x)
     # One mask for |x| > domain (no digit left) and nan/inf (|nan| <= d is false).
     ok = jnp.abs(xc) <= k.domain
     sin_x = jnp.where(ok, sin_x, np.nan)
     cos_x = jnp.where(ok, cos_x, np.nan)
     # Computed once, not copied into every consumer (module docstring); opaque_one
-    # is nan only where x is not finite, where the result is nan already.
+    # is nan only where x is not finite, where the result is nan already. (Fencing
+    # the two polynomials apart as well, so that each loop holds one, cuts the ops
+    # by 6% but adds 28 loops per RK4 step: no faster, measured at B = 1000, 10 000.)
     sin_x, cos_x = fence((sin_x, cos_x), opaque_one(xc))
     return sin_x.astype(x.dtype), cos_x.astype(x.dtype)
 

@@ -220,3 +220,34 @@ def test_other_platforms_lower_to_xla_sin_and_cos():
     t = text(("cpu",))
     assert "stablehlo.sine" not in t and "stablehlo.cosine" not in t
     assert t.count("stablehlo.multiply") >= 20
+
+
+def test_a_fence_keeps_a_shared_value_out_of_its_consumers_loops():
+    # Two carried values both consume one cheap polynomial: XLA copies it into
+    # both loops unless it is fenced; fenced it is computed once, and unchanged.
+    from jgsmc.hlo import loop_body_ops
+
+    def run(fenced):
+        def step(carry, _):
+            a, b = carry
+            s = b
+            for c in (0.6, 0.5, 0.4, 0.3, 0.2, 0.1):
+                s = s * a + c
+            if fenced:
+                (s,) = fm.fence((s,), fm.opaque_one(a))
+            # Consumers that multiply: XLA rewrites (s / one) / y as s / (one y),
+            # which would dissolve the fence (a limit that fastmath.fence states).
+            return (s * (a + 2.0), s * (b + 3.0)), None
+
+        f = jax.jit(lambda a, b: jax.lax.scan(step, (a, b), None, length=4)[0])
+        x = (jnp.linspace(0.1, 1.0, 16), jnp.linspace(1.0, 2.0, 16))
+        ops = loop_body_ops(f.lower(*x).compile().as_text())
+        return f(*x), ops["multiply"]
+
+    (plain, copies), (fenced, once) = run(False), run(True)
+    # Unfenced the 6 multiplies are in both loops (6 + 1 each); fenced in one only
+    # (6 + 1 for the opaque 1's 0 x, and 1 per consumer).
+    assert copies >= 14 and once <= 9, (copies, once)
+    for p, f in zip(plain, fenced, strict=True):
+        np.testing.assert_array_equal(p, f)
+    np.testing.assert_array_equal(fm.fence((jnp.array([0.5]),), fm.opaque_one(jnp.nan))[0], np.nan)
