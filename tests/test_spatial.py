@@ -162,12 +162,13 @@ def test_gear_and_rotor_inertia_are_pinocchios_armature():
     ours = with_actuators(p, gear, rotor)
     np.testing.assert_allclose(ours.armature, pm.armature, rtol=1e-15)
     states = _states(6, seed=4)
-    _assert_close(_ours(model, ours, states), _theirs(pm, states))
-    # with no rotor the model is unchanged; the armature is the whole difference in D
-    plain = _ours(model, p, states)["crba"]
-    geared = _ours(model, ours, states)["crba"]
-    np.testing.assert_allclose(geared - plain, np.broadcast_to(np.diag(pm.armature), plain.shape),
-                               rtol=1e-12, atol=1e-12)  # fmt: skip
+    mine = _ours(model, ours, states)
+    _assert_close(mine, _theirs(pm, states))
+    # the armature is the whole difference in D (Pinocchio's D without it)
+    pm.armature = np.zeros(6)
+    plain = _theirs(pm, states)["crba"]
+    reflected = np.broadcast_to(np.diag(gear**2 * rotor), plain.shape)
+    np.testing.assert_allclose(mine["crba"] - plain, reflected, rtol=1e-10, atol=1e-10)
     # motor-side limits reach the joint times |G|; the smaller of both sides wins
     limits = joint_torque_limits(gear, motor=0.5, joint=[40.0] * 6)
     np.testing.assert_allclose(limits, np.minimum(np.abs(gear) * 0.5, 40.0), rtol=1e-15)
