@@ -31,6 +31,7 @@ FIRST_PARTY = {"jgsmc", "tuning", "peers", "helpers", "conftest", "benchmarks"}
 # packages_distributions() cannot map it (pin installs pinocchio through cmeel).
 KNOWN = {"pinocchio": "pin"}
 TOOLS = {"pytest", "ruff"}  # test-extra entries used as commands, not imports
+PLUGINS = {"pytest-xdist": "-n "}  # test-extra pytest plugins, and the addopts flag that uses each
 
 
 def normalize(name: str) -> str:
@@ -150,7 +151,9 @@ def test_test_imports_are_declared_and_the_test_extra_used():
     )
     ci = (ROOT / ".ci" / "run").read_text()
     assert all(re.search(rf"\b{tool}\b", ci) for tool in TOOLS)
-    used = set().union(*(distributions(m) for m, *_ in tests + PACKAGE)) | TOOLS
+    addopts = PYPROJECT["tool"]["pytest"]["ini_options"]["addopts"]
+    assert all(flag in addopts for flag in PLUGINS.values())
+    used = set().union(*(distributions(m) for m, *_ in tests + PACKAGE)) | TOOLS | set(PLUGINS)
     unused = EXTRAS["test"] - used
     assert not unused, f"the test extra declares what no test imports: {unused}"
 
