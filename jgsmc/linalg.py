@@ -3,7 +3,7 @@
 Arm mass matrices are tiny (n <= ~7) and solved four times per RK4 step. On
 CPU, ``jnp.linalg.solve`` lowers to a LAPACK call per solve (and a loop of
 them under ``vmap``), which costs far more than the arithmetic and blocks
-fusion; an unrolled Cholesky is a handful of fused multiply-adds instead.
+fusion; an unrolled factorisation is a handful of fused multiply-adds instead.
 """
 
 from __future__ import annotations
@@ -12,20 +12,55 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from jgsmc.fastmath import fence, opaque_one
 from jgsmc.jointvec import JV, like, total
 
 
-def cholesky(a) -> list[list[Array]]:
-    """Lower Cholesky factor of an SPD (n, n) matrix (an array, or nested tuples
-    of scalars), as nested lists of scalars."""
+def materialise(v, like_value):
+    """v (a JV, an array or a tuple of them) computed once by XLA:CPU instead of in
+    every loop that consumes it (``fastmath.fence``); the same values. NaN where
+    ``like_value`` (a scalar of the same computation: its 1 is ``0 x + 1``) is
+    not finite."""
+    one = opaque_one(like_value)
+    if isinstance(v, JV):
+        return JV(fence(tuple(v), one))
+    if isinstance(v, tuple):
+        return tuple(materialise(x, like_value) for x in v)
+    return fence((v,), one)[0]
+
+
+def ldl(a) -> tuple[list[list[Array]], list[Array]]:
+    """a = L diag(d) L^T for an SPD (n, n) matrix (an array, or nested tuples of
+    scalars): (L's strictly lower entries as nested lists, the reciprocals 1/d).
+
+    One division per pivot and no square root: XLA:CPU never copies a division
+    into its consumers, so each one is a loop of its own (``fastmath.fence``),
+    and the Cholesky's n square roots and n (n + 1) / 2 divisions were as many
+    loops per solve; here the n reciprocals are, and the rest is multiply-adds."""
     n = len(a)
     low = [[None] * n for _ in range(n)]
+    d, inv = [None] * n, [None] * n
     for j in range(n):
-        diag = a[j][j] - sum(low[j][k] ** 2 for k in range(j))
-        low[j][j] = jnp.sqrt(diag)
+        # w[k] = L[j][k] d[k], shared by the pivot and the column below it.
+        w = [low[j][k] * d[k] for k in range(j)]
+        d[j] = a[j][j] - sum(w[k] * low[j][k] for k in range(j))
+        inv[j] = 1.0 / d[j]
         for i in range(j + 1, n):
-            low[i][j] = (a[i][j] - sum(low[i][k] * low[j][k] for k in range(j))) / low[j][j]
-    return low
+            low[i][j] = (a[i][j] - sum(low[i][k] * w[k] for k in range(j))) * inv[j]
+    return low, inv
+
+
+class _Adjugate(tuple):
+    """The 2 x 2 inverse as (a11, a01, a00) and 1 / det: x = adj(a) b / det."""
+
+
+def _factor(a):
+    """What ``_substitute`` solves with: the adjugate for 2 x 2 (one division,
+    the determinant's reciprocal), else ``ldl``."""
+    if len(a) == 2:
+        det = a[0][0] * a[1][1] - a[0][1] * a[1][0]
+        return _Adjugate((a[1][1], a[0][1], a[0][0], 1.0 / det))
+    return ldl(a)
 
 
 @jax.custom_jvp
@@ -34,44 +69,57 @@ def spd_solve(a, b):
 
     a: an array or nested tuples of scalars; b: (n,) or (n, m) array, a
     ``JV``, or a tuple of JVs (several right-hand sides, one factor); x has
-    b's form.
+    b's form. 2 x 2 in closed form (the adjugate over the determinant), larger
+    by an LDL^T factorisation (``ldl``): one reciprocal per pivot, shared by
+    every right-hand side, and multiply-adds.
 
     Differentiated as a linear solve, not through the factorisation: the
     tangent is a^-1 (db - da x) with the same factor, so reverse mode
-    transposes two triangular substitutions instead of the Cholesky's square
-    roots and divisions, and stores the factor instead of its intermediates."""
-    return _solve_all(cholesky(a), b)
+    transposes the substitutions instead of the factorisation's divisions,
+    and stores the factor instead of its intermediates."""
+    return _solve_all(_factor(a), b)
 
 
 @spd_solve.defjvp
 def _spd_solve_jvp(primals, tangents):
     (a, b), (da, db) = primals, tangents
-    low = cholesky(a)
-    x = _solve_all(low, b)
+    factor = _factor(a)
+    x = _solve_all(factor, b)
     if _many(b):
-        dx = tuple(_substitute(low, dbi - matvec(da, xi)) for dbi, xi in zip(db, x, strict=True))
+        dx = tuple(_substitute(factor, dbi - matvec(da, xi)) for dbi, xi in zip(db, x, strict=True))
         return x, dx
-    return x, _substitute(low, db - matvec(da, x))
+    return x, _substitute(factor, db - matvec(da, x))
 
 
 def _many(b) -> bool:
     return isinstance(b, tuple) and not isinstance(b, JV)
 
 
-def _solve_all(low, b):
-    return tuple(_substitute(low, bi) for bi in b) if _many(b) else _substitute(low, b)
+def _solve_all(factor, b):
+    return tuple(_substitute(factor, bi) for bi in b) if _many(b) else _substitute(factor, b)
 
 
-def _substitute(low: list[list[Array]], b):
-    """x with L L^T x = b, from the factor of ``cholesky``; x in b's form."""
-    n = len(low)
+def _substitute(factor, b):
+    """x with a x = b, from ``_factor(a)``; x in b's form."""
+    if isinstance(factor, _Adjugate):
+        a11, a01, a00, inv_det = factor
+        if not isinstance(b, JV):
+            return jnp.stack([(a11 * b[0] - a01 * b[1]), (a00 * b[1] - a01 * b[0])]) * inv_det
+        # Per scalar (the rollout): b and x fenced (linalg.materialise). Each entry of
+        # x reads both of b's, and x feeds many loops (the next RK4 stage, the
+        # integrands), which would each recompute b's cone (the law, the bias) and x's.
+        b = materialise(b, inv_det)
+        x = JV(((a11 * b[0] - a01 * b[1]) * inv_det, (a00 * b[1] - a01 * b[0]) * inv_det))
+        return materialise(x, inv_det)
+    low, inv = factor
+    n = len(inv)
     y = [None] * n
-    for i in range(n):  # forward substitution, L y = b
-        y[i] = (b[i] - sum(low[i][k] * y[k] for k in range(i))) / low[i][i]
+    for i in range(n):  # L y = b (unit diagonal)
+        y[i] = b[i] - sum(low[i][k] * y[k] for k in range(i))
     x = [None] * n
-    for i in reversed(range(n)):  # back substitution, L^T x = y
-        x[i] = (y[i] - sum(low[k][i] * x[k] for k in range(i + 1, n))) / low[i][i]
-    return JV(x) if isinstance(b, JV) else jnp.stack(x)
+    for i in reversed(range(n)):  # L^T x = diag(1/d) y
+        x[i] = y[i] * inv[i] - sum(low[k][i] * x[k] for k in range(i + 1, n))
+    return materialise(JV(x), inv[0]) if isinstance(b, JV) else jnp.stack(x)
 
 
 def safe_sqrt(x: Array) -> Array:

@@ -24,7 +24,7 @@ from jgsmc.controllers.base import ControlOutput, check_choice
 from jgsmc.controllers.ideal import IdealGains, tracking_torque
 from jgsmc.controllers.smoothing import SMOOTHING, safe_norm
 from jgsmc.jointvec import largest, smallest
-from jgsmc.linalg import max_eigenvalue_sym, spd_solve
+from jgsmc.linalg import materialise, max_eigenvalue_sym, spd_solve
 from jgsmc.plants import TWO_LINK, Plant
 
 
@@ -71,6 +71,9 @@ class GSMC:
         eps, deps = q - state.q_a, dq - state.dq_a
         sigma = deps + gains.l * eps
         tau = u_ideal + self.switching(gains, sigma)
+        # tau feeds several loops of the RK4 step (the solve, the integrands, the
+        # next stage): computed once (linalg.materialise); q''_nominal already is.
+        tau = materialise(tau, q[0])
         return ControlOutput(tau=tau, dstate=GSMCState(state.dq_a, ddq_nominal), surface=sigma)
 
     def loop_rates(self, gains: GSMCGains, d_true: Array) -> Array:

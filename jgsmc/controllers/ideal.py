@@ -18,7 +18,7 @@ from jax import Array
 
 from jgsmc.controllers.base import ControlOutput, Stateless
 from jgsmc.jointvec import JV, split, stack
-from jgsmc.linalg import matvec
+from jgsmc.linalg import materialise, matvec
 from jgsmc.plants import TWO_LINK, Plant
 from jgsmc.plants.params import ArmParams
 from jgsmc.reference import RefPoint
@@ -59,6 +59,8 @@ def tracking_torque(plant: Plant, gains: IdealGains, nominal: ArmParams, q, dq, 
     and the nominal closed-loop acceleration is b itself. Returns (u~, b, c).
     """
     b, c = trajectory_constraint(gains, q, dq, ref)
+    if isinstance(q, JV):  # b feeds every joint's torque and the law's state: once
+        b = materialise(b, q[0])
     tau = matvec(plant.mass_matrix(nominal, q), b) + plant.bias(nominal, q, dq)
     return tau, b, c
 

@@ -23,13 +23,16 @@ def linear(sigma: Array, width: Array) -> Array:
 
 
 def boundary_layer(sigma: Array, width: Array) -> Array:
-    """sigma/zeta inside ||sigma|| <= zeta, sigma/||sigma|| outside (unit-vector sat)."""
-    return sigma / jnp.maximum(safe_norm(sigma), width)
+    """sigma/zeta inside ||sigma|| <= zeta, sigma/||sigma|| outside (unit-vector sat).
+
+    One reciprocal for all components: XLA:CPU makes a loop of every division
+    whose value several loops consume, one per component otherwise."""
+    return sigma * (1.0 / jnp.maximum(safe_norm(sigma), width))
 
 
 def tanh(sigma: Array, width: Array) -> Array:
-    """tanh(sigma/zeta) per component."""
-    return apply(jnp.tanh, sigma / width)
+    """tanh(sigma/zeta) per component (one reciprocal of zeta, as ``boundary_layer``)."""
+    return apply(jnp.tanh, sigma * (1.0 / width))
 
 
 def sat(s: Array, width: Array) -> Array:
