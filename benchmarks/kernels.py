@@ -5,7 +5,10 @@
 
 1. The census: the fused kernels XLA makes of one RK4 step of
    ``vmap(rollout)`` (GSMC, paper scenario, float64), read from the optimised
-   HLO of the scan's loop body, grouped by what each kernel's root does.
+   HLO of the scan's loop body, grouped by what each kernel's root does, and
+   the elementwise ops they execute per sample (``jgsmc.hlo.loop_body_ops``:
+   an op XLA copied into several kernels counts once per copy). The step's
+   cost follows the ops; the kernels cost ~0.1-0.2 us each per step.
 2. The peer: the same closed loop written as one [B] array per scalar
    (``benchmarks/peers.field``, jitted by JAX with the sample axis last), its
    kernel count, and both throughputs in sample-steps per CPU-second, timed
@@ -21,7 +24,7 @@ import argparse
 import time
 from pathlib import Path
 
-from jgsmc.hlo import loop_body_kernels, while_bodies
+from jgsmc.hlo import loop_body_kernels, loop_body_ops, while_bodies
 
 
 def gradient_census(batch: int, steps: int) -> None:
@@ -106,12 +109,23 @@ def main() -> None:
 
         return jax.lax.scan(step, X0, jnp.arange(steps))[0]
 
-    census = loop_body_kernels(ours.lower(batched).compile().as_text())
-    n_peer = sum(loop_body_kernels(peer.lower(T, S, X0).compile().as_text()).values())
-    print(f"vmap(rollout), B = {B}: {sum(census.values())} kernels per RK4 step")
+    hlo, peer_hlo = (
+        ours.lower(batched).compile().as_text(),
+        peer.lower(T, S, X0).compile().as_text(),
+    )
+    census, ops = loop_body_kernels(hlo), loop_body_ops(hlo)
+    print(
+        f"vmap(rollout), B = {B}: {sum(census.values())} kernels and {sum(ops.values())}"
+        " ops per RK4 step (per sample, fused copies counted)"
+    )
     for (name, shape), count in census.most_common(12):
         print(f"  {count:3d} x {name} {shape}")
-    print(f"per-scalar peer (sample axis last): {n_peer} kernels per RK4 step")
+    print("  ops: " + ", ".join(f"{n} {op}" for op, n in ops.most_common(12)))
+    n_peer, peer_ops = sum(loop_body_kernels(peer_hlo).values()), loop_body_ops(peer_hlo)
+    print(
+        f"per-scalar peer (sample axis last): {n_peer} kernels and"
+        f" {sum(peer_ops.values())} ops per RK4 step"
+    )
     runs = {"vmap(rollout)": lambda: ours(batched), "per-scalar peer": lambda: peer(T, S, X0)}
     cpu = {k: [] for k in runs}
     for fn in runs.values():

@@ -13,6 +13,58 @@ import re
 _NOT_KERNELS = ("get-tuple-element", "constant", "tuple", "parameter")
 
 
+def _computations(hlo: str) -> dict[str, list[str]]:
+    """The instruction lines of each computation of the HLO text, by name."""
+    comps, current = {}, None
+    for line in hlo.splitlines():
+        m = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
+        if m and not line.startswith(" "):
+            current = comps.setdefault(m.group(1), [])
+        elif current is not None:
+            current.append(line)
+    return comps
+
+
+_INSTRUCTION = re.compile(r"\s*(?:ROOT )?%?([\w.\-]+) = (\S+) (\w[\w\-]*)\((.*)")
+_NOT_OPS = _NOT_KERNELS + ("bitcast", "broadcast", "reshape")
+
+
+def _ops(comps: dict[str, list[str]], name: str) -> collections.Counter:
+    """Ops of a computation, with those of the fusions it calls (transitively)."""
+    ops = collections.Counter()
+    for line in comps[name]:
+        m = _INSTRUCTION.match(line)
+        if not m:
+            continue
+        if m.group(3) == "fusion":
+            ops += _ops(comps, re.search(r"calls=%?([\w.\-]+)", line).group(1))
+        elif m.group(3) not in _NOT_OPS:
+            ops[m.group(3)] += 1
+    return ops
+
+
+def loop_body_ops(hlo: str) -> collections.Counter:
+    """The ops the first while loop's body executes per element: {op: count}.
+
+    Every kernel's fused computation is counted in full, so an op that XLA
+    copied into several kernels counts once per copy: with the kernel count,
+    this says whether a step's cost is its loops or the work inside them.
+    Layout ops (bitcast, broadcast, reshape) are left out, and so are the
+    kernels with a scalar result where others are batched (they run once per
+    step, not per sample: the leaves a study does not vary)."""
+    comps = _computations(hlo)
+    body = re.findall(r"while\(.*?body=%?([\w.\-]+)", hlo)[0]
+    kernels = [m for m in map(_INSTRUCTION.match, comps[body]) if m]
+    batched = [m for m in kernels if not re.match(r"\w+\[\]", m.group(2))]
+    ops = collections.Counter()
+    for m in batched or kernels:  # once per step, not per sample: scalar kernels
+        if m.group(3) == "fusion":
+            ops += _ops(comps, re.search(r"calls=%?([\w.\-]+)", m.group(4)).group(1))
+        elif m.group(3) not in _NOT_OPS:
+            ops[m.group(3)] += 1
+    return ops
+
+
 def while_bodies(hlo: str) -> list[collections.Counter]:
     """Kernels of each while loop's body, in the order of the HLO text.
 
@@ -23,13 +75,7 @@ def while_bodies(hlo: str) -> list[collections.Counter]:
         One ``Counter`` per while loop: {(instruction name without its number,
         result shape): count}.
     """
-    comps, current = {}, None
-    for line in hlo.splitlines():
-        m = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
-        if m and not line.startswith(" "):
-            current = comps.setdefault(m.group(1), [])
-        elif current is not None:
-            current.append(line)
+    comps = _computations(hlo)
     out = []
     for body in re.findall(r"while\(.*?body=%?([\w.\-]+)", hlo):
         kernels = collections.Counter()
@@ -46,4 +92,4 @@ def loop_body_kernels(hlo: str) -> collections.Counter:
     return while_bodies(hlo)[0]
 
 
-__all__ = ["loop_body_kernels", "while_bodies"]
+__all__ = ["loop_body_kernels", "loop_body_ops", "while_bodies"]

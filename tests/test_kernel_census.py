@@ -1,23 +1,31 @@
-"""The fused kernels XLA makes of one RK4 step of a batched rollout: a ceiling.
+"""The fused kernels XLA makes of one RK4 step of a batched rollout, and the work in them: ceilings.
 
 The per-scalar hot path (``jgsmc.jointvec``) exists so that an RK4 step of
-``vmap(rollout)`` compiles to few loops over the sample axis, all of one shape;
+``vmap(rollout)`` compiles to loops over the sample axis, all of one shape;
 stacked (n,)/(n, n) arrays mixed with [B] scalars made 90 kernels of five
-shapes before it. This counts the kernels of the scan's loop body in the
-optimised HLO (no timing) and fails if a change brings the mixed shapes back
-or multiplies the kernels.
+shapes before it. A step's cost is then the elementwise ops those loops
+execute per sample (``jgsmc.hlo.loop_body_ops``): XLA:CPU copies every cheap
+op into each loop that consumes it, and the fusion fences
+(``jgsmc.fastmath.fence``) that stop it add loops. So both are bounded: the
+ops (11 039 for GSMC, 6 468 for the passive arm before the fences) and the
+kernels (99 and 66 before). This counts them in the optimised HLO of the
+scan's loop body (no timing) and fails if a change brings the copies or the
+mixed shapes back, or multiplies the kernels.
 """
 
 import jax
 import jax.numpy as jnp
 
 import jgsmc as J
-from jgsmc.hlo import loop_body_kernels
+from jgsmc.hlo import loop_body_kernels, loop_body_ops
 
-CEILING = {"gsmc": 100, "passive": 70}  # measured: 99 and 66 (B = 64, float64, CPU)
+# Measured (B = 64, float64, CPU): GSMC 150 kernels and 4 410 ops per step,
+# the passive arm 101 and 3 249.
+CEILING = {"gsmc": 160, "passive": 110}
+OPS_CEILING = {"gsmc": 4700, "passive": 3500}
 
 
-def census(law, gains, batch=64):
+def compiled_step(law, gains, batch=64) -> str:
     scn = J.paper_scenario()
     batched = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape), scn)
     sim = J.Sim(1e-3, 100, save=J.SaveAt(None))
@@ -25,12 +33,14 @@ def census(law, gains, batch=64):
     def run(s):
         return jax.vmap(lambda x: J.rollout(J.TWO_LINK, law, gains, x, sim).metrics)(s)
 
-    return loop_body_kernels(jax.jit(run).lower(batched).compile().as_text())
+    return jax.jit(run).lower(batched).compile().as_text()
 
 
-def test_an_rk4_step_of_batched_gsmc_stays_under_its_kernel_ceiling():
-    kernels = census(J.GSMC(), J.paper_gsmc_gains())
+def test_an_rk4_step_of_batched_gsmc_stays_under_its_ceilings():
+    hlo = compiled_step(J.GSMC(), J.paper_gsmc_gains())
+    kernels, ops = loop_body_kernels(hlo), loop_body_ops(hlo)
     assert sum(kernels.values()) <= CEILING["gsmc"], kernels.most_common(10)
+    assert sum(ops.values()) <= OPS_CEILING["gsmc"], ops.most_common(10)
     # One shape: every float kernel loops over the sample axis alone (no (n,) or
     # (n, n) stacks; the step counter and the divergence step are integers).
     shapes = {shape for (_, shape) in kernels if shape.startswith(("f64[", "f32["))}
@@ -38,5 +48,7 @@ def test_an_rk4_step_of_batched_gsmc_stays_under_its_kernel_ceiling():
 
 
 def test_the_arm_and_metrics_alone_stay_under_theirs():
-    kernels = census(J.controllers.Passive(), ())
+    hlo = compiled_step(J.controllers.Passive(), ())
+    kernels, ops = loop_body_kernels(hlo), loop_body_ops(hlo)
     assert sum(kernels.values()) <= CEILING["passive"], kernels.most_common(10)
+    assert sum(ops.values()) <= OPS_CEILING["passive"], ops.most_common(10)
