@@ -19,8 +19,8 @@ import jax.numpy as jnp
 import jgsmc as J
 from jgsmc.hlo import loop_body_kernels, loop_body_ops
 
-# Measured (B = 64, float64, CPU): GSMC 150 kernels and 4 410 ops per step,
-# the passive arm 101 and 3 249.
+# Measured (B = 64, float64, CPU): GSMC 150 kernels and 4 530 ops per step,
+# the passive arm 101 and 3 351.
 CEILING = {"gsmc": 160, "passive": 110}
 OPS_CEILING = {"gsmc": 4700, "passive": 3500}
 
