@@ -126,6 +126,34 @@ def _step_aux(controller, gains, x: SimState, a: FieldAux) -> StepAux:
     return StepAux(a.q_ref, a.e, a.tau, a.out.surface, inside, margin)
 
 
+class Sampled(NamedTuple):
+    """A sampled-and-held law's carry (``Control(period > 1)`` or ``delay > 0``):
+    the output the arm gets until the next sample, and the torques computed at
+    the last ``delay`` samples, newest first, not yet applied."""
+
+    out: ControlOutput
+    queue: tuple
+
+
+def _sample_and_hold(control, law, k, sampled):
+    """The law's output over step k, and the new carry: evaluated at every
+    ``period``-th step and held in between (a digital controller at T_c =
+    period dt); its torque reaches the arm ``delay`` samples later (the
+    controller's own state is not delayed)."""
+    if sampled is None:  # a sample every step, applied at once
+        return law(), None
+
+    def sample(old: Sampled) -> Sampled:
+        out = law()
+        if not control.delay:
+            return Sampled(out, ())
+        applied = out._replace(tau=old.queue[-1])
+        return Sampled(applied, (out.tau,) + old.queue[:-1])
+
+    sampled = jax.lax.cond(k % control.period == 0, sample, lambda old: old, sampled)
+    return sampled.out, sampled
+
+
 def _is_bad(x: SimState, blowup) -> Array:
     big = jnp.maximum(largest(abs(x.q)), largest(abs(x.dq)))
     return ~(big <= blowup)  # also True for NaN
@@ -295,7 +323,7 @@ def _finish(plant, controller, static, gains, scenario, dt, t_window, blowup, ca
 def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blowup) -> Result:
     loop = _closed_loop(plant, controller, static, gains, scenario, dt, t_window, blowup)
     ck = static.checkpoint
-    (x_final, stats), traj = _scan_steps(
+    carry, traj = _scan_steps(
         loop.step,
         loop.init(jnp.int32),
         static.steps,
@@ -304,13 +332,14 @@ def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blow
         int(ck.segment),
         int(ck.keep_last),
     )
-    return loop.finish(x_final, stats, None if traj is None else stack_last(traj))
+    return loop.finish(*carry, None if traj is None else stack_last(traj))
 
 
 class _Loop(NamedTuple):
     """The closed loop of one rollout, traced: ``step(carry, k)`` is one scan step;
-    ``init(index dtype)`` the carry at t = 0; ``finish(x, stats, saved)`` the
-    ``Result`` from the last carry and the saved step-start values (stacked)."""
+    ``init(index dtype)`` the carry ``(SimState, StepStats, Sampled or None)``
+    at t = 0; ``finish(*carry, saved)`` the ``Result`` from the last carry and
+    the saved step-start values (stacked)."""
 
     step: Any
     init: Any
@@ -330,24 +359,34 @@ def _closed_loop(plant, controller, static: Sim, gains, scenario, dt, t_window, 
     field = partial(_vector_field, plant, controller, gains, scenario, p_static, t_window)
 
     def step(carry, k):
-        x, stats = carry
+        x, stats, sampled = carry
         t = k * dt
         noise = _measurement_noise(scenario, k, n, dtype) if noisy else None
-        held = field(noise, None, t, x)[1].out if hold else None
+        held = None
+        if hold:
+
+            def law():
+                return field(noise, None, t, x)[1].out
+
+            held, sampled = _sample_and_hold(static.control, law, k, sampled)
         x_new, field_aux = stepper(partial(field, noise, held), t, x, dt)
         aux = _step_aux(controller, gains, x, field_aux)
         bad = _is_bad(x_new, blowup)
         stats = update_stats(stats, k, t, t_window, aux.e, aux.tau, aux.inside, aux.margin, bad)
-        return (x_new, stats), (t, x.q, x.dq, aux)
+        return (x_new, stats, sampled), (t, x.q, x.dq, aux)
 
     def init(index_dtype):
         ctrl0 = controller.init(gains, scenario.nominal, 0.0, scenario.q0, scenario.dq0)
         cost0 = split_leaves(zero_integrals(n, dtype), n)
         x0 = SimState(scenario.q0, scenario.dq0, ctrl0, cost0)
         stats0 = split_leaves(init_stats(n, dtype), n)
-        return x0, stats0._replace(bad_step=jnp.asarray(-1, index_dtype))
+        sampled = None
+        if hold and (static.control.period > 1 or static.control.delay):
+            out0 = field(None, None, jnp.zeros((), dtype), x0)[1].out
+            sampled = Sampled(out0, (out0.tau,) * static.control.delay)
+        return x0, stats0._replace(bad_step=jnp.asarray(-1, index_dtype)), sampled
 
-    def finish(x_final, stats, saved):
+    def finish(x_final, stats, sampled, saved):
         # The end point: one more field evaluation, for the trajectory and the stats.
         steps = static.steps
         t_end = steps * dt

@@ -75,10 +75,18 @@ class Control(NamedTuple):
             sampled at dt).
         measurement_noise: add the scenario's ``noise_q``/``noise_dq`` to what
             the controller measures.
+        period: with 'held', steps per control sample: the law is evaluated at
+            t = j period dt and held in between (a control period T_c that is
+            a multiple of dt).
+        delay: with 'held', samples between computing a torque and applying
+            it (the torque of sample j reaches the arm at sample j + delay;
+            the first ``delay`` samples apply the torque computed at t = 0).
     """
 
     mode: str = "continuous"
     measurement_noise: bool = False
+    period: int = 1
+    delay: int = 0
 
     @property
     def held(self) -> bool:
@@ -126,7 +134,17 @@ def check_sim(sim: Sim) -> None:
         raise ValueError(f"Solver.method: unknown {sim.solver.method!r}; use one of {METHODS}")
     if sim.control.mode not in CONTROL_MODES:
         raise ValueError(f"Control.mode: unknown {sim.control.mode!r}; use one of {CONTROL_MODES}")
+    _check_control(sim.control)
     _check_checkpoint(sim.checkpoint, steps, every)
+
+
+def _check_control(c: Control) -> None:
+    if not isinstance(c.period, int) or c.period < 1:
+        raise ValueError(f"Control.period: {c.period!r} must be an integer >= 1 (steps)")
+    if not isinstance(c.delay, int) or c.delay < 0:
+        raise ValueError(f"Control.delay: {c.delay!r} must be an integer >= 0 (samples)")
+    if (c.period > 1 or c.delay) and not c.held:
+        raise ValueError(f"Control.mode: a period or delay needs mode='held', not {c.mode!r}")
 
 
 def _check_checkpoint(c: Checkpoint, steps: int, every: int | None) -> None:

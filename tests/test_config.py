@@ -512,3 +512,34 @@ def test_panda_toml_loads_with_four_laws_payload_and_friction():
     u = C.build_scenario(cfg).uncertainty
     assert float(u.payload_mass) > 0 and float(np.min(u.viscous)) > 0
     assert float(np.min(u.stribeck)) > 0 and float(np.min(u.coulomb_asym)) > 0
+
+
+PAPER_CONTROL = (
+    'control = "continuous"  # the law is evaluated at every RK4 stage, as in a continuous model.\n'
+)
+
+
+@pytest.mark.parametrize(
+    "lines, field, needle",
+    [
+        ('control = "held"\ncontrol_period = 0.004\ncontrol_delay = 2\n', None, None),
+        ("control_period = 0.004\n", "simulation.control", 'control = "held"'),
+        ('control = "held"\ncontrol_delay = 1\n', None, None),
+        ('control = "held"\ncontrol_period = 0.0025\n', "simulation.control_period", "multiple"),
+        ('control = "held"\ncontrol_delay = -1\n', "simulation.control_delay", ">= 0"),
+    ],
+)
+def test_control_period_and_delay_are_read_into_the_sim(lines, field, needle, tmp_path):
+    text = (Path(__file__).parents[1] / "configs" / "paper.toml").read_text()
+    assert PAPER_CONTROL in text
+    path = tmp_path / "c.toml"
+    path.write_text(text.replace(PAPER_CONTROL, lines))
+    if field is None:
+        control = C.load_config(path).simulation.control
+        want = tomllib.loads("[s]\n" + lines)["s"]
+        period = round(want.get("control_period", 0.001) / 0.001)
+        assert control == J.Control("held", period=period, delay=want.get("control_delay", 0))
+        return
+    with pytest.raises(ConfigError) as err:
+        C.load_config(path)
+    assert err.value.field == field and needle in str(err.value)

@@ -413,3 +413,46 @@ def test_rollout_segments_refuse_a_wrong_count():
         J.rollout_finish(*args, state, [part])
     with pytest.raises(ValueError, match="int32 step index"):
         J.rollout(*args[:-1], sim._replace(steps=2**31, save=J.SaveAt(None)))
+
+
+def test_a_control_period_and_delay_hold_and_delay_the_laws_torque():
+    # A stateless law (computed torque) sampled every 3 steps, its torque
+    # applied 2 samples late: over step k the arm gets the law's output at
+    # the last sample j <= k minus 2 samples, from the state saved there;
+    # the first 2 samples get the output at t = 0.
+    law, gains, scn = J.ComputedTorquePD(), J.default_pd_gains(), J.paper_scenario()
+    period, delay, dt = 3, 2, 2e-3
+    control = J.Control(mode="held", period=period, delay=delay)
+    r = J.rollout(J.TWO_LINK, law, gains, scn, J.Sim(dt, 60, save=J.SaveAt(1), control=control))
+    t, q, dq, tau = (np.asarray(a) for a in (r.traj.t, r.traj.q, r.traj.dq, r.traj.tau))
+
+    def fresh(k):
+        out = law.output(gains, (), t[k], q[k], dq[k], scn.reference(t[k]), scn.nominal)
+        return np.asarray(out.tau)
+
+    for k in range(60):
+        sample = k - k % period - delay * period
+        want = fresh(max(sample, 0))
+        np.testing.assert_allclose(tau[k], want, rtol=1e-13, atol=1e-12)
+    # Not the undelayed loop: the delay moved the arm.
+    plain = J.rollout(J.TWO_LINK, law, gains, scn, J.Sim(dt, 60, control=J.Control(mode="held")))
+    assert np.max(np.abs(np.asarray(plain.traj.q)[-1] - q[-1])) > 1e-6
+
+
+@pytest.mark.parametrize(
+    "control, match",
+    [
+        (J.Control(period=2), "needs mode='held'"),
+        (J.Control(mode="held", period=0), "Control.period"),
+        (J.Control(mode="held", delay=-1), "Control.delay"),
+    ],
+)
+def test_bad_control_period_or_delay_is_refused(control, match):
+    with pytest.raises(ValueError, match=match):
+        J.rollout(
+            J.TWO_LINK,
+            J.GSMC(),
+            J.paper_gsmc_gains(),
+            J.paper_scenario(),
+            J.Sim(1e-3, 10, control=control),
+        )

@@ -280,7 +280,11 @@ def _one_line(err: Exception) -> str:
 
 
 def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
-    check_keys(t, ("dt", "horizon", "save_every", "control", "t_window"), where)
+    check_keys(
+        t,
+        ("dt", "horizon", "save_every", "control", "control_period", "control_delay", "t_window"),
+        where,
+    )
     dt = number(t.get("dt", 0.001), f"{where}.dt", Field(False, bound="> 0"))
     horizon = number(t.get("horizon", 10.0), f"{where}.horizon", Field(False, bound="> 0"))
     ratio = horizon / dt
@@ -303,6 +307,7 @@ def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
             f"use a divisor of {steps}, e.g. {_divisor_near(steps, 10)}",
         )
     control = choice(t.get("control", "continuous"), f"{where}.control", CONTROL_MODES)
+    period, delay = _control_timing(t, where, dt, control)
     t_window = number(
         t.get("t_window", horizon / 2), f"{where}.t_window", Field(False, bound=">= 0")
     )
@@ -317,9 +322,34 @@ def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
         "horizon": horizon,
         "save_every": save_every,
         "control": control,
+        "control_period": period * dt,
+        "control_delay": delay,
         "t_window": t_window,
     }
-    return raw, Sim(dt, steps, t_window, save=SaveAt(save_every), control=Control(control))
+    timing = Control(control, period=period, delay=delay)
+    return raw, Sim(dt, steps, t_window, save=SaveAt(save_every), control=timing)
+
+
+def _control_timing(t: dict, where: str, dt: float, control: str) -> tuple[int, int]:
+    """(steps per control sample, samples of delay) of a sampled-and-held law."""
+    given = number(
+        t.get("control_period", dt), f"{where}.control_period", Field(False, bound="> 0")
+    )
+    period = round(given / dt)
+    if period < 1 or abs(given / dt - period) > 1e-9 * period:
+        raise ConfigError(
+            f"{where}.control_period",
+            f"{given} s is not a whole number of dt = {dt} s steps",
+            "make control_period a multiple of dt",
+        )
+    delay = integer(t.get("control_delay", 0), f"{where}.control_delay", minimum=0)
+    if (period > 1 or delay) and control != "held":
+        raise ConfigError(
+            f"{where}.control",
+            "a control_period or control_delay needs a sampled law",
+            'set control = "held"',
+        )
+    return period, delay
 
 
 def _divisor_near(steps: int, target: int) -> int:
