@@ -185,6 +185,8 @@ def test_defaults_fill_in():
         "save_every": 10,
         "control": "continuous",
         "t_window": 5.0,
+        "control_period": 0.001,
+        "control_delay": 0,
     }
     assert raw["plant"]["model"] == "two_link"
     assert raw["plant"]["com"] == [0.15, 0.134]
