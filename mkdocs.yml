@@ -68,6 +68,7 @@ nav:
   - Configuration reference: config.md
   - Command line: cli.md
   - Architecture: architecture.md
+  - Any serial arm: arms.md
   - Paper notes: paper-notes.md
   - Results:
       - Reproduction: reproduction.md
