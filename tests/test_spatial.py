@@ -17,7 +17,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-pin = pytest.importorskip("pinocchio")
+pytest.importorskip("pinocchio")  # in the test extra (pin); skipped where it is missing
+
+import pinocchio as pin  # noqa: E402
 
 from jgsmc import dynamics  # noqa: E402
 from jgsmc.plants import library, spatial, two_link  # noqa: E402
@@ -519,14 +521,21 @@ def test_energy_of_a_passive_7_axis_arm_is_conserved():
         q, dq = x
         return dq, plant.forward_dynamics(p, q, dq, jnp.zeros(7))
 
+    # Classical RK4 with its four stages as a loop over one copy of the vector field
+    # (a quarter of the program to compile): stage i evaluates f(x + a_i dt k_{i-1})
+    # and adds b_i k_i to the step.
+    a = jnp.array([0.0, 0.5, 0.5, 1.0])
+    b = jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0
+
     def step(x, _):
-        k1 = field(x)
-        k2 = field(jax.tree.map(lambda a, k: a + 0.5 * dt * k, x, k1))
-        k3 = field(jax.tree.map(lambda a, k: a + 0.5 * dt * k, x, k2))
-        k4 = field(jax.tree.map(lambda a, k: a + dt * k, x, k3))
-        x = jax.tree.map(
-            lambda a, b, c, d, e: a + dt / 6 * (b + 2 * c + 2 * d + e), x, k1, k2, k3, k4
-        )
+        def stage(carry, ab):
+            acc, k = carry
+            k = field(jax.tree.map(lambda xi, ki: xi + ab[0] * dt * ki, x, k))
+            return (jax.tree.map(lambda s, ki: s + ab[1] * ki, acc, k), k), None
+
+        zero = jax.tree.map(jnp.zeros_like, x)
+        (acc, _), _ = jax.lax.scan(stage, (zero, zero), jnp.stack([a, b], axis=1))
+        x = jax.tree.map(lambda xi, s: xi + dt * s, x, acc)
         return x, x
 
     rng = np.random.default_rng(17)
