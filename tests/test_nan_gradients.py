@@ -79,15 +79,13 @@ def test_the_nan_steps_of_tune_toml_lie_past_rk4s_limit_and_the_margin_sees_it()
     assert penalty[6] > 1.0 and np.asarray(margin_penalty(start / dt, dt, 0.5)).max() == 0.0
 
 
-SHIPPED_TUNING = sorted(p.name for p in (ROOT / "configs").glob("tune*.toml"))
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", SHIPPED_TUNING)
-def test_each_shipped_tuning_config_tunes_without_a_rejected_step_when_shortened(name):
-    """Every configs/tune*.toml as shipped (margin, risk, optimiser), over 0.1 s and 2
-    arms for 4 steps: no step rejected. (The full runs' rejections are counted by
-    ``jgsmc compare``: compare.json's gradient.rejected, quoted in docs/tuning.md.)"""
+def test_tune_toml_as_shipped_tunes_without_a_rejected_step_when_shortened():
+    """configs/tune.toml as shipped (margin, risk, L-BFGS), over 50 steps of dt and 2
+    arms for 4 steps: no step rejected. configs/tune-4link.toml's gradient takes
+    minutes to compile, so its full runs' rejections are counted by ``jgsmc compare``
+    instead (compare.json's gradient.rejected, quoted in docs/tuning.md)."""
+    name = "tune.toml"
     from jgsmc.app import config as C
     from jgsmc.app.tuning import build_problem, parse_tuning, solve
 
