@@ -153,6 +153,7 @@ def test_test_imports_are_declared_and_the_test_extra_used():
     assert all(re.search(rf"\b{tool}\b", ci) for tool in TOOLS)
     addopts = PYPROJECT["tool"]["pytest"]["ini_options"]["addopts"]
     assert all(flag in addopts for flag in PLUGINS.values())
+    assert set(PLUGINS) <= EXTRAS["test"], "a pytest plugin addopts uses is not in the test extra"
     used = set().union(*(distributions(m) for m, *_ in tests + PACKAGE)) | TOOLS | set(PLUGINS)
     unused = EXTRAS["test"] - used
     assert not unused, f"the test extra declares what no test imports: {unused}"
