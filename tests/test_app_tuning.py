@@ -112,7 +112,7 @@ def test_four_link_study_tunes_17_gains_from_a_start_inside_rk4s_limit():
     train = datasets(problem, short.data)[0](0)
     gains = problem.gm.unravel(jnp.asarray(problem.gm.base))
     rates = np.asarray(start_rates(problem.task, gains, train)) * 0.002
-    assert rates.shape == (16, 13) and 0.9 < rates[:, -1].max() <= 0.97
+    assert rates.shape == (32, 13) and 0.9 < rates[:, -1].max() <= 0.97
     value, _ = make_loss(problem.task, problem.gm, short.loss)(
         jnp.asarray(unconstrain(problem.gm)), jax.tree.map(lambda a: a[:2], train), 1e-5
     )
