@@ -30,7 +30,9 @@ _HOMES = {
     ),
     "Metrics": "jgsmc.metrics",
     **dict.fromkeys(
-        ("PLANAR", "TWO_LINK", "ArmParams", "Plant", "add_payload", "paper_arm"), "jgsmc.plants"
+        ("PLANAR", "TWO_LINK", "ArmParams", "ChainModel", "ChainParams", "ChainPlant", "Plant",
+         "add_payload", "paper_arm"),
+        "jgsmc.plants",
     ),
     **dict.fromkeys(("Quintic", "RefPoint", "Sinusoid", "paper_reference"), "jgsmc.reference"),
     **dict.fromkeys(
@@ -39,7 +41,8 @@ _HOMES = {
         "jgsmc.rollout",
     ),
     **dict.fromkeys(
-        ("Scenario", "Uncertainty", "no_uncertainty", "paper_scenario", "paper_uncertainty"),
+        ("ChainUncertainty", "Scenario", "Uncertainty", "chain_scenario", "no_chain_uncertainty",
+         "no_uncertainty", "paper_scenario", "paper_uncertainty"),
         "jgsmc.scenario",
     ),
     **dict.fromkeys(("Checkpoint", "Control", "SaveAt", "Sim", "Solver"), "jgsmc.sim"),

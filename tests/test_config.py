@@ -183,6 +183,7 @@ def test_defaults_fill_in():
         "dt": 0.001,
         "horizon": 10.0,
         "save_every": 10,
+        "solver": "rk4",
         "control": "continuous",
         "t_window": 5.0,
         "control_period": 0.001,
@@ -545,3 +546,13 @@ def test_control_period_and_delay_are_read_into_the_sim(lines, field, needle, tm
     with pytest.raises(ConfigError) as err:
         C.load_config(path)
     assert err.value.field == field and needle in str(err.value)
+
+
+def test_the_solver_is_read_into_the_sim_and_a_wrong_one_refused():
+    cfg = base()
+    cfg["simulation"] = {"solver": "rk4-loop"}
+    assert C.config_from_dict(cfg).simulation.solver == J.Solver("rk4-loop")
+    cfg["simulation"]["solver"] = "rk45"
+    with pytest.raises(ConfigError) as err:
+        C.config_from_dict(cfg)
+    assert err.value.field == "simulation.solver" and "rk4-loop" in str(err.value)

@@ -18,7 +18,7 @@ from jgsmc.app import montecarlo as M
 from jgsmc.app import tuning as T
 from jgsmc.app.errors import ConfigError
 from jgsmc.controllers import LAWS
-from jgsmc.distributions import FIELDS, KINDS
+from jgsmc.distributions import CHAIN_FIELDS, FIELDS, KINDS
 from tuning.loss import LossSpec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -70,6 +70,9 @@ def accepted_keys() -> set[str]:
     for fields in C._REFERENCES.values():
         keys |= {f"scenario.reference.{k}" for k in fields}
     keys |= {f"scenario.uncertainty.{k}" for k in C.UNCERTAINTY_FIELDS}
+    # 3-D chains: their uncertainty and a DH table's rows.
+    keys |= {f"scenario.uncertainty.{k}" for k in C.CHAIN_UNCERTAINTY_FIELDS}
+    keys |= {f"plant.links.{k}" for k in ("kind",) + tuple(C._DH_LINK)}
     # [[controller]]: name, law, gains and the law's options, per law.
     for law in LAWS:
         doc = copy.deepcopy(tune)
@@ -80,7 +83,7 @@ def accepted_keys() -> set[str]:
     # [montecarlo] and its distributions (the [tuning.distributions] format too).
     keys |= {f"montecarlo.{k}" for k in M.KEYS}
     keys |= {"montecarlo.tolerance.metric", "montecarlo.tolerance.value"}
-    keys |= {f"montecarlo.distributions.{f}" for f in FIELDS}
+    keys |= {f"montecarlo.distributions.{f}" for f in FIELDS + CHAIN_FIELDS}
     for spec in KINDS.values():
         keys |= {f"montecarlo.distributions.<field>.{k}" for k in ("dist",) + spec}
     # [tuning] and its tables.

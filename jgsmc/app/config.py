@@ -34,7 +34,7 @@ from jgsmc.controllers import LAWS
 from jgsmc.controllers.smc import FORMS
 from jgsmc.controllers.smoothing import SMOOTHING
 from jgsmc.plants import PLANTS
-from jgsmc.sim import CONTROL_MODES, Control, SaveAt, Sim
+from jgsmc.sim import CONTROL_MODES, METHODS, Control, SaveAt, Sim, Solver
 
 PRECISIONS = ("float64", "float32")
 SECTIONS = ("precision", "simulation", "plant", "scenario", "controller")
@@ -282,7 +282,16 @@ def _one_line(err: Exception) -> str:
 def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
     check_keys(
         t,
-        ("dt", "horizon", "save_every", "control", "control_period", "control_delay", "t_window"),
+        (
+            "dt",
+            "horizon",
+            "save_every",
+            "solver",
+            "control",
+            "control_period",
+            "control_delay",
+            "t_window",
+        ),
         where,
     )
     dt = number(t.get("dt", 0.001), f"{where}.dt", Field(False, bound="> 0"))
@@ -306,6 +315,7 @@ def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
             f"{save_every} does not divide the {steps} steps",
             f"use a divisor of {steps}, e.g. {_divisor_near(steps, 10)}",
         )
+    solver = choice(t.get("solver", "rk4"), f"{where}.solver", METHODS)
     control = choice(t.get("control", "continuous"), f"{where}.control", CONTROL_MODES)
     period, delay = _control_timing(t, where, dt, control)
     t_window = number(
@@ -321,13 +331,15 @@ def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
         "dt": dt,
         "horizon": horizon,
         "save_every": save_every,
+        "solver": solver,
         "control": control,
         "control_period": period * dt,
         "control_delay": delay,
         "t_window": t_window,
     }
     timing = Control(control, period=period, delay=delay)
-    return raw, Sim(dt, steps, t_window, save=SaveAt(save_every), control=timing)
+    every = SaveAt(save_every)
+    return raw, Sim(dt, steps, t_window, save=every, solver=Solver(solver), control=timing)
 
 
 def _control_timing(t: dict, where: str, dt: float, control: str) -> tuple[int, int]:

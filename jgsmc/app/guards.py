@@ -134,6 +134,8 @@ def scenario_floats(cfg) -> int:
     n = cfg.n_joints
     ref = cfg.raw["scenario"]["reference"]
     ref_floats = 4 * n if ref["kind"] == "sinusoid" else 2 * n + 2
+    if cfg.is_chain:  # ChainParams, then ChainUncertainty (offsets, payload and its mount)
+        return (11 * n + 3) + (17 * n + 23) + ref_floats + 3 * n + 2
     return (4 * n + 1) + (14 * n + 2) + ref_floats + 3 * n + 2
 
 

@@ -411,7 +411,13 @@ def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Pr
     control = cfg.simulation.control._replace(measurement_noise=noisy)
     from jgsmc.app.guards import blowup_bound
 
-    sim = Sim(settings.dt, settings.steps, control=control, blowup=blowup_bound(cfg.raw))
+    sim = Sim(
+        settings.dt,
+        settings.steps,
+        solver=cfg.simulation.solver,
+        control=control,
+        blowup=blowup_bound(cfg.raw),
+    )
     task = Task(C.build_plant(cfg), spec.controller, sim)
     if settings.loss.sigma_weight and "zeta" not in spec.gains._fields:
         raise ConfigError(
