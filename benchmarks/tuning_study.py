@@ -207,7 +207,7 @@ def run_one(name: str, force: bool) -> None:
     doc["study"]["wall_s"] = time.perf_counter() - t
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "compare.json", doc)
-    save(ecdf_figure(doc, f"{name}: {config} {overrides or ''}"), out / "ecdf.png")
+    save(ecdf_figure(doc, f"{name}: {config}"), out / "ecdf.png")
     print(f"{name}: {summary_line(doc)}", file=sys.stderr)
 
 
@@ -219,8 +219,10 @@ def figures(names: list[str], out: Path) -> None:
     for name in names:
         doc = json.loads((OUT / name / "compare.json").read_text())
         config = doc["study"]["config"]
-        overrides = doc["study"]["overrides"]
-        title = f"{config} {json.dumps(overrides)}" if overrides else config
+        keys = ("risk", "train_batch", "fresh")
+        changed = {k.split(".")[-1]: v for k, v in doc["study"]["overrides"].items()}
+        changed = ", ".join(f"{k} = {v}" for k, v in changed.items() if k in keys)
+        title = f"{name}: {config}" + (f" with {changed}" if changed else "")
         save(ecdf_figure(doc, title), out / f"ecdf-{name}.png")
         if "cma-es" in doc:
             save(comparison_figure(doc), out / f"compare-{name}.png")
