@@ -10,6 +10,10 @@ subprocess, in this one run: jgsmc in float64 and float32, on one CPU device
 and sharded over 2 forced host devices (XLA_FLAGS=--xla_force_host_platform_
 device_count=2, one per core); the numba, NumPy and solve_ivp peers. First each
 peer is checked against jgsmc's trajectories (float64, 1 s, sampled arms).
+jgsmc also runs a second way, as ``jgsmc montecarlo`` runs a study: the
+leaves every sample shares (nominal model, reference, gains, torque limit)
+passed once, unbatched (``evaluate(..., varying=mask)``), the same split of
+per-sample and shared inputs the numba peer gets.
 Also: single-rollout latency, compile time and peak memory (ru_maxrss of the
 B = 10 000 subprocess). Every CPU row runs with JAX_PLATFORMS=cpu. Where
 JAX finds a GPU (or another accelerator), the same run adds its rows: float32
@@ -42,6 +46,16 @@ NUMPY_STEPS = {1: 1000, 100: 1000, 1000: 200, 10_000: 50}  # NumPy is slow: extr
 ACCEL = [(1000, 2000), (10_000, 1000), (100_000, 500), (1_000_000, 200)]
 ACCEL_QUICK = [(1000, 100), (10_000, 50)]
 ACCEL_TARGET = 100e6  # sample-steps/s in float32 (issue 3)
+# The jgsmc columns: every leaf batched on 1 and 2 devices, shared leaves once.
+LABELS = {
+    "jax64": "jgsmc f64",
+    "jax32": "jgsmc f32",
+    "jax64x2": "jgsmc f64, 2 dev",
+    "jax32x2": "jgsmc f32, 2 dev",
+    "jax64s": "jgsmc f64, shared",
+    "jax32s": "jgsmc f32, shared",
+}
+JAX_ROWS = tuple(LABELS)
 BEGIN, END = "<!-- montecarlo-benchmark:begin -->", "<!-- montecarlo-benchmark:end -->"
 
 
@@ -75,7 +89,7 @@ def _timed(fn, repeats: int) -> dict:
     return {"wall": statistics.median(walls), "min": min(walls), "cpu": statistics.median(cpus)}
 
 
-def worker_jax(precision: str, cases, repeats: int) -> list[dict]:
+def worker_jax(precision: str, cases, repeats: int, shared: bool = False) -> list[dict]:
     import jax
 
     jax.config.update("jax_enable_x64", precision == "float64")
@@ -95,7 +109,7 @@ def worker_jax(precision: str, cases, repeats: int) -> list[dict]:
             run = partial(_call_compiled, compiled, gains, scn)
             row = _timed(run, repeats) | {"trace_s": t1 - t0, "compile_s": t2 - t1}
         else:
-            run = partial(_evaluate, gains, batched, steps)
+            run = partial(_evaluate, gains, batched, steps, _peer_split(scn) if shared else None)
             t0 = time.perf_counter()
             run()
             row = {"first_call_s": time.perf_counter() - t0} | _timed(run, repeats)
@@ -109,15 +123,26 @@ def _call_compiled(compiled, gains, scn):
     return jax.block_until_ready(compiled(gains, scn))
 
 
-def _evaluate(gains, batched, steps):
+def _evaluate(gains, batched, steps, varying=None):
     import jax
 
     import jgsmc as J
     from jgsmc import montecarlo as mc
 
+    sim = J.Sim(dt=DT, steps=steps)
     return jax.block_until_ready(
-        mc.evaluate(J.TWO_LINK, J.GSMC(), gains, batched, J.Sim(dt=DT, steps=steps))
+        mc.evaluate(J.TWO_LINK, J.GSMC(), gains, batched, sim, varying=varying)
     )
+
+
+def _peer_split(scn):
+    """The ``varying`` mask of the numba peer's inputs (peers.parameters): the
+    true arm's uncertainty and the initial state per sample, the rest shared."""
+    import jax
+
+    mask = jax.tree.map(lambda _: False, scn)
+    every = jax.tree.map(lambda _: True, scn.uncertainty)
+    return mask._replace(uncertainty=every, q0=True, dq0=True)
 
 
 def worker_numba(cases, repeats: int) -> list[dict]:
@@ -253,7 +278,7 @@ def worker_check() -> dict:
 def worker(args) -> None:
     cases = json.loads(args.cases) if args.cases else CASES
     if args.worker == "jax":
-        result = worker_jax(args.precision, cases, args.repeats)
+        result = worker_jax(args.precision, cases, args.repeats, args.shared)
     elif args.worker == "numba":
         result = worker_numba(cases, args.repeats)
     elif args.worker == "numpy":
@@ -271,7 +296,14 @@ def worker(args) -> None:
 
 
 def spawn(
-    kind: str, *, precision="float64", cases=None, repeats=3, devices=1, backend: str | None = "cpu"
+    kind: str,
+    *,
+    precision="float64",
+    cases=None,
+    repeats=3,
+    devices=1,
+    backend: str | None = "cpu",
+    shared=False,
 ) -> dict:
     """Run one worker in a fresh process. backend: JAX_PLATFORMS for it; None
     leaves JAX its default (the accelerator), since a JAX platform name such
@@ -294,6 +326,7 @@ def spawn(
         str(repeats),
     ]
     cmd += ["--cases", json.dumps(cases)] if cases else []
+    cmd += ["--shared"] if shared else []
     where = backend or "default backend"
     print(f"  {kind} {precision} {where} devices={devices} ...", file=sys.stderr, flush=True)
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
@@ -364,6 +397,12 @@ def measure(cases, repeats: int) -> dict:
         "jax32x2": spawn("jax", precision="float32", cases=cases[1:], repeats=repeats, devices=2)[
             "result"
         ],
+        "jax64s": spawn("jax", precision="float64", cases=cases[1:], repeats=repeats, shared=True)[
+            "result"
+        ],
+        "jax32s": spawn("jax", precision="float32", cases=cases[1:], repeats=repeats, shared=True)[
+            "result"
+        ],
         "mem64": spawn("jax", precision="float64", cases=big, repeats=1)["peak_mb"],
         "mem32": spawn("jax", precision="float32", cases=big, repeats=1)["peak_mb"],
         "mem_base": spawn("jax", precision="float64", cases=[[100, 10]], repeats=1)["peak_mb"],
@@ -379,27 +418,23 @@ def rate(row: dict) -> float:
 
 def table(m: dict) -> str:
     """The markdown report: checks, throughput, ratios, latency, compile, memory."""
-    by = {
-        k: {r["B"]: r for r in m[k]}
-        for k in ("jax64", "jax32", "jax64x2", "jax32x2", "numba", "numpy")
-    }
+    by = {k: {r["B"]: r for r in m[k]} for k in JAX_ROWS + ("numba", "numpy") if k in m}
     lines = [
         "Peer check, max |q_peer - q_jgsmc| over 1 s (float64, 4 sampled arms): "
         f"NumPy {m['check']['numpy']:.1e} rad, numba {m['check']['numba']:.1e} rad "
         f"(< 1e-9 required), solve_ivp DOP853 rtol 1e-11 {m['check']['solve_ivp']:.1e} rad "
         "(< 1e-7 required).",
         "",
-        "| B | steps timed | jgsmc f64 | jgsmc f32 | jgsmc f64, 2 dev | jgsmc f32, 2 dev "
+        "| B | steps timed | " + " | ".join(LABELS[k] for k in JAX_ROWS) + " "
         "| numba f64 (2 thr) | NumPy f64 | f64 / numba | f32 / numba |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|" + "---|" * (len(JAX_ROWS) + 4),
     ]
     for b in sorted(by["jax64"]):
-        best64 = max(rate(by[k][b]) for k in ("jax64", "jax64x2") if b in by[k])
-        best32 = max(rate(by[k][b]) for k in ("jax32", "jax32x2") if b in by[k])
+        best64 = max(rate(by[k][b]) for k in JAX_ROWS if "64" in k and b in by.get(k, {}))
+        best32 = max(rate(by[k][b]) for k in JAX_ROWS if "32" in k and b in by.get(k, {}))
         nb = rate(by["numba"][b])
         cells = [
-            _msps(by[k][b]) if b in by[k] else "-"
-            for k in ("jax64", "jax32", "jax64x2", "jax32x2", "numba", "numpy")
+            _msps(by[k][b]) if b in by.get(k, {}) else "-" for k in JAX_ROWS + ("numba", "numpy")
         ]
         lines.append(
             f"| {b} | {by['jax64'][b]['steps']} | "
@@ -408,8 +443,9 @@ def table(m: dict) -> str:
         )
     lines += [
         "",
-        "Throughput in M sample-steps/s (wall, median). Ratios use the better of 1 and "
-        "2 devices; NumPy timed over "
+        "Throughput in M sample-steps/s (wall, median). 'shared': the leaves every "
+        "sample shares passed once (as `jgsmc montecarlo` passes them; the peer's split). "
+        "Ratios use the best jgsmc column of that precision; NumPy timed over "
         + ", ".join(f"{s} steps at B = {b}" for b, s in NUMPY_STEPS.items())
         + ".",
     ]
@@ -444,23 +480,27 @@ def table(m: dict) -> str:
 def efficiency(by: dict) -> list[str]:
     """Sample-steps per CPU-second (process CPU time, all threads): on a loaded
     machine wall time measures the scheduler as much as the code; this does not."""
-    keys = ("jax64", "jax32", "jax64x2", "jax32x2", "numba", "numpy")
+    keys = JAX_ROWS + ("numba", "numpy")
     lines = [
         "Efficiency, M sample-steps per CPU-second (all threads) and, in brackets, the "
         "cores each got on average (CPU / wall time):",
         "",
-        "| B | jgsmc f64 | jgsmc f32 | jgsmc f64, 2 dev | jgsmc f32, 2 dev | numba f64 "
+        "| B | " + " | ".join(LABELS[k] for k in JAX_ROWS) + " | numba f64 "
         "| NumPy f64 | f64 / numba | f32 / numba |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|" + "---|" * (len(JAX_ROWS) + 4),
     ]
     for b in sorted(by["jax64"]):
-        eff = {k: by[k][b]["B"] * by[k][b]["steps"] / by[k][b]["cpu"] for k in keys if b in by[k]}
+        eff = {
+            k: by[k][b]["B"] * by[k][b]["steps"] / by[k][b]["cpu"]
+            for k in keys
+            if b in by.get(k, {})
+        }
         cells = [
             f"{eff[k] / 1e6:.3f} ({by[k][b]['cpu'] / by[k][b]['wall']:.2f})" if k in eff else "-"
             for k in keys
         ]
-        r64 = max(eff[k] for k in ("jax64", "jax64x2") if k in eff) / eff["numba"]
-        r32 = max(eff[k] for k in ("jax32", "jax32x2") if k in eff) / eff["numba"]
+        r64 = max(eff[k] for k in JAX_ROWS if "64" in k and k in eff) / eff["numba"]
+        r32 = max(eff[k] for k in JAX_ROWS if "32" in k and k in eff) / eff["numba"]
         lines.append(f"| {b} | " + " | ".join(cells) + f" | {r64:.2f} | {r32:.2f} |")
     return lines
 
@@ -516,6 +556,7 @@ def main() -> None:
     p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--precision", default="float64", help=argparse.SUPPRESS)
     p.add_argument("--cases", help=argparse.SUPPRESS)
+    p.add_argument("--shared", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.worker:
         return worker(args)
