@@ -99,15 +99,7 @@ def main() -> None:
         def f(t, x):
             return jnp.stack(peers.field(t, x, T, S))
 
-        def step(x, k):
-            t = k * dt
-            k1 = f(t, x)
-            k2 = f(t + dt / 2, x + dt / 2 * k1)
-            k3 = f(t + dt / 2, x + dt / 2 * k2)
-            k4 = f(t + dt, x + dt * k3)
-            return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), None
-
-        return jax.lax.scan(step, X0, jnp.arange(steps))[0]
+        return peers.rk4_scan(f, X0, steps, dt)
 
     hlo, peer_hlo = (
         ours.lower(batched).compile().as_text(),

@@ -1,13 +1,15 @@
 """A batched GSMC rollout of the Panda (7 axes, float64): sample-steps per second,
 compile time and peak memory.
 
-    python benchmarks/panda_rollout.py [--batch 1000] [--horizon 10] [--repeats 1]
+    python benchmarks/panda_rollout.py [--batch 1000] [--horizon 10] [--repeats 1] [--solver rk4]
 
 The closed loop of configs/panda.toml's GSMC controller (nominal URDF model; the
 true arm with the config's payload and friction), RK4 at the config's dt (1 ms), B
 arms whose payload mass, link masses and friction are drawn from
 configs/panda-montecarlo.toml's distributions, as ``jit(vmap(rollout))`` with no
-trajectory saved (metrics only): what ``jgsmc montecarlo`` runs per chunk. Compile
+trajectory saved (metrics only): what ``jgsmc montecarlo`` runs per chunk, with
+the config's solver (``--solver`` overrides it: 'rk4-loop' loops over the four
+stages, 'rk4' unrolls them). Compile
 time is ``lower()`` + ``compile()``; the run is timed after it (wall and this
 process's CPU time; XLA may use several threads); peak memory is the process's
 maximum resident set size (``ru_maxrss``) at the end, which includes JAX itself
@@ -33,7 +35,7 @@ import jax.numpy as jnp  # noqa: E402
 from jgsmc.app import config as C  # noqa: E402
 from jgsmc.app.distributions import parse_distributions  # noqa: E402
 from jgsmc.rollout import rollout  # noqa: E402
-from jgsmc.sim import SaveAt, Sim  # noqa: E402
+from jgsmc.sim import METHODS, SaveAt, Sim, Solver  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -48,6 +50,7 @@ def main() -> None:
     ap.add_argument("--horizon", type=float, default=10.0, help="seconds of simulated time")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--config", default=str(ROOT / "configs" / "panda-montecarlo.toml"))
+    ap.add_argument("--solver", choices=METHODS, help="default: the config's [simulation] solver")
     args = ap.parse_args()
 
     cfg = C.load_config(args.config)
@@ -59,7 +62,9 @@ def main() -> None:
     batch = sampler.sample(jax.random.key(0), args.batch)
     dt = cfg.simulation.dt
     steps = round(args.horizon / dt)
-    sim = Sim(dt, steps, t_window=min(cfg.simulation.t_window, 0.5 * steps * dt), save=SaveAt(None))
+    solver = Solver(args.solver) if args.solver else cfg.simulation.solver
+    window = min(cfg.simulation.t_window, 0.5 * steps * dt)
+    sim = Sim(dt, steps, t_window=window, save=SaveAt(None), solver=solver)
 
     def run(gains, scenarios):
         def one(s):
@@ -71,7 +76,10 @@ def main() -> None:
         f"host: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs,"
         f" jax {jax.__version__} on {jax.devices()[0].platform}"
     )
-    print(f"Panda GSMC rollout: B = {args.batch}, {steps} steps of dt = {dt:g} s, float64, RK4")
+    print(
+        f"Panda GSMC rollout: B = {args.batch}, {steps} steps of dt = {dt:g} s, "
+        f"float64, {solver.method}"
+    )
     print(f"peak RSS before compiling: {_rss_mib():.0f} MiB")
     t0 = time.perf_counter()
     lowered = jax.jit(run).lower(spec.gains, batch)

@@ -218,6 +218,23 @@ def numpy_rk4(true, shared, x0, dt: float, steps: int, save: bool = False):
     return np.stack(x, axis=-1), (np.stack(saved) if save else None)
 
 
+def rk4_scan(f, x0, steps: int, dt: float):
+    """The state after ``steps`` RK4 steps of dx/dt = f(t, x) from ``x0``, as one
+    ``jax.lax.scan`` (``field`` traced by JAX: the per-scalar peer under XLA)."""
+    import jax
+    import jax.numpy as jnp
+
+    def step(x, k):
+        t = k * dt
+        k1 = f(t, x)
+        k2 = f(t + dt / 2, x + dt / 2 * k1)
+        k3 = f(t + dt / 2, x + dt / 2 * k2)
+        k4 = f(t + dt, x + dt * k3)
+        return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), None
+
+    return jax.lax.scan(step, x0, jnp.arange(steps))[0]
+
+
 # ---------------------------------------------------------------------------
 # (c) numba, prange over samples
 

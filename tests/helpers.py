@@ -1,4 +1,5 @@
-"""Shared by the tuning tests (``from helpers import ...``; pytest puts tests/ on sys.path).
+"""Shared by the tests (``from helpers import ...``; pytest puts tests/ on sys.path):
+the tuning problems, and the paper's arm as a 3-D chain.
 
 Short horizons (0.2 s at 4 ms) and batches of 2-4 keep the tuning tests fast; the
 cost is compilation, so the jitted problems below are built once per test session
@@ -24,6 +25,7 @@ import numpy as np
 import jgsmc as J
 from jgsmc.checkpoint import residual_bytes as checkpoint_residual_bytes
 from jgsmc.distributions import FieldDist, Sampler, centre
+from jgsmc.plants.chain import IDENTITY, ChainModel, chain_params
 from tuning.loss import LossSpec, Task, make_loss
 from tuning.optimize import as_weight, make_gradient
 from tuning.params import gain_map, unconstrain
@@ -121,3 +123,29 @@ def small_config(tmp_path: Path, **tuning) -> Path:
     path = tmp_path / "small.toml"
     path.write_text(C.to_toml(doc))
     return path
+
+
+def planar_chain(arm, plane: str = "xz"):
+    """The paper's arm as a 3-D chain: in the x-z plane (joints about -y, gravity -z) or
+    the x-y plane (joints about z, gravity -y); angles from the horizontal x axis, the
+    flange at the second link's tip (where the planar payload sits)."""
+    axis, gravity = ((0.0, -1.0, 0.0), (0.0, 0.0, -1.0)) if plane == "xz" else (
+        (0.0, 0.0, 1.0), (0.0, -1.0, 0.0))  # fmt: skip
+    l1, l2 = (float(x) for x in arm.length)
+    model = ChainModel(
+        ("revolute", "revolute"),
+        (axis, axis),
+        (IDENTITY, IDENTITY),
+        ((0.0, 0.0, 0.0), (l1, 0.0, 0.0)),
+        flange_translation=(l2, 0.0, 0.0),
+        name="paper_chain",
+    )
+    k = 1 if plane == "xz" else 2  # the inertia about the joint axis; the rest cannot act
+    inertia = []
+    for i_axis in np.asarray(arm.inertia):
+        diag = [0.6 * i_axis, 0.7 * i_axis, 0.5 * i_axis]
+        diag[k] = i_axis
+        inertia.append([*diag, 0.05 * i_axis, 0.02 * i_axis, 0.04 * i_axis])
+    com = [[float(c), 0.0, 0.0] for c in arm.com]
+    g = float(arm.gravity) * np.array(gravity)
+    return model, chain_params(model, arm.mass, com, inertia, None, g)

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import planar_chain
 
 import jgsmc as J
 from jgsmc import montecarlo
@@ -38,24 +39,6 @@ from jgsmc.scenario import (
     static_true_params,
     true_params,
 )
-
-
-def planar_chain(arm):
-    """The paper's arm as a 3-D chain in the x-z plane (joints about -y, gravity -z), the
-    flange at the second link's tip (where the planar payload sits)."""
-    l1, l2 = (float(x) for x in arm.length)
-    axis = (0.0, -1.0, 0.0)
-    model = ChainModel(
-        ("revolute", "revolute"),
-        (axis, axis),
-        (IDENTITY, IDENTITY),
-        ((0.0, 0.0, 0.0), (l1, 0.0, 0.0)),
-        flange_translation=(l2, 0.0, 0.0),
-        name="paper_chain",
-    )
-    inertia = [[0.6 * i, i, 0.5 * i, 0.05 * i, 0.02 * i, 0.04 * i] for i in np.asarray(arm.inertia)]
-    com = [[float(c), 0.0, 0.0] for c in arm.com]
-    return model, chain_params(model, arm.mass, com, inertia, None, (0, 0, -float(arm.gravity)))
 
 
 def paper_pair():

@@ -18,6 +18,11 @@ from jgsmc.scenario import no_uncertainty, static_true_params
 GSMC_TANH = J.GSMC(smoothing="tanh")
 
 
+def paper_gsmc_rollout(sim):
+    """The paper's GSMC closed loop (Section 4.1) under ``sim``."""
+    return J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), sim)
+
+
 def q_at_one_second(n, method="rk4"):
     """q(1 s) with dt = 1/n, from one compiled program (3200 saved steps, dt traced)."""
     r = J.rollout(
@@ -240,19 +245,9 @@ def test_segmented_rollout_keeps_the_same_trajectory():
     ],
 )
 def test_bad_remat_segment_is_refused(remat, save_every, keep, match):
+    plan = J.Checkpoint(segment=remat, keep_last=keep)
     with pytest.raises(ValueError, match=match):
-        J.rollout(
-            J.TWO_LINK,
-            J.GSMC(),
-            J.paper_gsmc_gains(),
-            J.paper_scenario(),
-            J.Sim(
-                dt=1e-3,
-                steps=100,
-                save=J.SaveAt(save_every),
-                checkpoint=J.Checkpoint(segment=remat, keep_last=keep),
-            ),
-        )
+        paper_gsmc_rollout(J.Sim(dt=1e-3, steps=100, save=J.SaveAt(save_every), checkpoint=plan))
 
 
 @pytest.mark.slow
@@ -449,10 +444,4 @@ def test_a_control_period_and_delay_hold_and_delay_the_laws_torque():
 )
 def test_bad_control_period_or_delay_is_refused(control, match):
     with pytest.raises(ValueError, match=match):
-        J.rollout(
-            J.TWO_LINK,
-            J.GSMC(),
-            J.paper_gsmc_gains(),
-            J.paper_scenario(),
-            J.Sim(1e-3, 10, control=control),
-        )
+        paper_gsmc_rollout(J.Sim(1e-3, 10, control=control))

@@ -20,6 +20,7 @@ import pytest
 pytest.importorskip("pinocchio")  # in the test extra (pin); skipped where it is missing
 
 import pinocchio as pin  # noqa: E402
+from helpers import planar_chain  # noqa: E402
 
 from jgsmc import dynamics  # noqa: E402
 from jgsmc.plants import library, spatial, two_link  # noqa: E402
@@ -430,34 +431,10 @@ def test_urdf_fixed_joints_and_continuous_match_pinocchio():
 # --- the planar two-link arm as a special case ---------------------------------------
 
 
-def _planar_chain(arm, plane):
-    """The paper's arm as a 3-D chain: in the x-z plane (joints about -y, gravity -z) or
-    the x-y plane (joints about z, gravity -y); angles from the horizontal x axis."""
-    axis, gravity = ((0.0, -1.0, 0.0), (0.0, 0.0, -1.0)) if plane == "xz" else (
-        (0.0, 0.0, 1.0), (0.0, -1.0, 0.0))  # fmt: skip
-    l1, l2 = (float(x) for x in arm.length)
-    model = ChainModel(
-        ("revolute", "revolute"),
-        (axis, axis),
-        (IDENTITY, IDENTITY),
-        ((0.0, 0.0, 0.0), (l1, 0.0, 0.0)),
-        flange_translation=(l2, 0.0, 0.0),
-    )
-    k = 1 if plane == "xz" else 2  # the inertia about the joint axis; the rest cannot act
-    inertia = []
-    for i_axis in np.asarray(arm.inertia):
-        diag = [0.6 * i_axis, 0.7 * i_axis, 0.5 * i_axis]
-        diag[k] = i_axis
-        inertia.append([*diag, 0.05 * i_axis, 0.02 * i_axis, 0.04 * i_axis])
-    com = [[float(c), 0.0, 0.0] for c in arm.com]
-    g = float(arm.gravity) * np.array(gravity)
-    return model, chain_params(model, arm.mass, com, inertia, None, g)
-
-
 @pytest.mark.parametrize("plane", ["xz", "xy"])
 def test_two_link_special_case(plane):
     arm = paper_arm()
-    model, p = _planar_chain(arm, plane)
+    model, p = planar_chain(arm, plane)
     plant = ChainPlant(model)
     rng = np.random.default_rng(11)
     for q, dq in zip(rng.uniform(-3, 3, (3, 2)), rng.normal(0, 2, (3, 2)), strict=True):

@@ -138,6 +138,18 @@ _REFERENCES = {
     },
 }
 
+# What both kinds of arm share: the paper's time-varying masses and disturbance
+# (Section 4.1), and measurement noise.
+_MODULATION = {
+    "mod_amp": Field(True, 0.0, "in (-1, 1)"),
+    "mod_freq": Field(True, 0.0),
+    "mod_phase": Field(True, 0.0),
+    "dist_amp": Field(True, 0.0),
+    "dist_freq": Field(True, 0.0),
+    "dist_phase": Field(True, 0.0),
+}
+_NOISE = {"noise_q": Field(True, 0.0, ">= 0"), "noise_dq": Field(True, 0.0, ">= 0")}
+
 # Every field of jgsmc.scenario.Uncertainty; the defaults are no_uncertainty(n).
 UNCERTAINTY_FIELDS = {
     "mass_offset": Field(True, 0.0, "> -1"),
@@ -145,17 +157,11 @@ UNCERTAINTY_FIELDS = {
     "com_offset": Field(True, 0.0, "> -1"),
     "inertia_offset": Field(True, 0.0, "> -1"),
     "payload": Field(False, 0.0, ">= 0"),
-    "mod_amp": Field(True, 0.0, "in (-1, 1)"),
-    "mod_freq": Field(True, 0.0),
-    "mod_phase": Field(True, 0.0),
-    "dist_amp": Field(True, 0.0),
-    "dist_freq": Field(True, 0.0),
-    "dist_phase": Field(True, 0.0),
+    **_MODULATION,
     "viscous": Field(True, 0.0, ">= 0"),
     "coulomb": Field(True, 0.0, ">= 0"),
     "coulomb_vel": Field(False, 0.01, "> 0"),
-    "noise_q": Field(True, 0.0, ">= 0"),
-    "noise_dq": Field(True, 0.0, ">= 0"),
+    **_NOISE,
 }
 
 # Every field of jgsmc.scenario.ChainUncertainty a config sets (the payload's mount is
@@ -168,20 +174,14 @@ CHAIN_UNCERTAINTY_FIELDS = {
     "payload_mass": Field(False, 0.0, ">= 0"),
     "payload_com": Field(False, (0.0, 0.0, 0.0), size=3),
     "payload_inertia": Field(False, (0.0,) * 6, size=6),
-    "mod_amp": Field(True, 0.0, "in (-1, 1)"),
-    "mod_freq": Field(True, 0.0),
-    "mod_phase": Field(True, 0.0),
-    "dist_amp": Field(True, 0.0),
-    "dist_freq": Field(True, 0.0),
-    "dist_phase": Field(True, 0.0),
+    **_MODULATION,
     "viscous": Field(True, 0.0, ">= 0"),
     "coulomb": Field(True, 0.0, ">= 0"),
     "coulomb_asym": Field(True, 0.0, "in (-1, 1)"),
     "coulomb_vel": Field(False, 0.01, "> 0"),
     "stribeck": Field(True, 0.0, ">= 0"),
     "stribeck_vel": Field(True, 0.1, "> 0"),
-    "noise_q": Field(True, 0.0, ">= 0"),
-    "noise_dq": Field(True, 0.0, ">= 0"),
+    **_NOISE,
 }
 
 _SCENARIO = {
