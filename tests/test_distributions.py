@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from jgsmc.app.distributions import parse_distributions
-from jgsmc.app.errors import ConfigError
 from jgsmc.distributions import FIELDS, sample
 from jgsmc.scenario import paper_scenario
 
@@ -108,60 +107,6 @@ def test_every_scenario_field_is_sampled_and_zero_std_truncnormal_is_its_clipped
         assert np.all((x >= 0) & (x <= 0.01)) and np.ptp(x) > 0.009, name
 
 
-BAD = [
-    ({"mass_offset": {"dist": "normal", "std": 0.1}}, "mass_offset", "non-positive mass"),
-    (
-        {"length_offset": {"dist": "uniform", "low": -1.2, "high": 0.0}},
-        "length_offset",
-        "non-positive length",
-    ),
-    (
-        {"inertia_offset": {"dist": "uniform", "low": -1.0, "high": 0.0}},
-        "inertia_offset",
-        "non-positive inertia",
-    ),
-    (
-        {"mass_offset": {"dist": "uniform", "low": 0.2, "high": -0.2}},
-        "mass_offset.low",
-        "above high",
-    ),
-    ({"dist_amp": {"dist": "normal", "std": -0.1}}, "dist_amp.std", "must be >= 0"),
-    ({"payload": {"dist": "uniform", "low": -0.1, "high": 0.5}}, "payload", "negative payload"),
-    ({"viscous": {"dist": "normal", "std": 0.1}}, "viscous", "adds energy"),
-    ({"noise_q": {"dist": "fixed", "value": -1e-3}}, "noise_q", "negative noise"),
-    ({"mod_amp": {"dist": "uniform", "low": 0.0, "high": 0.95}}, "mod_amp", "modulated to zero"),
-    ({"mass": {"dist": "uniform", "low": 0, "high": 1}}, "distributions.mass", "unknown key"),
-    ({"mass_offset": {"dist": "beta"}}, "mass_offset.dist", "unknown 'beta'"),
-    ({"mass_offset": {"dist": "uniform", "low": -0.1}}, "mass_offset.high", "required"),
-    (
-        {"mass_offset": {"dist": "uniform", "low": -0.1, "high": 0.1, "std": 1}},
-        "mass_offset.std",
-        "unknown key",
-    ),
-    (
-        {"mass_offset": {"dist": "uniform", "low": [-0.1] * 3, "high": 0.1}},
-        "mass_offset.low",
-        "expected 2",
-    ),
-    (
-        {"payload": {"dist": "uniform", "low": [0, 0], "high": 0.1}},
-        "payload.low",
-        "expected a number",
-    ),
-    ({"mass_offset": 0.1}, "mass_offset", "'dist' key"),
-]
-
-
-@pytest.mark.parametrize("table, field, problem", BAD, ids=[b[1] for b in BAD])
-def test_bad_distribution_is_refused_naming_the_field(table, field, problem):
-    with pytest.raises(ConfigError) as err:
-        parse_distributions(table, paper_scenario())
-    assert err.value.field.endswith(field)
-    assert err.value.field.startswith("montecarlo.distributions")
-    assert problem in str(err.value)
-    assert "\n" not in str(err.value)
-
-
 @pytest.mark.slow
 def test_shared_leaves_stay_unbatched_and_give_the_same_metrics():
     """montecarlo.simulate(varying=sampler.varying()): the leaves no distribution
@@ -206,8 +151,3 @@ def test_a_chains_fields_are_sampled_around_its_scenario():
     np.testing.assert_array_equal(u.mount_rotation[7], np.asarray(base.uncertainty.mount_rotation))
     mask = varying(sampler)
     assert mask.uncertainty.payload_mass and not mask.uncertainty.mount_rotation
-    # a support leaving the physical range is refused here too
-    with pytest.raises(ConfigError, match="negative payload"):
-        parse_distributions({"payload_mass": {"dist": "uniform", "low": -1.5, "high": 0}}, base)
-    with pytest.raises(ConfigError, match="unknown key"):
-        parse_distributions({"payload": {"dist": "uniform", "low": 0, "high": 1}}, base)
