@@ -618,7 +618,7 @@ def _law_options(law: str) -> list[str]:
 
 def gain_fields(law: str, n: int) -> dict[str, Field]:
     """The gains a law takes. A law added to LAWS without an entry in GAIN_FIELDS
-    takes positive per-joint gains (tests/test_config.py flags the missing entry)."""
+    takes positive per-joint gains (tests/test_app_config.py flags the missing entry)."""
     if law in GAIN_FIELDS:
         return GAIN_FIELDS[law]
     return {name: _VEC for name in LAWS[law][1]._fields}
