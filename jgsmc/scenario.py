@@ -228,7 +228,7 @@ def paper_scenario() -> Scenario:
 
 def static_true_params(scn: Scenario) -> ArmParams | ChainParams:
     """The true arm's constant part: nominal with offsets and payload applied
-    (for a chain, ``ChainPlant.static_true_params``: ``chain.perturbed_params``)."""
+    (for a chain, ``chain.perturbed_params``)."""
     p, u = scn.nominal, scn.uncertainty
     if isinstance(u, ChainUncertainty):
         return chain.perturbed_params(p, u)
@@ -244,7 +244,7 @@ def static_true_params(scn: Scenario) -> ArmParams | ChainParams:
 def modulate_masses(p: ArmParams, u: Uncertainty, t: Array) -> ArmParams:
     """m_i(t) = m_i (1 + a_i cos(w_i t + p_i)). The paper puts m_i(t) into D, V, G
     as if it were constant (no dm/dt term); reading note 3: the faithful reading.
-    The same for ``ChainParams`` with a ``ChainUncertainty`` (``chain.modulated_masses``)."""
+    The same for ``ChainParams`` with a ``ChainUncertainty``."""
     return p._replace(mass=p.mass * (1 + u.mod_amp * apply(cos, u.mod_freq * t + u.mod_phase)))
 
 
@@ -255,13 +255,12 @@ def true_params(scn: Scenario, t: Array) -> ArmParams:
 
 def external_torque(scn: Scenario, t: Array, dq: Array) -> Array:
     """Everything on Eq. 1's left side besides D, V, G: f(t) plus joint friction
-    (for a chain, ``ChainPlant.external_torque``: Stribeck and asymmetric Coulomb too)."""
+    (for a chain, ``chain.joint_friction``: Stribeck and asymmetric Coulomb too)."""
     u = scn.uncertainty
     if isinstance(u, ChainUncertainty):
         return chain.disturbance(u, t) + chain.joint_friction(u, dq)
-    f = u.dist_amp * apply(cos, u.dist_freq * t + u.dist_phase)
     friction = u.viscous * dq + u.coulomb * apply(jnp.tanh, dq / u.coulomb_vel)
-    return f + friction
+    return chain.disturbance(u, t) + friction
 
 
 __all__ = [

@@ -27,6 +27,7 @@ from jgsmc.plants.chain import (
     ChainPlant,
     add_payload,
     chain_params,
+    disturbance,
     joint_friction,
     perturbed_params,
 )
@@ -97,16 +98,12 @@ def test_true_arm_of_the_planar_special_case_is_the_planar_true_arm():
     np.testing.assert_allclose(
         external_torque(cscn, t, dq), external_torque(scn, t, dq), rtol=1e-14
     )
+    # the chain's f(t) plus friction, taken apart
     np.testing.assert_allclose(
-        plant.external_torque(cscn.uncertainty, t, dq), external_torque(scn, t, dq), rtol=1e-14
+        disturbance(cscn.uncertainty, t) + joint_friction(cscn.uncertainty, dq),
+        external_torque(scn, t, dq),
+        rtol=1e-14,
     )
-    # the plant-level and scenario-level true arms are one function
-    for a, b in zip(
-        jax.tree.leaves(plant.true_params(cscn.nominal, cscn.uncertainty, t)),
-        jax.tree.leaves(pc),
-        strict=True,
-    ):
-        np.testing.assert_array_equal(a, b)
 
 
 # --- a 3-D arm with every kind of uncertainty ---------------------------------------------
@@ -227,7 +224,8 @@ def test_friction_is_zero_without_it_and_external_torque_is_the_plants():
     np.testing.assert_array_equal(joint_friction(none, dq), np.zeros(3))
     t = jnp.array(0.21)
     np.testing.assert_allclose(
-        external_torque(scn, t, dq), ChainPlant(model).external_torque(scn.uncertainty, t, dq)
+        external_torque(scn, t, dq),
+        disturbance(scn.uncertainty, t) + joint_friction(scn.uncertainty, dq),
     )
 
 

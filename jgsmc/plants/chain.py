@@ -299,11 +299,6 @@ def _merge_payload(p: ChainParams, mass, com, inertia, rotation, translation) ->
     )
 
 
-def modulated_masses(p: ChainParams, u, t) -> ChainParams:
-    """m_i(t) = m_i (1 + a_i cos(w_i t + p_i)), as for the planar arms (no dm/dt term)."""
-    return p._replace(mass=p.mass * (1 + u.mod_amp * apply(cos, u.mod_freq * t + u.mod_phase)))
-
-
 def joint_friction(u, dq):
     """Joint friction [N m] of ``u`` (a ``ChainUncertainty``) at joint velocity dq:
 
@@ -321,7 +316,8 @@ def joint_friction(u, dq):
 
 
 def disturbance(u, t):
-    """f(t) = b cos(v t + r), entering Eq. 1 as +f (as the planar arms)."""
+    """f(t) = b cos(v t + r), entering Eq. 1 as +f (Section 4.1's Delta f_i; any
+    uncertainty with dist_amp, dist_freq, dist_phase: planar or chain)."""
     return u.dist_amp * apply(cos, u.dist_freq * t + u.dist_phase)
 
 
@@ -387,20 +383,6 @@ class ChainPlant:
         if isinstance(q, JV):
             return _vector(spatial._aba(self.model, p, q, dq, tau), q)
         return spatial.aba(self.model, p, q, dq, tau)
-
-    # --- the true arm (jgsmc.scenario.ChainUncertainty) -------------------------------
-
-    def static_true_params(self, nominal: ChainParams, u) -> ChainParams:
-        """Offsets and the flange payload applied (``perturbed_params``)."""
-        return perturbed_params(nominal, u)
-
-    def true_params(self, nominal: ChainParams, u, t) -> ChainParams:
-        """The true arm at time t: ``static_true_params`` with the masses modulated."""
-        return modulated_masses(perturbed_params(nominal, u), u, t)
-
-    def external_torque(self, u, t, dq):
-        """Eq. 1's f(t) plus the joint friction (``joint_friction``)."""
-        return disturbance(u, t) + joint_friction(u, dq)
 
 
 def _fixed(x, dtype):
