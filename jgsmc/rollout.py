@@ -37,12 +37,14 @@ INT32_MAX = 2**31 - 1
 
 
 class SimState(NamedTuple):
-    """What RK4 integrates: the arm, the controller's own state, the metric integrals."""
+    """What RK4 integrates: the arm, the controller's own state, the metric
+    integrals, and with ``Scenario.torque_lag`` the torque at the joints."""
 
     q: Array
     dq: Array
     ctrl: Any
     cost: Integrals
+    act: Any = None
 
 
 class StepAux(NamedTuple):
@@ -94,14 +96,29 @@ def _vector_field(plant, controller, gains, scn, p_static, t_window, noise, held
         out = controller.output(gains, x.ctrl, t, q_m, dq_m, ref, scn.nominal)
     else:
         out = held
-    tau = apply(jnp.clip, out.tau, -scn.tau_max, scn.tau_max)
+    tau, d_act = _actuator(scn, out.tau, x.act)
     p = modulate_masses(p_static, scn.uncertainty, t)
     d = plant.mass_matrix(p, x.q)
     rhs = tau - plant.bias(p, x.q, x.dq) - external_torque(scn, t, x.dq)
     ddq, d_inv_tau = spd_solve(d, (rhs, tau))  # one factor, two right-hand sides
     e = x.q - ref.q
-    dx = SimState(x.dq, ddq, out.dstate, integrands(t, e, tau, d_inv_tau, t_window))
+    dx = SimState(x.dq, ddq, out.dstate, integrands(t, e, tau, d_inv_tau, t_window), d_act)
     return dx, FieldAux(out, ref.q, e, tau, ddq, d)
+
+
+def _actuator(scn, tau_law, act):
+    """(the torque at the joints, d/dt of the lag state): the law's torque clipped
+    to the limits, then, with ``Scenario.torque_lag``, through the first-order
+    lag T dtau/dt = tau_c - tau (the metrics and the saved trajectory see the
+    torque the joints get)."""
+    tau_c = _clip_torque(scn, tau_law)
+    if scn.torque_lag is None:
+        return tau_c, None
+    return act, (tau_c - act) / scn.torque_lag
+
+
+def _clip_torque(scn, tau):
+    return apply(jnp.clip, tau, -scn.tau_max, scn.tau_max)
 
 
 class FieldAux(NamedTuple):
@@ -174,6 +191,7 @@ def _per_scalar(scenario: Scenario, gains, n: int):
         q0=split(scenario.q0),
         dq0=split(scenario.dq0),
         tau_max=split(scenario.tau_max),
+        torque_lag=None if scenario.torque_lag is None else split(scenario.torque_lag),
     )
     return scn, split_leaves(gains, n)
 
@@ -375,10 +393,18 @@ def _closed_loop(plant, controller, static: Sim, gains, scenario, dt, t_window, 
         stats = update_stats(stats, k, t, t_window, aux.e, aux.tau, aux.inside, aux.margin, bad)
         return (x_new, stats, sampled), (t, x.q, x.dq, aux)
 
+    def _with_lag_state(x0: SimState) -> SimState:
+        # The lag starts at the law's (clipped) torque at t = 0: the arm is not
+        # dropped while the actuator winds up.
+        if scenario.torque_lag is None:
+            return x0
+        out0 = field(None, None, jnp.zeros((), dtype), x0._replace(act=x0.q))[1].out
+        return x0._replace(act=_clip_torque(scenario, out0.tau))
+
     def init(index_dtype):
         ctrl0 = controller.init(gains, scenario.nominal, 0.0, scenario.q0, scenario.dq0)
         cost0 = split_leaves(zero_integrals(n, dtype), n)
-        x0 = SimState(scenario.q0, scenario.dq0, ctrl0, cost0)
+        x0 = _with_lag_state(SimState(scenario.q0, scenario.dq0, ctrl0, cost0))
         stats0 = split_leaves(init_stats(n, dtype), n)
         sampled = None
         if hold and (static.control.period > 1 or static.control.delay):

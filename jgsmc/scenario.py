@@ -114,6 +114,12 @@ class Scenario(NamedTuple):
     q0, dq0: the arm's initial state, (n,) each.
     tau_max: actuator torque limits, (n,) [N m]; inf for none.
     key: PRNG key for measurement noise (jax.random.key_data form, uint32 (2,)).
+    torque_lag: None (the joints get the commanded torque at once), or (n,) time
+        constants T > 0 [s] of a first-order actuator lag, T dtau/dt = tau_c - tau,
+        between the commanded (clipped) torque tau_c and the torque tau at the joint:
+        a current or torque loop's bandwidth 1 / T, which the controllers do not
+        model. The rollout integrates tau with the arm (``SimState.act``) from the
+        law's torque at t = 0; resolving it needs T of at least a step.
     """
 
     nominal: ArmParams | ChainParams
@@ -123,6 +129,7 @@ class Scenario(NamedTuple):
     dq0: Array
     tau_max: Array
     key: Array
+    torque_lag: Array | None = None
 
 
 def no_uncertainty(n: int) -> Uncertainty:
@@ -188,8 +195,10 @@ def chain_scenario(
     uncertainty: ChainUncertainty | None = None,
     tau_max=None,
     seed: int = 0,
+    torque_lag=None,
 ) -> Scenario:
-    """A ``Scenario`` for a 3-D chain; the uncertainty defaults to none, tau_max to inf."""
+    """A ``Scenario`` for a 3-D chain; the uncertainty defaults to none, tau_max to
+    inf, torque_lag to none."""
     n = model.n
     return Scenario(
         nominal=nominal,
@@ -199,6 +208,9 @@ def chain_scenario(
         dq0=jnp.zeros(n) if dq0 is None else jnp.asarray(dq0, float),
         tau_max=jnp.full(n, jnp.inf) if tau_max is None else jnp.asarray(tau_max, float),
         key=jax.random.key_data(jax.random.key(seed)),
+        torque_lag=None
+        if torque_lag is None
+        else jnp.broadcast_to(jnp.asarray(torque_lag, float), (n,)),
     )
 
 

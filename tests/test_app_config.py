@@ -134,6 +134,9 @@ BAD = {
         "scenario.reference.duration",
     ),
     "seed negative": (_set("scenario.seed", -1), "scenario.seed"),
+    "negative torque lag": (_set("scenario.torque_lag", -0.01), "scenario.torque_lag"),
+    "torque lag on some joints": (_set("scenario.torque_lag", [0.01, 0.0]), "scenario.torque_lag"),
+    "torque lag below dt": (_set("scenario.torque_lag", 1e-4), "scenario.torque_lag"),
     "mass modulation >= 1": (
         _set("scenario.uncertainty", {"mod_amp": 1.0}),
         "scenario.uncertainty.mod_amp",
@@ -208,6 +211,13 @@ def test_defaults_fill_in():
     gsmc = raw["controller"][0]
     assert gsmc["name"] == "gsmc" and gsmc["smoothing"] == "sat"
     assert gsmc["gains"]["gamma"] == [5.0, 5.0]  # a number applies to every joint
+
+
+def test_torque_lag_builds_the_scenarios_lag():
+    assert C.build_scenario(C.config_from_dict(base())).torque_lag is None  # 0: none
+    doc = _set("scenario.torque_lag", [0.002, 0.005])(base())
+    lag = C.build_scenario(C.config_from_dict(doc)).torque_lag
+    np.testing.assert_array_equal(np.asarray(lag), [0.002, 0.005])
 
 
 def test_simulation_spec_counts_steps():

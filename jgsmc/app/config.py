@@ -188,6 +188,8 @@ _SCENARIO = {
     "q0": Field(True),
     "dq0": Field(True, 0.0),
     "tau_max": Field(True, math.inf, "> 0", finite=False),
+    # First-order actuator lag T [s] per joint (Scenario.torque_lag); 0: none.
+    "torque_lag": Field(True, 0.0, ">= 0"),
 }
 
 _VEC = Field(True, None, "> 0")
@@ -262,6 +264,7 @@ def config_from_dict(doc: dict, path: str | Path | None = None) -> Config:
         + raw["scenario"]["uncertainty"]["noise_dq"]
     )
     sim = sim._replace(control=sim.control._replace(measurement_noise=noisy))
+    check_torque_lag(raw["scenario"]["torque_lag"], sim.dt, "simulation.dt")
     return Config(path and Path(path), raw, precision, sim, sections)
 
 
@@ -550,6 +553,26 @@ def _scenario(t: dict, where: str, n: int, chain: bool = False) -> dict:
     return out
 
 
+def check_torque_lag(lag: list[float], dt: float, dt_field: str) -> None:
+    """``scenario.torque_lag`` is 0 on every joint (no lag) or at least one step
+    ``dt`` on every joint: the fixed step resolves no faster lag (and RK4 is
+    unstable on it below dt / 2.79)."""
+    if not any(lag):
+        return
+    if min(lag) == 0:
+        raise ConfigError(
+            "scenario.torque_lag",
+            f"{lag} lags some joints and not others",
+            "give every joint a time constant > 0, or 0 on all for none",
+        )
+    if min(lag) < dt:
+        raise ConfigError(
+            "scenario.torque_lag",
+            f"{min(lag)} s is shorter than the step {dt_field} = {dt} s",
+            f"use a time constant >= {dt} s, or a smaller {dt_field}",
+        )
+
+
 def _reference(t: dict, where: str, n: int) -> dict:
     if "kind" not in t:
         raise ConfigError(f"{where}.kind", "is required", f"add kind = one of {list(_REFERENCES)}")
@@ -709,6 +732,7 @@ def _chain_scenario(cfg: Config, arr):
         dq0=arr(scn["dq0"]),
         tau_max=arr(jax.numpy.minimum(tau_max, arr(motor))),
         key=jax.random.key_data(jax.random.key(scn["seed"])),
+        torque_lag=_torque_lag(scn, arr),
     )
 
 
@@ -735,7 +759,13 @@ def build_scenario(cfg: Config):
         dq0=arr(scn["dq0"]),
         tau_max=arr(scn["tau_max"]),
         key=jax.random.key_data(jax.random.key(scn["seed"])),
+        torque_lag=_torque_lag(scn, arr),
     )
+
+
+def _torque_lag(scn: dict, arr):
+    """``Scenario.torque_lag``: None for none (0 on every joint), else the array."""
+    return arr(scn["torque_lag"]) if any(scn["torque_lag"]) else None
 
 
 def build_controllers(cfg: Config) -> list[ControllerSpec]:

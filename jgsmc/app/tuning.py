@@ -118,6 +118,9 @@ def parse_tuning(cfg) -> TuningSettings:
     from jgsmc.app.guards import check_steps
 
     check_steps(horizon / dt, dt, horizon, "tuning.horizon")
+    from jgsmc.app.config import check_torque_lag
+
+    check_torque_lag(cfg.raw["scenario"]["torque_lag"], dt, "tuning.dt")
     steps = round(horizon / dt)
     if steps < 1 or abs(horizon / dt - steps) > 1e-9 * steps:
         raise ConfigError(
