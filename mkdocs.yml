@@ -79,6 +79,7 @@ nav:
       - Rollout: api/rollout.md
       - Simulation options: api/sim.md
       - Plants: api/plants.md
+      - 3-D chains: api/chains.md
       - Controllers: api/controllers.md
       - Scenario: api/scenario.md
       - Monte-Carlo: api/montecarlo.md

@@ -199,12 +199,16 @@ def load_urdf(
 ) -> tuple[ChainModel, ChainParams]:
     """The serial chain from ``root`` (default: the URDF's root link) to ``tip``.
 
-    source:  a URDF path, or the XML text itself
-    tip:     the flange link; the flange frame is its frame
-    lock:    joints frozen as if fixed, {name: value} or names (value 0), e.g. a
-             gripper's fingers (Pinocchio's buildReducedModel)
-    exclude: links dropped with everything below them
-    gravity: ChainParams.gravity (and ChainModel.gravity) [m/s^2], root frame
+    Args:
+        source: a URDF path, or the XML text itself.
+        tip: the flange link; the flange frame is its frame.
+        root: the chain's first link (default: the URDF's root link).
+        lock: joints frozen as if fixed, {name: value} or names (value 0), e.g. a
+            gripper's fingers (Pinocchio's buildReducedModel).
+        exclude: links dropped with everything below them.
+        gravity: ChainParams.gravity (and ChainModel.gravity) [m/s^2], root frame.
+        name: the model's name (default: the URDF's robot name, else 'urdf').
+
     Armature is 0 (URDF has no field for it): set ``params.armature`` yourself.
     """
     robot = _parse(source)
