@@ -25,7 +25,8 @@ import numpy as np
 import jgsmc as J
 from jgsmc.checkpoint import residual_bytes as checkpoint_residual_bytes
 from jgsmc.distributions import FieldDist, Sampler, centre
-from jgsmc.plants.chain import IDENTITY, ChainModel, chain_params
+from jgsmc.plants.chain import IDENTITY, ChainModel, ChainPlant, chain_params
+from jgsmc.scenario import ChainUncertainty, no_chain_uncertainty
 from tuning.loss import LossSpec, Task, make_loss
 from tuning.optimize import as_weight, make_gradient
 from tuning.params import gain_map, unconstrain
@@ -149,3 +150,21 @@ def planar_chain(arm, plane: str = "xz"):
     com = [[float(c), 0.0, 0.0] for c in arm.com]
     g = float(arm.gravity) * np.array(gravity)
     return model, chain_params(model, arm.mass, com, inertia, None, g)
+
+
+def paper_pair():
+    """The paper's scenario with offsets, payload and friction, planar and as a chain."""
+    scn = J.paper_scenario()
+    u = scn.uncertainty._replace(
+        mass_offset=jnp.array([0.1, -0.2]),
+        com_offset=jnp.array([0.05, -0.1]),
+        inertia_offset=jnp.array([-0.1, 0.2]),
+        payload=jnp.array(0.3),
+        viscous=jnp.array([0.5, 0.2]),
+        coulomb=jnp.array([0.3, 0.1]),
+    )
+    scn = scn._replace(uncertainty=u)
+    model, p = planar_chain(scn.nominal)
+    same = {k: getattr(u, k) for k in ChainUncertainty._fields if k in u._fields}
+    cu = no_chain_uncertainty(model)._replace(payload_mass=u.payload, **same)
+    return scn, ChainPlant(model), scn._replace(nominal=p, uncertainty=cu)

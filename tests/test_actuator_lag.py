@@ -4,6 +4,7 @@ against scipy, its vanishing as T -> 0, its start, and derivatives in T."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+from helpers import paper_pair
 from jax.flatten_util import ravel_pytree
 from scipy.integrate import solve_ivp
 
@@ -102,8 +103,6 @@ def test_vmap_over_time_constants_equals_single_runs():
 
 def test_a_lagged_chain_equals_the_lagged_planar_arm():
     # The lag acts on every plant alike: the paper's arm as a 3-D chain, both lagged.
-    from test_chain_scenario import paper_pair
-
     from jgsmc.plants.chain import ChainPlant
     from jgsmc.scenario import chain_scenario
 

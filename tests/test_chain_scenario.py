@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import planar_chain
+from helpers import paper_pair
 
 import jgsmc as J
 from jgsmc import montecarlo
@@ -33,32 +33,12 @@ from jgsmc.plants.chain import (
 )
 from jgsmc.reference import Sinusoid
 from jgsmc.scenario import (
-    ChainUncertainty,
     chain_scenario,
     external_torque,
     no_chain_uncertainty,
     static_true_params,
     true_params,
 )
-
-
-def paper_pair():
-    """The paper's scenario with offsets, payload and friction, planar and as a chain."""
-    scn = J.paper_scenario()
-    u = scn.uncertainty._replace(
-        mass_offset=jnp.array([0.1, -0.2]),
-        com_offset=jnp.array([0.05, -0.1]),
-        inertia_offset=jnp.array([-0.1, 0.2]),
-        payload=jnp.array(0.3),
-        viscous=jnp.array([0.5, 0.2]),
-        coulomb=jnp.array([0.3, 0.1]),
-    )
-    scn = scn._replace(uncertainty=u)
-    model, p = planar_chain(scn.nominal)
-    same = {k: getattr(u, k) for k in ChainUncertainty._fields if k in u._fields}
-    cu = no_chain_uncertainty(model)._replace(payload_mass=u.payload, **same)
-    return scn, ChainPlant(model), scn._replace(nominal=p, uncertainty=cu)
-
 
 LAWS = {
     "gsmc": (J.GSMC, paper_gsmc_gains),
