@@ -30,9 +30,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("forward-only", "reverse", "forward-mode")
-# reverse: what `jgsmc tune` does, segments of ~sqrt(steps) steps under jax.checkpoint
-# except the last steps whose intermediates fit in --memory GiB; reverse-recompute:
-# every segment checkpointed (--memory 0); reverse-steps: a checkpoint per step;
+# reverse: segments of ~sqrt(steps) steps under jax.checkpoint (remat = true) except
+# the last steps whose intermediates fit in --memory GiB (remat_memory; default 0:
+# none); reverse-recompute: every segment checkpointed (memory 0); reverse-steps: a
+# checkpoint per step (remat = 1, what the shipped tuning configs use);
 # reverse-noremat: no jax.checkpoint, memory grows with every stage of every step.
 EXTRA = ("reverse-recompute", "reverse-steps", "reverse-noremat")
 REMAT = {"reverse": True, "reverse-recompute": True, "reverse-steps": 1, "reverse-noremat": False}
@@ -179,8 +180,8 @@ def main(argv=None) -> int:
     p.add_argument(
         "--memory",
         type=float,
-        default=2.0,
-        help="reverse: GiB of intermediates kept (remat_memory)",
+        default=0.0,
+        help="reverse: GiB of intermediates kept (remat_memory; jgsmc tune's default 0)",
     )
     p.add_argument(
         "--segment", type=int, help="reverse, reverse-recompute: steps per checkpointed segment"
