@@ -8,6 +8,15 @@ state itself stays bounded. The stability-margin penalty
 (``tuning.loss.margin_penalty``) is what keeps the search out of that region;
 the operations whose derivative is undefined at a point (sqrt at 0, the 2 x 2
 eigenvalue at a repeated one) are written so that it is finite there.
+
+With the margin, a run of ``jgsmc tune configs/tune.toml`` (480 L-BFGS steps, then
+with remat = true and 2 GiB kept) still reached that region late: a quasi-Newton
+step from the nearly flat optimum (theta moved by up to 11, gains by e^11) landed
+past RK4's limit. Its NaN gradients at a finite loss (steps 294 and 301) are the
+same overflow: the gradient of 1e-250 x the loss is finite there, and 1e250 times
+it is past the largest float64. Its step 351 had a finite gradient (entries up to
+4.9e199) whose plain norm overflowed; the guard reads it as exploding
+(``tuning.optimize.log_norm``).
 """
 
 from pathlib import Path
@@ -20,6 +29,7 @@ import pytest
 from jgsmc.integrators import REAL_AXIS_LIMIT
 from jgsmc.linalg import max_eigenvalue_sym, safe_sqrt
 from tuning.loss import LossSpec, margin_penalty, start_rates, tracking_term
+from tuning.optimize import OptimSpec, log_norm, tune
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,6 +38,16 @@ ROOT = Path(__file__).resolve().parents[1]
 THETA_5 = [1.3598115157093615, 2.45565824369181, 1.359811515709363, 2.4556582436918095,
            2.523917790178692, 3.126719232846765, 5.481829168895653, 3.115104833298678,
            -0.5553629869519905]  # fmt: skip
+
+# Steps 294 and 351 of that run of `jgsmc tune configs/tune.toml`: theta at step 294
+# (loss 133.5, NaN gradient) and the gradient at step 351 (loss 3.36e9, l[1] = e^17.5:
+# every entry finite, the largest 4.9e199).
+THETA_294 = [-0.7103719586702861, -5.777685358444513, 4.3418780346215975, -5.7776853584464725,
+             6.360083581323945, 5.747076104671452, 8.14244554473447, -0.5470710906465199,
+             -1.0229661759204405]  # fmt: skip
+GRAD_351 = [-6.418890837072611e197, 7.182274659999118e195, -2.864416694712872e198,
+            7.182286406096331e195, -1.1133624676207027e195, 1.1165990277339623e195,
+            3.8448551376575546e195, 4.878221030899292e199, -1090.4386840378966]  # fmt: skip
 
 
 def test_sqrt_and_eigenvalue_have_finite_derivatives_where_undefined():
@@ -104,3 +124,68 @@ def test_tune_toml_as_shipped_tunes_without_a_rejected_step_when_shortened():
     result = solve(problem, short)
     assert [h["accepted"] for h in result.history] == [True] * 4, result.history
     assert np.isfinite(result.best_loss)
+
+
+def test_a_finite_gradient_whose_squares_overflow_is_exploding_not_non_finite():
+    """Step 351's gradient: its plain norm (sum of squares) is inf, so the guard used
+    to call it non-finite. Its norm is 4.9e199, a spike over the running norm."""
+    import optax
+
+    g = jnp.asarray(GRAD_351)
+    assert np.all(np.isfinite(g)) and np.isinf(float(optax.tree.norm(g)))
+    true = 1e199 * np.linalg.norm(np.asarray(GRAD_351) / 1e199)
+    assert float(log_norm(g)) == pytest.approx(np.log(true), rel=1e-15)
+    assert float(log_norm(jnp.array([3.0, 4.0]))) == np.log(5.0 + np.finfo(float).tiny)
+    assert np.isinf(float(log_norm(jnp.array([np.inf, 1.0]))))
+    assert np.isnan(float(log_norm(jnp.array([np.nan, 1.0]))))
+
+    class Aux:
+        diverged = 0
+
+    calls = []
+
+    def value_and_grad(theta, scenarios, lam):  # a calm first step, then step 351's
+        calls.append(theta)
+        if len(calls) == 1:
+            return jnp.asarray(0.0076), jnp.full(9, 1e-3), Aux()
+        return jnp.asarray(3360636688.8405294), g, Aux()
+
+    said = []
+    r = tune(
+        value_and_grad,
+        None,
+        jnp.zeros(9),
+        OptimSpec(optimizer="lbfgs", learning_rate=1.0, steps=2),
+        train=lambda k: None,
+        log=said.append,
+    )
+    assert [h["accepted"] for h in r.history] == [True, False]
+    assert r.history[1]["grad_norm"] == pytest.approx(true, rel=1e-12)
+    assert len(said) == 1 and said[0].startswith("step 1: exploding gradient, |g| = 4.89e+199")
+
+
+@pytest.mark.slow
+def test_the_nan_gradient_of_step_294_is_float64_overflow_not_an_undefined_derivative():
+    """configs/tune.toml as shipped, its step-294 theta, training arm 6: the loss is
+    finite and its gradient NaN; the gradient of 1e-250 x the loss is finite and 1e250
+    times it is past the largest float64 (the true derivative is, too). A derivative
+    rule undefined at a point (0 x inf) would stay NaN however small the seed."""
+    from jgsmc.app import config as C
+    from jgsmc.app.tuning import build_problem, datasets, parse_tuning
+    from tuning.loss import make_loss
+
+    cfg = C.load_config(ROOT / "configs" / "tune.toml")
+    C.apply_precision(cfg)
+    settings = parse_tuning(cfg)
+    problem = build_problem(cfg, settings)
+    arm = jax.tree.map(lambda x: x[6:7], datasets(problem, settings.data)[0](0))
+    loss = make_loss(problem.task, problem.gm, settings.loss, remat=True)
+    lam = settings.loss.effort_weight
+    vg = jax.jit(jax.value_and_grad(lambda th, c: c * loss(th, arm, lam)[0]))
+    theta = jnp.asarray(THETA_294)
+    value, grad = vg(theta, 1.0)
+    _, scaled = vg(theta, 1e-250)
+    assert np.isfinite(float(value)) and np.isnan(np.asarray(grad)).any()
+    scaled = np.asarray(scaled)
+    assert np.all(np.isfinite(scaled))
+    assert np.abs(scaled).max() > np.finfo(float).max / 1e250

@@ -152,6 +152,25 @@ def init_state(opt: optax.GradientTransformation, theta0) -> StepState:
     return StepState(theta0, theta0, jnp.zeros_like(theta0), one, nan, opt.init(theta0))
 
 
+def log_norm(tree) -> Array:
+    """log ||tree||_2 of a tree of arrays, finite wherever every entry is.
+
+    The plain norm sums squares, which overflow to inf once an entry passes
+    sqrt(max float) (1.3e154 in float64): a finite gradient of entries ~1e199
+    (``jgsmc tune configs/tune.toml`` step 351, past RK4's limit) then read as
+    non-finite instead of exploding. Only there the entries are divided by the
+    largest one first; elsewhere it is the plain norm (the same bits as before),
+    plus the smallest normal float so that 0 has a finite log.
+    """
+    x = jnp.concatenate([jnp.ravel(v) for v in jax.tree.leaves(tree)])
+    plain = optax.tree.norm(tree)
+    big = jnp.max(jnp.abs(x))
+    safe_big = jnp.where(jnp.isfinite(big) & (big > 0), big, 1.0)
+    rescaled = jnp.log(safe_big) + 0.5 * jnp.log(jnp.sum((x / safe_big) ** 2))
+    overflowed = jnp.isinf(plain) & jnp.isfinite(big)
+    return jnp.where(overflowed, rescaled, jnp.log(plain + jnp.finfo(x.dtype).tiny))
+
+
 def advance(opt, state: StepState, loss, grad, backoff, spike=jnp.inf, regrow=1.0):
     """One guarded step, given the loss and gradient at ``state.theta``. Pure.
 
@@ -160,12 +179,12 @@ def advance(opt, state: StepState, loss, grad, backoff, spike=jnp.inf, regrow=1.
     anchor + (backoff * scale) * update, the same step shorter. Accepted: the
     scale grows by ``regrow`` towards 1.
     """
-    log_norm = jnp.log(optax.tree.norm(grad) + jnp.finfo(grad.dtype).tiny)
+    norm = log_norm(grad)
     ref = state.log_norm
-    calm = jnp.isnan(ref) | (log_norm <= ref + jnp.log(spike))
-    ok = jnp.isfinite(loss) & jnp.isfinite(log_norm) & calm
+    calm = jnp.isnan(ref) | (norm <= ref + jnp.log(spike))
+    ok = jnp.isfinite(loss) & jnp.isfinite(norm) & calm
     update, opt_new = opt.update(jnp.where(ok, grad, 0.0), state.opt_state, state.theta)
-    ref = jnp.where(ok, jnp.where(jnp.isnan(ref), log_norm, 0.8 * ref + 0.2 * log_norm), ref)
+    ref = jnp.where(ok, jnp.where(jnp.isnan(ref), norm, 0.8 * ref + 0.2 * norm), ref)
 
     def pick(a, b):
         return jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)
@@ -348,7 +367,7 @@ def tune(
         k = loop.step
         theta = loop.state.theta
         value, grad, aux = value_and_grad(theta, train(k), lam)
-        value, grad_norm = float(value), float(optax.tree.norm(grad))
+        value, grad_norm = float(value), _norm(grad)
         ref = math.exp(float(loop.state.log_norm))  # the running norm before this step
         loop.state, ok = step_fn(loop.state, value, grad)
         ok = bool(ok)
@@ -398,6 +417,16 @@ def tune(
     )
 
 
+def _norm(grad) -> float:
+    """||grad|| for the history and the warnings: the plain norm, or where that
+    overflows with every entry finite, ``log_norm``'s (inf only past the largest float)."""
+    plain = float(optax.tree.norm(grad))
+    if math.isinf(plain):
+        with np.errstate(over="ignore"):
+            return float(np.exp(float(log_norm(grad))))
+    return plain
+
+
 def _why(value: float, grad_norm: float, ref: float, aux) -> str:
     if math.isfinite(value) and math.isfinite(grad_norm):
         return f"exploding gradient, |g| = {grad_norm:.3g} against a running {ref:.3g}"
@@ -442,6 +471,7 @@ __all__ = [
     "advance",
     "as_weight",
     "init_state",
+    "log_norm",
     "make_gradient",
     "make_optimizer",
     "training_batches",
