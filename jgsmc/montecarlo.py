@@ -66,6 +66,29 @@ def batch_sharding(devices=None) -> NamedSharding:
     return NamedSharding(batch_mesh(devices), P(AXIS))
 
 
+def vmap_samples(f, scenarios, varying=None):
+    """``jax.vmap(f)(scenarios)`` with the leaves that ``varying`` marks False
+    passed once, unbatched (``in_axes=None``; their first sample stands for all),
+    so what depends on them alone is computed once, not once per sample.
+
+    Args:
+        f: a function of one ``Scenario``.
+        scenarios: a batched ``Scenario`` (every leaf with a leading sample axis).
+        varying: a ``Scenario`` of booleans (``jgsmc.distributions.varying``);
+            None: every leaf varies (a plain ``vmap``).
+
+    Returns:
+        ``f``'s result with a leading sample axis on every leaf.
+    """
+    if varying is None:
+        return jax.vmap(f)(scenarios)
+    leaves, treedef = jax.tree.flatten(scenarios)
+    mask = treedef.flatten_up_to(varying)
+    axes = treedef.unflatten([0 if m else None for m in mask])
+    once = treedef.unflatten([a if m else a[0] for a, m in zip(leaves, mask, strict=True)])
+    return jax.vmap(f, in_axes=(axes,))(once)
+
+
 def simulate(
     plant,
     controller,
@@ -317,4 +340,5 @@ __all__ = [
     "simulate",
     "statistics",
     "summarize",
+    "vmap_samples",
 ]

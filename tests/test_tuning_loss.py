@@ -4,13 +4,15 @@ segments, and the stability-margin penalty (GSMC's loop rates inside RK4's limit
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import DT, STEPS, batch, pd_problem, residual_bytes
+from helpers import DT, SAMPLER, STEPS, batch, pd_problem, residual_bytes
 
 import jgsmc as J
 from jgsmc.checkpoint import kept_steps
+from jgsmc.distributions import varying
 from tuning.loss import (
     LossSpec,
     Task,
@@ -176,3 +178,18 @@ def test_margin_penalty_is_zero_inside_the_margin_and_grows_outside():
         for f in (1.1, 1.5)
     ]
     np.testing.assert_allclose(out, [0.1**2, 0.5**2], rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_shared_leaves_passed_once_give_the_same_loss_and_gradient(gsmc_problem):
+    # The sampler draws 2 of the scenario's fields; the rest (reference, nominal
+    # arm, the unsampled uncertainty) go into the vmap once (in_axes None).
+    gm, sim, spec, scn = gsmc_problem
+    mask = varying(SAMPLER)
+    assert 0 < sum(jax.tree.leaves(mask)) < len(jax.tree.leaves(mask))
+    theta = jnp.asarray(unconstrain(gm)) + 0.05
+    lam = jnp.asarray(spec.effort_weight)
+    v_all, g_all, _ = make_gradient(sim, gm, spec, "reverse", 1)(theta, scn, lam)
+    v_once, g_once, _ = make_gradient(sim, gm, spec, "reverse", 1, varying=mask)(theta, scn, lam)
+    assert abs(float(v_once - v_all)) <= 1e-13 * abs(float(v_all))
+    np.testing.assert_allclose(np.asarray(g_once), np.asarray(g_all), rtol=1e-11, atol=0)

@@ -32,6 +32,7 @@ from jax import Array
 from jgsmc import checkpoint
 from jgsmc.integrators import REAL_AXIS_LIMIT
 from jgsmc.linalg import safe_sqrt
+from jgsmc.montecarlo import vmap_samples
 from jgsmc.rollout import rollout
 from jgsmc.scenario import static_true_params
 from jgsmc.sim import Checkpoint, SaveAt, Sim
@@ -132,14 +133,14 @@ def margin_penalty(rates: Array, dt, margin) -> Array:
     return jnp.sum(jax.nn.relu(excess) ** 2, axis=-1)
 
 
-def start_rates(task: Task, gains, scenarios) -> Array:
+def start_rates(task: Task, gains, scenarios, varying=None) -> Array:
     """The law's loop rates (``loop_rates``) with each sample's true mass matrix at q0, (B, k)."""
 
     def one(scn):
         d_true = task.plant.mass_matrix(static_true_params(scn), scn.q0)
         return task.controller.loop_rates(gains, d_true)
 
-    return jax.vmap(one)(scenarios)
+    return vmap_samples(one, scenarios, varying)
 
 
 def per_sample_loss(result, gains, spec: LossSpec, horizon, lam) -> tuple[Array, Array, Array]:
@@ -177,7 +178,9 @@ def loss_sim(task: Task, spec: LossSpec, segment: int = 0, keep: int = 0) -> Sim
     )
 
 
-def make_loss(task: Task, gm: GainMap, spec: LossSpec, *, remat: bool | int = False, memory=None):
+def make_loss(
+    task: Task, gm: GainMap, spec: LossSpec, *, remat: bool | int = False, memory=None, varying=None
+):
     """``loss(theta, scenarios, lam) -> (value, LossAux)``: the batch's risk measure.
 
     Pure; jit it yourself.
@@ -192,6 +195,11 @@ def make_loss(task: Task, gm: GainMap, spec: LossSpec, *, remat: bool | int = Fa
             intermediates: the last steps that fit (``jgsmc.checkpoint.plan``,
             worked out when the loss is traced, for the batch it is traced
             with) are not checkpointed and not recomputed. None: none kept.
+        varying: a ``Scenario`` of booleans (``jgsmc.distributions.varying``
+            of the sampler the batches come from): the leaves marked False are
+            the same in every sample and are passed once (``vmap_samples``),
+            so the reference and the unsampled constants are computed once per
+            step, not per arm. None: every leaf batched.
 
     Returns:
         The loss; ``scenarios`` is a batched ``Scenario`` (leading axis B) and
@@ -200,16 +208,19 @@ def make_loss(task: Task, gm: GainMap, spec: LossSpec, *, remat: bool | int = Fa
     sim = loss_sim(task, spec)
     segment = remat_segment(remat, sim.steps, sim.save.every or 1)
     if memory is None or not segment:
-        return _batch_loss(task, gm, spec, sim._replace(checkpoint=Checkpoint(segment)))
+        return _batch_loss(task, gm, spec, sim._replace(checkpoint=Checkpoint(segment)), varying)
 
     def loss(theta, scenarios, lam):
-        plan = planned_checkpoint(task, gm, spec, remat, memory, theta, scenarios, lam)
-        return _batch_loss(task, gm, spec, sim._replace(checkpoint=plan))(theta, scenarios, lam)
+        plan = planned_checkpoint(task, gm, spec, remat, memory, theta, scenarios, lam, varying)
+        batch_loss = _batch_loss(task, gm, spec, sim._replace(checkpoint=plan), varying)
+        return batch_loss(theta, scenarios, lam)
 
     return loss
 
 
-def planned_checkpoint(task: Task, gm, spec: LossSpec, remat, memory, theta, scenarios, lam):
+def planned_checkpoint(
+    task: Task, gm, spec: LossSpec, remat, memory, theta, scenarios, lam, varying=None
+):
     """The ``Checkpoint`` that ``make_loss(..., remat=remat, memory=memory)`` uses
     for this batch (keep_last 0 without a budget or without checkpointing)."""
     sim = loss_sim(task, spec)
@@ -217,12 +228,12 @@ def planned_checkpoint(task: Task, gm, spec: LossSpec, remat, memory, theta, sce
     sim = sim._replace(checkpoint=Checkpoint(segment))
 
     def loss_of_sim(s):
-        return lambda *a: _batch_loss(task, gm, spec, s)(*a)[0]
+        return lambda *a: _batch_loss(task, gm, spec, s, varying)(*a)[0]
 
     return checkpoint.plan(loss_of_sim, sim, memory, theta, scenarios, lam)
 
 
-def _batch_loss(task: Task, gm: GainMap, spec: LossSpec, sim: Sim):
+def _batch_loss(task: Task, gm: GainMap, spec: LossSpec, sim: Sim, varying=None):
     """make_loss's loss with every rollout run as ``sim`` says."""
 
     def loss(theta, scenarios, lam):
@@ -231,10 +242,10 @@ def _batch_loss(task: Task, gm: GainMap, spec: LossSpec, sim: Sim):
         def one(scn):
             return rollout(task.plant, task.controller, gains, scn, sim)
 
-        result = jax.vmap(one)(scenarios)
+        result = vmap_samples(one, scenarios, varying)
         per, track, effort = per_sample_loss(result, gains, spec, sim.horizon, lam)
         if spec.margin_weight:
-            rates = start_rates(task, gains, scenarios)
+            rates = start_rates(task, gains, scenarios, varying)
             per = per + spec.margin_weight * margin_penalty(rates, sim.dt, spec.margin)
         return aggregate(per, spec), LossAux(per, track, effort, jnp.sum(result.diverged))
 

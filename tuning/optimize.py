@@ -71,13 +71,15 @@ class OptimSpec(NamedTuple):
     rejection; regrow: its factor per accepted step, back up to 1 (so one cliff
     does not slow the rest of the run); spike: a gradient norm this many times the running norm is
     rejected as exploding (inf: never); max_rejects: consecutive rejections
-    before giving up; remat: reverse-mode checkpointing of the rollout (true:
-    segments of about sqrt(steps) steps under ``jax.checkpoint``; an int K:
-    segments of K steps, 1 = each step; false: none, every step's
+    before giving up; remat: reverse-mode checkpointing of the rollout (an int
+    K: segments of K steps under ``jax.checkpoint``, 1 = each step, the default
+    and the fastest measured; true: segments of about sqrt(steps) steps; false: none, every step's
     intermediates kept, a memory that grows with batch x steps;
     docs/performance.md, ## Gradient); remat_memory: GiB of intermediates
     the checkpointed gradient may keep anyway, to skip recomputing the last
-    steps that fit (0: recompute every step)."""
+    steps that fit (0, the default: recompute every step, which is the faster
+    at tuning's batches: storing the per-scalar step's intermediates costs
+    more than recomputing them, docs/performance.md)."""
 
     optimizer: str = "adam"
     learning_rate: float = 0.05
@@ -95,8 +97,8 @@ class OptimSpec(NamedTuple):
     spike: float = 1e3
     max_rejects: int = 10
     mode: str = "reverse"
-    remat: bool | int = True
-    remat_memory: float = 2.0
+    remat: bool | int = 1
+    remat_memory: float = 0.0
     batch: int = 16
     fresh_samples: bool = False
     checkpoint_every: int = 10
@@ -203,22 +205,32 @@ def as_weight(lam) -> Array:
 
 
 def make_gradient(
-    task, gm, spec, mode: str = "reverse", remat: bool | int = True, memory: float | None = None
+    task,
+    gm,
+    spec,
+    mode: str = "reverse",
+    remat: bool | int = 1,
+    memory: float | None = None,
+    varying=None,
 ):
     """jitted ``(theta, scenarios, lam) -> (loss, grad, LossAux)``.
 
     reverse: ``jax.value_and_grad`` through the rollout, checkpointed as
-    ``remat`` says (``loss.remat_segment``; true: the carry every ~sqrt(steps)
-    steps and one segment's intermediates, not every stage's), except the last
+    ``remat`` says (``loss.remat_segment``; 1, the default: the carry of every
+    step, each step recomputed once, the fastest measured; true: the carry every
+    ~sqrt(steps) steps and one segment's intermediates), except the last
     steps whose intermediates fit in ``memory`` bytes (``loss.make_loss``;
     None: none kept); forward:
     ``jax.jacfwd``, one tangent per free gain (memory independent of the
-    horizon; the cost grows with the number of gains).
+    horizon; the cost grows with the number of gains). varying: the leaves of
+    the batches that differ between arms (``loss.make_loss``).
     """
     if mode not in MODES:
         raise invalid("tuning.optimizer.mode", f"unknown {mode!r}", f"use one of {MODES}")
     reverse = mode == "reverse"
-    loss = make_loss(task, gm, spec, remat=remat if reverse else False, memory=memory)
+    loss = make_loss(
+        task, gm, spec, remat=remat if reverse else False, memory=memory, varying=varying
+    )
     if reverse:
         vg = jax.value_and_grad(loss, has_aux=True)
 

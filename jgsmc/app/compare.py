@@ -50,9 +50,8 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     is the run at budget N), each method's best point there judged on the
     held-out arms.
     """
-    from jgsmc.app.tuning import datasets, objective
+    from jgsmc.app.tuning import datasets, forward_loss, objective
     from tuning import baselines
-    from tuning.loss import make_loss
     from tuning.optimize import as_weight, tune
     from tuning.params import unconstrain
 
@@ -83,7 +82,7 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     bs = settings.baselines
     cma_pop = bs.popsize or _cma_popsize(theta0.size)
     _check_budget(budget, settings, cma_pop)
-    many = baselines.population_loss(make_loss(problem.task, problem.gm, settings.loss))
+    many = baselines.population_loss(forward_loss(problem, settings.loss))
     searches = [
         ("cma-es", baselines.cma_es, cma_pop, {"sigma0": bs.sigma0, "popsize": bs.popsize or None})
     ]

@@ -457,17 +457,33 @@ def datasets(problem: Problem, data: DataSpec):
 
 def objective(problem: Problem, loss: LossSpec, optim: OptimSpec | None = None):
     """(value_and_grad, evaluate): the jitted gradient ``optim`` asks for (its mode,
-    remat and remat_memory; default ``OptimSpec()``'s) and the forward loss."""
+    remat and remat_memory; default ``OptimSpec()``'s) and the forward loss, with
+    the leaves the sampler does not draw passed once (``varying``)."""
     import jax
 
-    from tuning.loss import make_loss
     from tuning.optimize import make_gradient
 
     optim = OptimSpec() if optim is None else optim
+    memory = optim.remat_memory * 2**30
     vg = make_gradient(
-        problem.task, problem.gm, loss, optim.mode, optim.remat, optim.remat_memory * 2**30
+        problem.task, problem.gm, loss, optim.mode, optim.remat, memory, varying(problem)
     )
-    return vg, jax.jit(make_loss(problem.task, problem.gm, loss))
+    return vg, jax.jit(forward_loss(problem, loss))
+
+
+def varying(problem: Problem):
+    """Which leaves of the problem's batches differ between arms
+    (``jgsmc.distributions.varying`` of its sampler)."""
+    from jgsmc.distributions import varying as varying_leaves
+
+    return varying_leaves(problem.sampler)
+
+
+def forward_loss(problem: Problem, loss: LossSpec):
+    """The (unjitted) batch loss of ``problem``, shared leaves passed once."""
+    from tuning.loss import make_loss
+
+    return make_loss(problem.task, problem.gm, loss, varying=varying(problem))
 
 
 def solve(problem: Problem, settings: TuningSettings, *, lam=None, **options):
