@@ -78,6 +78,18 @@ def test_advance_rejects_a_non_finite_gradient_without_applying_it():
     assert not bool(ok3) and bool(ok4) and float(s3.scale) == 0.25
 
 
+def test_advance_limits_the_step_to_max_step_in_every_entry():
+    # SGD at learning rate 10: the update is -10 g; max_step = 0.5 scales it down
+    # as a whole (the direction kept), and a smaller update passes unchanged.
+    opt = make_optimizer(OptimSpec(optimizer="sgd", learning_rate=10.0))
+    s0 = init_state(opt, jnp.array([1.0, 2.0]))
+    big, _ = advance(opt, s0, 1.0, jnp.array([0.4, -0.1]), 0.5, max_step=0.5)
+    np.testing.assert_allclose(big.update, [-0.5, 0.125], rtol=1e-14)
+    np.testing.assert_allclose(big.theta, [0.5, 2.125], rtol=1e-14)
+    small, _ = advance(opt, s0, 1.0, jnp.array([0.01, -0.02]), 0.5, max_step=0.5)
+    np.testing.assert_allclose(small.update, [-0.1, 0.2], rtol=1e-14)
+
+
 def test_nan_in_a_rollout_is_reported_and_the_step_not_applied(pd):
     gm, _, spec, vg, evaluate = pd
     good = batch(0)

@@ -79,7 +79,9 @@ class OptimSpec(NamedTuple):
     the checkpointed gradient may keep anyway, to skip recomputing the last
     steps that fit (0, the default: recompute every step, which is the faster
     at tuning's batches: storing the per-scalar step's intermediates costs
-    more than recomputing them, docs/performance.md)."""
+    more than recomputing them, docs/performance.md); max_step: the largest
+    change of any entry of theta in one step (inf: no limit), ``advance``'s
+    trust region."""
 
     optimizer: str = "adam"
     learning_rate: float = 0.05
@@ -99,6 +101,7 @@ class OptimSpec(NamedTuple):
     mode: str = "reverse"
     remat: bool | int = 1
     remat_memory: float = 0.0
+    max_step: float = math.inf
     batch: int = 16
     fresh_samples: bool = False
     checkpoint_every: int = 10
@@ -173,19 +176,26 @@ def log_norm(tree) -> Array:
     return jnp.where(overflowed, rescaled, jnp.log(plain + jnp.finfo(x.dtype).tiny))
 
 
-def advance(opt, state: StepState, loss, grad, backoff, spike=jnp.inf, regrow=1.0):
+def advance(
+    opt, state: StepState, loss, grad, backoff, spike=jnp.inf, regrow=1.0, max_step=jnp.inf
+):
     """One guarded step, given the loss and gradient at ``state.theta``. Pure.
 
     Returns (next state, accepted). Rejected (non-finite, or a norm over spike x
     the running norm): the optimiser state is untouched and the next point is
     anchor + (backoff * scale) * update, the same step shorter. Accepted: the
-    scale grows by ``regrow`` towards 1.
+    scale grows by ``regrow`` towards 1. An update that would move some entry
+    of theta by more than ``max_step`` is scaled down to it (a trust region in
+    the max norm: a quasi-Newton step from ill-conditioned curvature pairs can
+    otherwise jump e^500 in a log-gain, into rollouts that all diverge).
     """
     norm = log_norm(grad)
     ref = state.log_norm
     calm = jnp.isnan(ref) | (norm <= ref + jnp.log(spike))
     ok = jnp.isfinite(loss) & jnp.isfinite(norm) & calm
     update, opt_new = opt.update(jnp.where(ok, grad, 0.0), state.opt_state, state.theta)
+    largest = jnp.max(jnp.abs(update))
+    update = update * jnp.where(largest > max_step, max_step / largest, 1.0)
     ref = jnp.where(ok, jnp.where(jnp.isnan(ref), norm, 0.8 * ref + 0.2 * norm), ref)
 
     def pick(a, b):
@@ -363,7 +373,7 @@ def tune(
         A ``TuneResult``.
     """
     opt = make_optimizer(spec)
-    guard = (spec.backoff, spec.spike, spec.regrow)
+    guard = (spec.backoff, spec.spike, spec.regrow, spec.max_step)
     step_fn = jax.jit(lambda s, loss, g: advance(opt, s, loss, g, *guard))
     loop = _Loop(opt, theta0)
     if resume_from is not None:

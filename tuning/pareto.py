@@ -38,7 +38,11 @@ def sweep_vmap(value_and_grad, theta0, lambdas, spec, train) -> tuple[np.ndarray
     lams = as_weight(lambdas)
     vg = jax.jit(jax.vmap(value_and_grad, in_axes=(0, None, 0)))
     step = jax.jit(
-        jax.vmap(lambda s, loss, g: advance(opt, s, loss, g, spec.backoff, spec.spike, spec.regrow))
+        jax.vmap(
+            lambda s, loss, g: advance(
+                opt, s, loss, g, spec.backoff, spec.spike, spec.regrow, spec.max_step
+            )
+        )
     )
     thetas = jnp.tile(jnp.asarray(theta0), (len(lambdas), 1))
     state = jax.vmap(lambda th: init_state(opt, th))(thetas)

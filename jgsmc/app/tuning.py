@@ -242,6 +242,7 @@ def _optim(t: dict) -> OptimSpec:
         "backoff": Field(False, bound="> 0"),
         "spike": _ANY_POS,
         "regrow": Field(False, bound="> 0"),
+        "max_step": _ANY_POS,
         "warmup": int,
         "steps": int,
         "patience": int,
