@@ -4,6 +4,7 @@
     python benchmarks/gradient.py --batches 1024 --steps 2000
     python benchmarks/gradient.py --batches 1024 --memory 12   # 12 GiB kept
     python benchmarks/gradient.py --batches 64 --kinds reverse-recompute --segment 500
+    python benchmarks/gradient.py --batches 16 --steps 2500 --dt 0.002 --shared-leaves
 
 The loss is configs/tune.toml's (GSMC, post-transient RMS + lambda effort, the
 mean over B sampled arms), at dt and steps given here. Each measurement runs in
@@ -33,21 +34,28 @@ KINDS = ("forward-only", "reverse", "forward-mode")
 # reverse: segments of ~sqrt(steps) steps under jax.checkpoint (remat = true) except
 # the last steps whose intermediates fit in --memory GiB (remat_memory; default 0:
 # none); reverse-recompute: every segment checkpointed (memory 0); reverse-steps: a
-# checkpoint per step (remat = 1, what the shipped tuning configs use);
+# checkpoint per step (remat = 1, what the 2-D tuning configs use);
 # reverse-noremat: no jax.checkpoint, memory grows with every stage of every step.
 EXTRA = ("reverse-recompute", "reverse-steps", "reverse-noremat")
 REMAT = {"reverse": True, "reverse-recompute": True, "reverse-steps": 1, "reverse-noremat": False}
 
 
 def measure(
-    kind: str, batch: int, steps: int, dt: float, repeats: int, memory: float, segment=None
+    kind: str,
+    batch: int,
+    steps: int,
+    dt: float,
+    repeats: int,
+    memory: float,
+    segment=None,
+    shared=False,
 ) -> dict:
     """One kind of evaluation in this process: compile time, median time, memory."""
     import jax
     import jax.numpy as jnp
 
     from jgsmc.app import config as C
-    from jgsmc.app.tuning import build_problem, parse_tuning
+    from jgsmc.app.tuning import build_problem, parse_tuning, varying
     from tuning.loss import make_loss, planned_checkpoint
     from tuning.optimize import make_gradient
     from tuning.params import unconstrain
@@ -64,19 +72,21 @@ def measure(
     scn = problem.sampler.sample(jax.random.key(0), batch)
     theta = jnp.asarray(unconstrain(problem.gm))
     lam = jnp.asarray(settings.loss.effort_weight)
-    forward = jax.jit(make_loss(problem.task, problem.gm, settings.loss))
+    mask = varying(problem) if shared else None  # what jgsmc tune passes (--shared-leaves)
+    task, gm, spec = problem.task, problem.gm, settings.loss
+    forward = jax.jit(make_loss(task, gm, spec, varying=mask))
     if kind == "forward-only":
         fn = forward
     elif kind == "forward-mode":
-        fn = make_gradient(problem.task, problem.gm, settings.loss, "forward")
+        fn = make_gradient(task, gm, spec, "forward", varying=mask)
     else:
         budget = memory * 2**30 if kind == "reverse" else None
         remat = segment if segment and kind in ("reverse", "reverse-recompute") else REMAT[kind]
-        fn = make_gradient(problem.task, problem.gm, settings.loss, "reverse", remat, budget)
+        fn = make_gradient(task, gm, spec, "reverse", remat, budget, mask)
     args = (theta, scn, lam)
     kept = steps if kind == "reverse-noremat" else 0
     if kind == "reverse":
-        plan = planned_checkpoint(problem.task, problem.gm, settings.loss, remat, budget, *args)
+        plan = planned_checkpoint(task, gm, spec, remat, budget, *args, mask)
         kept = plan.keep_last
     t = time.perf_counter()
     compiled = fn.lower(*args).compile()
@@ -92,6 +102,7 @@ def measure(
     return {
         "kind": kind,
         "memory_gib": memory if kind == "reverse" else None,
+        "shared_leaves": shared,
         "kept_steps": kept,
         "segment": segment if kind in ("reverse", "reverse-recompute") else None,
         "batch": batch,
@@ -123,23 +134,27 @@ def _interleaved(f, forward, args, repeats: int):
     return times, fwd_times
 
 
-def run_child(kind, batch, steps, dt, repeats, memory, segment=None) -> dict:
-    cmd = [
-        sys.executable,
-        __file__,
-        "--one",
-        kind,
-        "--batches",
-        str(batch),
-        "--steps",
-        str(steps),
-        "--dt",
-        str(dt),
-        "--repeats",
-        str(repeats),
-        "--memory",
-        str(memory),
-    ] + (["--segment", str(segment)] if segment else [])
+def run_child(kind, batch, steps, dt, repeats, memory, segment=None, shared=False) -> dict:
+    cmd = (
+        [
+            sys.executable,
+            __file__,
+            "--one",
+            kind,
+            "--batches",
+            str(batch),
+            "--steps",
+            str(steps),
+            "--dt",
+            str(dt),
+            "--repeats",
+            str(repeats),
+            "--memory",
+            str(memory),
+        ]
+        + (["--segment", str(segment)] if segment else [])
+        + (["--shared-leaves"] if shared else [])
+    )
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if out.returncode:
         tail = out.stderr.strip().splitlines()[-1:] or ["(no output)"]
@@ -167,7 +182,8 @@ def table(records: list[dict]) -> str:
 def _label(r: dict) -> str:
     memory = f" ({r['memory_gib']:g} GiB)" if r.get("memory_gib") is not None else ""
     segment = f", segments of {r['segment']}" if r.get("segment") else ""
-    return r["kind"] + memory + segment
+    shared = ", shared leaves once" if r.get("shared_leaves") else ""
+    return r["kind"] + memory + segment + shared
 
 
 def main(argv=None) -> int:
@@ -186,20 +202,33 @@ def main(argv=None) -> int:
     p.add_argument(
         "--segment", type=int, help="reverse, reverse-recompute: steps per checkpointed segment"
     )
+    p.add_argument(
+        "--shared-leaves",
+        action="store_true",
+        help="pass the leaves the sampler does not draw once, as jgsmc tune does",
+    )
     p.add_argument("--json", type=Path, help="write the records here")
     p.add_argument("--one", choices=KINDS + EXTRA, help=argparse.SUPPRESS)  # the child process
     args = p.parse_args(argv)
     if args.one:
-        rec = measure(
-            args.one, args.batches[0], args.steps, args.dt, args.repeats, args.memory, args.segment
-        )
+        one = (args.one, args.batches[0], args.steps, args.dt, args.repeats, args.memory)
+        rec = measure(*one, args.segment, args.shared_leaves)
         print(json.dumps(rec))
         return 0
     records = []
     for batch in args.batches:
         for kind in args.kinds:
             records.append(
-                run_child(kind, batch, args.steps, args.dt, args.repeats, args.memory, args.segment)
+                run_child(
+                    kind,
+                    batch,
+                    args.steps,
+                    args.dt,
+                    args.repeats,
+                    args.memory,
+                    args.segment,
+                    args.shared_leaves,
+                )
             )
             r = records[-1]
             print(f"B={batch} {kind}: {r['median_s']:.3g} s", file=sys.stderr, flush=True)

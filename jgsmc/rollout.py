@@ -393,22 +393,22 @@ def _closed_loop(plant, controller, static: Sim, gains, scenario, dt, t_window, 
         stats = update_stats(stats, k, t, t_window, aux.e, aux.tau, aux.inside, aux.margin, bad)
         return (x_new, stats, sampled), (t, x.q, x.dq, aux)
 
-    def _with_lag_state(x0: SimState) -> SimState:
-        # The lag starts at the law's (clipped) torque at t = 0: the arm is not
-        # dropped while the actuator winds up.
-        if scenario.torque_lag is None:
-            return x0
-        out0 = field(None, None, jnp.zeros((), dtype), x0._replace(act=x0.q))[1].out
-        return x0._replace(act=_clip_torque(scenario, out0.tau))
-
     def init(index_dtype):
         ctrl0 = controller.init(gains, scenario.nominal, 0.0, scenario.q0, scenario.dq0)
         cost0 = split_leaves(zero_integrals(n, dtype), n)
-        x0 = _with_lag_state(SimState(scenario.q0, scenario.dq0, ctrl0, cost0))
+        lagged = scenario.torque_lag is not None
+        # The lag state's slot gets q0 as a placeholder: the law's output does not read it.
+        x0 = SimState(scenario.q0, scenario.dq0, ctrl0, cost0, scenario.q0 if lagged else None)
         stats0 = split_leaves(init_stats(n, dtype), n)
+        sampled_law = hold and (static.control.period > 1 or static.control.delay)
         sampled = None
-        if hold and (static.control.period > 1 or static.control.delay):
-            out0 = field(None, None, jnp.zeros((), dtype), x0)[1].out
+        if lagged or sampled_law:
+            out0 = field(None, None, jnp.zeros((), dtype), x0)[1].out  # the law at t = 0
+        if lagged:
+            # The lag starts at the law's (clipped) torque at t = 0: the arm is not
+            # dropped while the actuator winds up.
+            x0 = x0._replace(act=_clip_torque(scenario, out0.tau))
+        if sampled_law:
             sampled = Sampled(out0, (out0.tau,) * static.control.delay)
         return x0, stats0._replace(bad_step=jnp.asarray(-1, index_dtype)), sampled
 
