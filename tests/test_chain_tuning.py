@@ -98,7 +98,7 @@ def panda_problem():
 @pytest.mark.slow
 def test_panda_gsmc_loss_gradient_matches_central_differences():
     task, gm, spec, scn = panda_problem()
-    vg = make_gradient(task, gm, spec, "reverse")  # remat=True: checkpointed segments
+    vg = make_gradient(task, gm, spec, "reverse", True)  # checkpointed segments, as the config
     theta = jnp.asarray(unconstrain(gm)) + 0.05  # off the round starting values
     lam = as_weight(spec.effort_weight)
     value, grad, aux = vg(theta, scn, lam)
