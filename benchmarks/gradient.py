@@ -207,9 +207,20 @@ def main(argv=None) -> int:
         action="store_true",
         help="pass the leaves the sampler does not draw once, as jgsmc tune does",
     )
+    p.add_argument(
+        "--xla-loops",
+        choices=["fused", "thunks"],
+        default="fused",
+        help="XLA:CPU's step loops compiled whole, as the jgsmc command runs them "
+        "(jgsmc.xla_cpu), or XLA's default thunks",
+    )
     p.add_argument("--json", type=Path, help="write the records here")
     p.add_argument("--one", choices=KINDS + EXTRA, help=argparse.SUPPRESS)  # the child process
     args = p.parse_args(argv)
+    if args.xla_loops == "fused" and not args.one:  # the children inherit XLA_FLAGS
+        from jgsmc import xla_cpu
+
+        xla_cpu.enable_fused_loops()
     if args.one:
         one = (args.one, args.batches[0], args.steps, args.dt, args.repeats, args.memory)
         rec = measure(*one, args.segment, args.shared_leaves)

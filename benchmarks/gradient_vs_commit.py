@@ -9,7 +9,10 @@ alternated, so load from other jobs hits both alike), which builds
 configs/tune.toml's loss for a training batch of ``--batch`` arms, compiles its
 value-and-gradient, and times ``--calls`` calls (median). Prints both medians,
 their ratio, and the two losses and gradients (they must agree). float64, the
-config's horizon and dt, its checkpointing and memory budget.
+config's horizon and dt, its checkpointing and memory budget. ``--loops`` sets
+how XLA:CPU runs this checkout's step loops (default 'fused', as the ``jgsmc``
+command runs them, jgsmc.xla_cpu), ``--other-loops`` the other commit's
+(default 'thunks', XLA's default, as that commit ran).
 """
 
 from __future__ import annotations
@@ -58,8 +61,12 @@ print(json.dumps({"median": times[len(times) // 2], "first": first, "loss": floa
 """
 
 
-def measure(checkout: Path, batch: int, mode: str, calls: int) -> dict:
+def measure(checkout: Path, batch: int, mode: str, calls: int, loops: str) -> dict:
+    from jgsmc import xla_cpu
+
     env = {"PYTHONPATH": str(checkout), "PATH": "/usr/bin:/bin", "JAX_PLATFORMS": "cpu"}
+    if loops == "fused":
+        env["XLA_FLAGS"] = xla_cpu.fused_loops_flag()
     out = subprocess.run(
         [sys.executable, "-c", CHILD, str(batch), mode, str(calls)],
         cwd=tempfile.gettempdir(),  # so that neither checkout is found by the cwd
@@ -78,6 +85,8 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3, help="alternated subprocess pairs")
     p.add_argument("--calls", type=int, default=3, help="timed calls per subprocess")
     p.add_argument("--modes", nargs="+", default=["reverse"], choices=["reverse", "forward"])
+    p.add_argument("--loops", choices=["fused", "thunks"], default="fused", help="this checkout")
+    p.add_argument("--other-loops", choices=["fused", "thunks"], default="thunks")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         other = Path(tmp) / "other"
@@ -87,8 +96,12 @@ def main() -> None:
             for mode in args.modes:
                 runs = {"this checkout": [], args.commit: []}
                 for _ in range(args.repeats):
-                    runs["this checkout"].append(measure(ROOT, args.batch, mode, args.calls))
-                    runs[args.commit].append(measure(other, args.batch, mode, args.calls))
+                    runs["this checkout"].append(
+                        measure(ROOT, args.batch, mode, args.calls, args.loops)
+                    )
+                    runs[args.commit].append(
+                        measure(other, args.batch, mode, args.calls, args.other_loops)
+                    )
                 report(mode, args, runs)
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(other)])
@@ -100,7 +113,10 @@ def report(mode: str, args, runs: dict) -> None:
     rel = max(
         abs(a - b) / max(abs(b), 1e-30) for a, b in zip(new["grad"], old["grad"], strict=True)
     )
-    print(f"{mode} mode, B = {args.batch}: loss and gradient of configs/tune.toml")
+    print(
+        f"{mode} mode, B = {args.batch}: loss and gradient of configs/tune.toml "
+        f"(loops: this checkout {args.loops}, {args.commit} {args.other_loops})"
+    )
     for k, v in runs.items():
         first = statistics.median(r["first"] for r in v)
         print(f"  {k}: {med[k]:.3f} s per call (median of {args.repeats} x {args.calls}), "

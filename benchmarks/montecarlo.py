@@ -13,7 +13,9 @@ peer is checked against jgsmc's trajectories (float64, 1 s, sampled arms).
 jgsmc also runs a second way, as ``jgsmc montecarlo`` runs a study: the
 leaves every sample shares (nominal model, reference, gains, torque limit)
 passed once, unbatched (``evaluate(..., varying=mask)``), the same split of
-per-sample and shared inputs the numba peer gets.
+per-sample and shared inputs the numba peer gets. Every jgsmc row runs XLA:CPU's
+step loops fused, as the ``jgsmc`` command does (jgsmc.xla_cpu), except one
+float64 row on XLA's default thunks, for reference.
 Also: single-rollout latency, compile time and peak memory (ru_maxrss of the
 B = 10 000 subprocess). Every CPU row runs with JAX_PLATFORMS=cpu. Where
 JAX finds a GPU (or another accelerator), the same run adds its rows: float32
@@ -54,6 +56,7 @@ LABELS = {
     "jax32x2": "jgsmc f32, 2 dev",
     "jax64s": "jgsmc f64, shared",
     "jax32s": "jgsmc f32, shared",
+    "jax64t": "jgsmc f64, thunks",
 }
 JAX_ROWS = tuple(LABELS)
 BEGIN, END = "<!-- montecarlo-benchmark:begin -->", "<!-- montecarlo-benchmark:end -->"
@@ -304,17 +307,25 @@ def spawn(
     devices=1,
     backend: str | None = "cpu",
     shared=False,
+    loops="fused",
 ) -> dict:
     """Run one worker in a fresh process. backend: JAX_PLATFORMS for it; None
     leaves JAX its default (the accelerator), since a JAX platform name such
-    as 'gpu' is not always a valid JAX_PLATFORMS value."""
+    as 'gpu' is not always a valid JAX_PLATFORMS value. loops: 'fused' runs
+    XLA:CPU's step loops compiled whole, as the jgsmc command does
+    (jgsmc.xla_cpu); 'thunks' is XLA's default, a kernel launch per op."""
+    from jgsmc import xla_cpu
+
     env = dict(os.environ)
     env.pop("XLA_FLAGS", None)
     env.pop("JAX_PLATFORMS", None)
     if backend is not None:
         env["JAX_PLATFORMS"] = backend
-    if devices > 1:
-        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    flags = f"--xla_force_host_platform_device_count={devices}" if devices > 1 else ""
+    if loops == "fused":
+        flags = xla_cpu.with_fused_loops(flags)
+    if flags:
+        env["XLA_FLAGS"] = flags
     cmd = [
         sys.executable,
         __file__,
@@ -328,7 +339,11 @@ def spawn(
     cmd += ["--cases", json.dumps(cases)] if cases else []
     cmd += ["--shared"] if shared else []
     where = backend or "default backend"
-    print(f"  {kind} {precision} {where} devices={devices} ...", file=sys.stderr, flush=True)
+    print(
+        f"  {kind} {precision} {where} devices={devices} loops={loops} ...",
+        file=sys.stderr,
+        flush=True,
+    )
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
     line = next((ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")), None)
     if out.returncode or line is None:
@@ -403,6 +418,9 @@ def measure(cases, repeats: int) -> dict:
         "jax32s": spawn("jax", precision="float32", cases=cases[1:], repeats=repeats, shared=True)[
             "result"
         ],
+        "jax64t": spawn("jax", precision="float64", cases=cases, repeats=repeats, loops="thunks")[
+            "result"
+        ],
         "mem64": spawn("jax", precision="float64", cases=big, repeats=1)["peak_mb"],
         "mem32": spawn("jax", precision="float32", cases=big, repeats=1)["peak_mb"],
         "mem_base": spawn("jax", precision="float64", cases=[[100, 10]], repeats=1)["peak_mb"],
@@ -445,6 +463,8 @@ def table(m: dict) -> str:
         "",
         "Throughput in M sample-steps/s (wall, median). 'shared': the leaves every "
         "sample shares passed once (as `jgsmc montecarlo` passes them; the peer's split). "
+        "Every jgsmc column but 'thunks' runs XLA:CPU's loops fused, as the jgsmc command "
+        "does (jgsmc.xla_cpu); 'thunks' is XLA's default. "
         "Ratios use the best jgsmc column of that precision; NumPy timed over "
         + ", ".join(f"{s} steps at B = {b}" for b, s in NUMPY_STEPS.items())
         + ".",

@@ -1,6 +1,7 @@
 """Compile time and run time of the paper's 10 s rollout (dt = 1 ms) per controller.
 
     python benchmarks/rollout.py [--repeats 15] [--steps 10000] [--precision float64]
+                                 [--xla-loops fused|thunks]
 
 Each law runs the paper scenario (Section 4.1 uncertainty) through one jitted
 rollout. Compile time is the first call (trace + XLA compile); run time is
@@ -68,7 +69,18 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=10_000)
     ap.add_argument("--save-every", type=int, default=10, help="0: keep no trajectory")
     ap.add_argument("--precision", choices=["float64", "float32"], default="float64")
+    ap.add_argument(
+        "--xla-loops",
+        choices=["fused", "thunks"],
+        default="fused",
+        help="XLA:CPU's step loops compiled whole, as the jgsmc command runs them "
+        "(jgsmc.xla_cpu), or XLA's default thunks",
+    )
     args = ap.parse_args(argv)
+    if args.xla_loops == "fused":
+        from jgsmc import xla_cpu
+
+        xla_cpu.enable_fused_loops()  # before JAX starts: XLA reads it once
     jax.config.update("jax_enable_x64", args.precision == "float64")
     import jax.numpy as jnp
 
@@ -79,7 +91,7 @@ def main(argv=None):
     save_every = args.save_every or None
     print(
         f"# rollout benchmark: {args.steps} steps of 1 ms, {args.precision}, "
-        f"save_every={save_every}, {args.repeats} repeats"
+        f"save_every={save_every}, {args.repeats} repeats, XLA:CPU loops {args.xla_loops}"
     )
     cpu = platform.processor() or platform.machine()
     print(f"# jax {jax.__version__}, {jax.devices()[0].platform}, {cpu}")

@@ -12,10 +12,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from pathlib import Path
 
 from jgsmc import __version__
 from jgsmc.app import interrupt
 from jgsmc.app.errors import ConfigError
+from jgsmc.app.runs import partial_path
 
 # command -> (module, one-line help)
 COMMANDS = {
@@ -56,6 +58,9 @@ def _main(argv: list[str]) -> int:
             )
             return 2
         interrupt.set_prefix(f"jgsmc {args._name}")
+        from jgsmc.app import xla_loops  # before JAX starts: XLA reads it once
+
+        xla_loops.apply(args._name, _config_path(args))
         return int(interrupt.run(lambda: args._command(args) or 0))
     except SystemExit as e:  # argparse: --help, --version (0) and usage errors (2)
         return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
@@ -65,6 +70,15 @@ def _main(argv: list[str]) -> int:
     except KeyboardInterrupt:  # outside interrupt.run (argument parsing, imports)
         print("jgsmc: interrupted; nothing was written", file=sys.stderr)
         return 130
+
+
+def _config_path(args) -> Path | None:
+    """The config the command will load, for jgsmc.app.xla_loops to read first."""
+    if getattr(args, "config", None):
+        return Path(args.config)
+    if getattr(args, "resume", False) and getattr(args, "out", None):
+        return partial_path(Path(args.out)) / "config.resolved.toml"
+    return None
 
 
 class _Parser(argparse.ArgumentParser):

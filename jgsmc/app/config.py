@@ -294,9 +294,13 @@ def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
             "control_period",
             "control_delay",
             "t_window",
+            "xla_loops",
         ),
         where,
     )
+    # How XLA:CPU runs the step loops (jgsmc.app.xla_loops reads it before JAX
+    # starts); results do not depend on it, so it is checked here and kept out of raw.
+    choice(t.get("xla_loops", "auto"), f"{where}.xla_loops", ("auto", "fused", "thunks"))
     dt = number(t.get("dt", 0.001), f"{where}.dt", Field(False, bound="> 0"))
     horizon = number(t.get("horizon", 10.0), f"{where}.horizon", Field(False, bound="> 0"))
     ratio = horizon / dt

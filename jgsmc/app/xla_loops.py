@@ -1,0 +1,78 @@
+"""How a ``jgsmc`` command has XLA:CPU run its step loops: fused or on thunks.
+
+XLA reads the choice once, when JAX starts, and loading a config starts JAX; so
+this reads the config's TOML itself, before anything else, for
+``[simulation] xla_loops``:
+
+- ``"fused"``: every step loop compiled as one function (jgsmc.xla_cpu), several
+  times faster at small batches and for the 2-D tuning gradients;
+- ``"thunks"``: XLA's default, a kernel launch per op;
+- ``"auto"`` (the default): fused, except where a command differentiates a 3-D
+  chain (``tune``, ``compare``, ``pareto`` with ``model`` one of CHAIN_MODELS):
+  its gradient's loop body is too large to compile whole in reasonable time
+  (the Panda's took 11 x longer to compile, docs/performance.md).
+
+The environment variable ``JGSMC_XLA_LOOPS=fused|thunks`` overrides the config;
+an ``XLA_FLAGS`` that sets the threshold itself overrides both. The results do
+not depend on the choice (tests/test_xla_cpu.py), only the time.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+
+from jgsmc import xla_cpu
+from jgsmc.app.config import CHAIN_MODELS
+from jgsmc.app.errors import ConfigError
+
+DIFFERENTIATING = ("tune", "compare", "pareto")
+
+
+def choose(command: str, config: Path | None) -> str:
+    """'fused' or 'thunks' for ``command`` on ``config``.
+
+    Args:
+      command: the subcommand's name.
+      config: the config file it will load (None: a built-in 2-D one); an
+        unreadable file reads as 'auto' here and gets its one-line error from
+        the config loader later.
+    """
+    env = os.environ.get(xla_cpu.ENV)
+    if env is not None:
+        if env not in ("fused", "thunks"):
+            raise ConfigError(xla_cpu.ENV, f"is '{env}'", "use 'fused' or 'thunks'")
+        return env
+    raw = _peek(config)
+    sim = raw.get("simulation") if isinstance(raw.get("simulation"), dict) else {}
+    setting = sim.get("xla_loops", "auto")
+    if setting in ("fused", "thunks"):
+        return setting
+    plant = raw.get("plant") if isinstance(raw.get("plant"), dict) else {}
+    chain = plant.get("model") in CHAIN_MODELS
+    return "thunks" if chain and command in DIFFERENTIATING else "fused"
+
+
+def apply(command: str, config: Path | None) -> str:
+    """Set XLA's loop threshold for this process as :func:`choose` says, if JAX
+    has not started yet (a command run inside a process that already computed,
+    such as a test or a notebook, keeps that process's setting). Returns the
+    choice."""
+    how = choose(command, config)
+    if how == "fused":
+        try:
+            xla_cpu.enable_fused_loops()
+        except RuntimeError:
+            pass
+    return how
+
+
+def _peek(config: Path | None) -> dict:
+    if config is None:
+        return {}
+    try:
+        with open(config, "rb") as f:
+            return tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError, ValueError):
+        return {}
