@@ -78,6 +78,7 @@ nav:
   - API reference:
       - Rollout: api/rollout.md
       - Simulation options: api/sim.md
+      - "XLA:CPU loops": api/xla-cpu.md
       - Plants: api/plants.md
       - 3-D chains: api/chains.md
       - Controllers: api/controllers.md

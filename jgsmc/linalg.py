@@ -130,12 +130,66 @@ def safe_sqrt(x: Array) -> Array:
 
 
 def max_eigenvalue_sym(a) -> Array:
-    """Largest eigenvalue of a symmetric matrix (closed form for 2 x 2; its derivative
-    is finite at a repeated eigenvalue, where the true one is not defined)."""
+    """Largest eigenvalue of a symmetric matrix (an array or nested tuples of
+    scalars): closed form for 2 x 2, cyclic Jacobi sweeps above. Its derivative is
+    finite at a repeated eigenvalue, where the true one is not defined.
+
+    Jacobi for n <= JACOBI_MAX_N, not ``eigvalsh``: the LAPACK call that lowers to
+    is a custom call, which keeps XLA:CPU from compiling the step loop around it
+    as one function (jgsmc.xla_cpu): a 4-link GSMC rollout at B = 1 runs 8 x
+    faster fused with Jacobi (benchmarks/compile_links.py). Above, the sweeps'
+    n^2 rotations cost more than they save: the Panda's rollout compiled 3 x
+    slower with them.
+
+    Args:
+      a: the (n, n) symmetric matrix.
+    """
     if len(a) == 2:
         mean, half_gap = 0.5 * (a[0][0] + a[1][1]), 0.5 * (a[0][0] - a[1][1])
         return mean + safe_sqrt(half_gap**2 + a[0][1] ** 2)
-    return jnp.linalg.eigvalsh(like(a, None) if isinstance(a, tuple) else a)[-1]
+    n = len(a)
+    if n > JACOBI_MAX_N:
+        return jnp.linalg.eigvalsh(like(a, None) if isinstance(a, tuple) else a)[-1]
+    w = [[a[i][j] for j in range(n)] for i in range(n)]
+    for _ in range(JACOBI_SWEEPS):
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                _rotate(w, p, q)
+    top = w[0][0]
+    for i in range(1, n):
+        top = jnp.maximum(top, w[i][i])
+    return top
+
+
+# Cyclic Jacobi converges quadratically once the off-diagonal is small; for n <= 7
+# six sweeps leave it below rounding on SPD matrices of condition up to 1e8
+# (tests/test_linalg.py checks the eigenvalue against eigvalsh to 1e-13).
+JACOBI_SWEEPS = 6
+JACOBI_MAX_N = 4
+
+
+def _rotate(w, p: int, q: int) -> None:
+    """One Jacobi rotation zeroing w[p][q] in place (Numerical Recipes' update,
+    symmetric storage: both triangles kept)."""
+    apq, diff = w[p][q], w[q][q] - w[p][p]
+    # theta = diff / (2 apq) beyond 5e49 (or apq = 0): t = 1 / (2 theta) = apq / diff to
+    # rounding, computed so; the general formula never sees that apq, whose derivative
+    # through theta would be 0 x inf in reverse mode.
+    small = (jnp.abs(apq) * 1e50 < jnp.abs(diff)) | (apq == 0)
+    theta = diff / (2 * jnp.where(small, 1.0, apq))
+    t = jnp.where(theta >= 0, 1.0, -1.0) / (jnp.abs(theta) + jnp.sqrt(theta * theta + 1.0))
+    t = jnp.where(small, apq / jnp.where(diff == 0, 1.0, diff), t)
+    c = 1.0 / jnp.sqrt(t * t + 1.0)
+    s = t * c
+    for r in range(len(w)):
+        if r in (p, q):
+            continue
+        wrp, wrq = w[r][p], w[r][q]
+        w[r][p] = w[p][r] = c * wrp - s * wrq
+        w[r][q] = w[q][r] = s * wrp + c * wrq
+    w[p][p] = w[p][p] - t * apq
+    w[q][q] = w[q][q] + t * apq
+    w[p][q] = w[q][p] = jnp.zeros_like(apq)
 
 
 def matvec(a, x):

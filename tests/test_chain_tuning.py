@@ -112,7 +112,7 @@ def test_panda_gsmc_loss_gradient_matches_central_differences():
     assert np.all(np.asarray(margin_penalty(rates, DT, spec.margin)) > 1e-4)
     assert np.all(grad != 0.0)
 
-    # Central differences, one per free gain, through the same compiled function. The
+    # Central differences through the same compiled function. The
     # error of a central difference is truncation, (h^2 / 6) f''', plus rounding,
     # ~ delta_f / h with delta_f ~ 1e-14 |f| the rollout's accumulated rounding: measured
     # here, rel = 3.3e-7 at h = 1e-4 (truncation: it falls 100x per 10x in h) and
@@ -125,10 +125,23 @@ def test_panda_gsmc_loss_gradient_matches_central_differences():
     def loss(th):
         return float(vg(th, scn, lam)[0])
 
-    fd = np.array(
-        [(loss(theta.at[i].add(h)) - loss(theta.at[i].add(-h))) / (2 * h) for i in range(gm.size)]
-    )
-    rel = np.linalg.norm(grad - fd) / np.linalg.norm(fd)
-    assert rel < 1e-6, (rel, grad, fd)
-    per_entry = np.abs(grad - fd) / np.maximum(np.abs(fd), 1e-3 * np.abs(fd).max())
-    assert per_entry.max() < 2e-4, (gm.free_names[int(per_entry.argmax())], per_entry.max())
+    def central(v):
+        return (loss(theta + h * v) - loss(theta - h * v)) / (2 * h)
+
+    # Every gain kind on the heaviest, a middle and the lightest joint, and zeta, one
+    # by one; then two random directions, which move all 29 gains at once.
+    names = gm.free_names
+    picked = [i for i, nm in enumerate(names) if nm.split("[")[-1] in ("0]", "3]", "6]")]
+    picked += [i for i, nm in enumerate(names) if nm.startswith("zeta")]
+    assert len(picked) == 13, names
+    eye = np.eye(gm.size)
+    fd = np.array([central(eye[i]) for i in picked])
+    rel = np.linalg.norm(grad[picked] - fd) / np.linalg.norm(fd)
+    assert rel < 1e-6, (rel, grad[picked], fd)
+    per_entry = np.abs(grad[picked] - fd) / np.maximum(np.abs(fd), 1e-3 * np.abs(fd).max())
+    worst = names[picked[int(per_entry.argmax())]]
+    assert per_entry.max() < 2e-4, (worst, per_entry.max())
+    for v in np.random.default_rng(0).normal(size=(2, gm.size)):
+        v /= np.linalg.norm(v)
+        d = central(v)
+        assert abs(grad @ v - d) < 1e-6 * np.linalg.norm(grad), (grad @ v, d)

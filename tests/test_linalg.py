@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jgsmc.linalg import matvec, spd_solve
+from jgsmc.linalg import matvec, max_eigenvalue_sym, spd_solve
 
 
 def spd(n: int, seed: int) -> jnp.ndarray:
@@ -42,3 +42,33 @@ def test_matvec_is_the_matrix_product():
     np.testing.assert_allclose(matvec(a, x), a @ x, rtol=1e-14)
     xs = jnp.stack([x, 2.0 * x + 1.0], axis=-1)  # (n, m): the solve's matrix right-hand side
     np.testing.assert_allclose(matvec(a, xs), a @ xs, rtol=1e-14)
+
+
+def _spd(rng, n, cond):
+    q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    return (q * np.geomspace(1.0, cond, n)) @ q.T
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])  # Jacobi to 4, LAPACK above
+def test_largest_eigenvalue_by_jacobi_matches_lapack_with_its_derivative(n):
+    rng = np.random.default_rng(n)
+    for cond in (1.0 + 1e-3, 10.0, 1e4, 1e8):
+        a = _spd(rng, n, cond) * rng.uniform(0.1, 10.0)
+        got = float(max_eigenvalue_sym(jnp.asarray(a)))
+        want = np.linalg.eigvalsh(a)[-1]
+        assert abs(got - want) <= 1e-13 * want, (cond, got, want)
+        rows = tuple(tuple(jnp.asarray(a[i, j]) for j in range(n)) for i in range(n))
+        assert float(max_eigenvalue_sym(rows)) == got  # nested scalars: the same arithmetic
+        # d lambda_max / dA = v v^T for a simple top eigenvalue.
+        w, v = np.linalg.eigh(a)
+        if w[-1] - w[-2] > 1e-6 * w[-1]:
+            g = np.asarray(jax.grad(lambda m: max_eigenvalue_sym(m))(jnp.asarray(a)))
+            sym = 0.5 * (g + g.T)
+            np.testing.assert_allclose(sym, np.outer(v[:, -1], v[:, -1]), atol=1e-9)
+
+
+def test_largest_eigenvalue_is_differentiable_where_it_repeats():
+    for a in (np.eye(4), np.diag([3.0, 3.0, 1.0]), np.diag([2.0, 5.0, 5.0, 1.0])):
+        g = np.asarray(jax.grad(lambda m: max_eigenvalue_sym(m))(jnp.asarray(a)))
+        assert np.all(np.isfinite(g)) and abs(np.trace(g) - 1.0) < 1e-12
+        assert float(max_eigenvalue_sym(jnp.asarray(a))) == a.max()
