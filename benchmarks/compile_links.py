@@ -33,7 +33,9 @@ def config_text(n: int, solver: str) -> str:
     mass = [4.8152, 0.7134] + [0.5] * (n - 2)
     length = [0.300, 0.268] + [0.2] * (n - 2)
     com = [x / 2 for x in length]
-    inertia = [7.462, 0.106] + [m * ell**2 / 12 + 0.02 for m, ell in zip(mass[2:], length[2:])]
+    inertia = [7.462, 0.106] + [
+        m * ell**2 / 12 + 0.02 for m, ell in zip(mass[2:], length[2:], strict=True)
+    ]
     phase = [k * 1.5707963267948966 for k in range(n)]
     return f"""
 precision = "float64"
