@@ -3,8 +3,8 @@
     python benchmarks/compile_links.py [--links 2 3 4 5 6 7] [--solvers rk4 rk4-loop]
                                        [--xla-loops fused thunks]
 
-Each arm is configs/tune-4link.toml's setting grown to n links: model "planar"
-with uniform rods (1 kg, 0.3 m, I = m l^2 / 12) after the paper's two links, the
+Each arm is configs/tune-4link.toml's setting grown to n links: model "planar",
+the paper's two links, then links of 0.5 kg and 0.2 m (I = m l^2 / 12 + 0.02), the
 Section 4.1 uncertainty at every joint, a sinusoid reference a quarter period
 apart per joint, GSMC with the config's starting gains, float64, 1 ms steps,
 metrics only. Each (n, solver, loops) runs in a fresh process (no compile cache
