@@ -2,6 +2,7 @@
 compile time and peak memory.
 
     python benchmarks/panda_rollout.py [--batch 1000] [--horizon 10] [--repeats 1] [--solver rk4]
+                                       [--xla-loops fused|thunks]
 
 The closed loop of configs/panda.toml's GSMC controller (nominal URDF model; the
 true arm with the config's payload and friction), RK4 at the config's dt (1 ms), B
@@ -51,7 +52,18 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--config", default=str(ROOT / "configs" / "panda-montecarlo.toml"))
     ap.add_argument("--solver", choices=METHODS, help="default: the config's [simulation] solver")
+    ap.add_argument(
+        "--xla-loops",
+        choices=["fused", "thunks"],
+        default="fused",
+        help="XLA:CPU's step loops compiled whole, as jgsmc montecarlo runs this config "
+        "(jgsmc.xla_cpu), or XLA's default thunks",
+    )
     args = ap.parse_args()
+    if args.xla_loops == "fused":
+        from jgsmc import xla_cpu
+
+        xla_cpu.enable_fused_loops()  # before JAX starts: XLA reads it once
 
     cfg = C.load_config(args.config)
     C.apply_precision(cfg)
