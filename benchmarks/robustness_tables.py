@@ -2,7 +2,8 @@
 
     jgsmc montecarlo configs/montecarlo.toml      --out runs/robustness-montecarlo
     jgsmc montecarlo configs/montecarlo-hard.toml --out runs/robustness-montecarlo-hard
-    python benchmarks/robustness_tables.py runs/robustness-montecarlo runs/robustness-montecarlo-hard
+    python benchmarks/robustness_tables.py runs/robustness-montecarlo \
+        runs/robustness-montecarlo-hard
 
 Reads each run's summary.json (statistics, tolerances, paired wins), its
 chunk files (the decimated error trajectories, for the settling time) and
@@ -65,9 +66,8 @@ def main(runs: list[Path]) -> None:
     summaries = dict(zip(MODELS, map(stats, runs), strict=True))
     w = next(iter(summaries.values()))["study"]["t_window"]
     print(f"Answer: max error t >= {w:g} s [deg], median / p95 / worst per joint, P(> 0.2)\n")
-    print(
-        "| model | controller | median, joint 1 / 2 | p95, joint 1 / 2 | worst, joint 1 / 2 | P(> 0.2°) |"
-    )
+    print("| model | controller | median, joint 1 / 2 | p95, joint 1 / 2 "
+          "| worst, joint 1 / 2 | P(> 0.2°) |")  # fmt: skip
     print("|---|---|---|---|---|---|")
     for model, s in summaries.items():
         for i, law in enumerate(LAWS):
