@@ -58,10 +58,7 @@ def _main(argv: list[str]) -> int:
             )
             return 2
         interrupt.set_prefix(f"jgsmc {args._name}")
-        from jgsmc.app import xla_loops  # before JAX starts: XLA reads it once
-
-        xla_loops.apply(args._name, _config_path(args))
-        return int(interrupt.run(lambda: args._command(args) or 0))
+        return int(interrupt.run(lambda: _command(args)))
     except SystemExit as e:  # argparse: --help, --version (0) and usage errors (2)
         return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     except ConfigError as e:
@@ -70,6 +67,16 @@ def _main(argv: list[str]) -> int:
     except KeyboardInterrupt:  # outside interrupt.run (argument parsing, imports)
         print("jgsmc: interrupted; nothing was written", file=sys.stderr)
         return 130
+
+
+def _command(args) -> int:
+    """The chosen command, after choosing how XLA:CPU runs its loops (before JAX
+    starts: XLA reads that once). In the worker thread of ``interrupt.run``, so a
+    Ctrl-C during these imports is answered at once too."""
+    from jgsmc.app import xla_loops
+
+    xla_loops.apply(args._name, _config_path(args))
+    return args._command(args) or 0
 
 
 def _config_path(args) -> Path | None:
