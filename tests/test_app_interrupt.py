@@ -245,7 +245,10 @@ def test_after_sigkill_resume_takes_over_the_stale_lock_and_gives_the_same_metri
         assert n >= 1, key  # save_every: [simulation]'s and [montecarlo]'s
     text = text.replace("\n[montecarlo]\n", '\n[montecarlo]\ncontrollers = ["GSMC"]\n', 1)
     (tmp_path / "c.toml").write_text(text)
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # The resumed and reference runs below are in-process, on XLA's thunks
+    # (tests/conftest.py); fused loops round differently in the last bit, so the
+    # killed run uses thunks too, as a real resume uses the setting of the first run.
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "JGSMC_XLA_LOOPS": "thunks"}
     cmd = [sys.executable, "-m", "jgsmc", "montecarlo", "c.toml", "--out", "out"]
     proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stderr=subprocess.DEVNULL)
     chunks = tmp_path / ".out.partial" / "chunks"
