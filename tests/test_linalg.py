@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jgsmc import linalg
 from jgsmc.linalg import matvec, max_eigenvalue_sym, spd_solve
 
 
@@ -49,8 +50,11 @@ def _spd(rng, n, cond):
     return (q * np.geomspace(1.0, cond, n)) @ q.T
 
 
-@pytest.mark.parametrize("n", [3, 4, 5])  # Jacobi to 4, LAPACK above
-def test_largest_eigenvalue_by_jacobi_matches_lapack_with_its_derivative(n):
+@pytest.mark.parametrize("n", [3, 4, 5, 6, 7])
+def test_largest_eigenvalue_by_jacobi_matches_lapack_with_its_derivative(n, monkeypatch):
+    # The sweeps themselves at every arm size, including those that use eigvalsh by
+    # default (JACOBI_MAX_N), so the sweep count is checked where it is tightest.
+    monkeypatch.setattr(linalg, "JACOBI_MAX_N", 7)
     rng = np.random.default_rng(n)
     for cond in (1.0 + 1e-3, 10.0, 1e4, 1e8):
         a = _spd(rng, n, cond) * rng.uniform(0.1, 10.0)
