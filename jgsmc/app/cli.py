@@ -17,7 +17,7 @@ from pathlib import Path
 from jgsmc import __version__
 from jgsmc.app import interrupt
 from jgsmc.app.errors import ConfigError
-from jgsmc.app.runs import partial_path
+from jgsmc.app.runs import RESOLVED_CONFIG, partial_path
 
 # command -> (module, one-line help)
 COMMANDS = {
@@ -84,7 +84,7 @@ def _config_path(args) -> Path | None:
     if getattr(args, "config", None):
         return Path(args.config)
     if getattr(args, "resume", False) and getattr(args, "out", None):
-        return partial_path(Path(args.out)) / "config.resolved.toml"
+        return partial_path(Path(args.out)) / RESOLVED_CONFIG
     return None
 
 

@@ -38,7 +38,7 @@ import numpy as np
 
 from jgsmc.app.errors import ConfigError
 from jgsmc.app.fields import check_keys, integer, type_name
-from jgsmc.app.runs import atomic_write, read_manifest
+from jgsmc.app.runs import RESOLVED_CONFIG, atomic_write, read_manifest
 
 KEYS = (
     "samples",
@@ -116,7 +116,7 @@ def run(args) -> int:
     interrupt.set_message(interrupted)
     with folder.staged(manifest) as work:
         if not args.resume:
-            atomic_write(work / "config.resolved.toml", C.resolved_toml(cfg))
+            atomic_write(work / RESOLVED_CONFIG, C.resolved_toml(cfg))
         run_chunks(study, work, read_manifest(work), max_chunks=args.max_chunks)
         interrupt.check()
         summary = write_report(study, work)

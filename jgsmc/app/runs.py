@@ -56,6 +56,9 @@ def default_run_dir(command: str, root: str | os.PathLike = "runs") -> Path:
     return path
 
 
+RESOLVED_CONFIG = "config.resolved.toml"  # the config a run was made with, defaults filled in
+
+
 def partial_path(out: Path) -> Path:
     """The staging folder of ``out``: ``.<name>.partial`` beside it."""
     out = Path(out)
@@ -212,7 +215,7 @@ class RunFolder:
 
     def saved_config(self) -> Path:
         """The interrupted run's config (for --resume without CONFIG)."""
-        return self.partial / "config.resolved.toml"
+        return self.partial / RESOLVED_CONFIG
 
     def manifest(self) -> dict | None:
         """The staging folder's manifest (the interrupted run's, with --resume)."""

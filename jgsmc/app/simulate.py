@@ -215,7 +215,7 @@ def write_run(folder: Path, cfg, runs, rows) -> None:
 
     from jgsmc.app import config as C
     from jgsmc.app import plots, report
-    from jgsmc.app.runs import atomic_write, write_json
+    from jgsmc.app.runs import RESOLVED_CONFIG, atomic_write, write_json
 
     sim = cfg.simulation
     meta = {
@@ -228,7 +228,7 @@ def write_run(folder: Path, cfg, runs, rows) -> None:
     write_json(folder / "metrics.json", report.metrics_document(rows, meta))
     atomic_write(folder / "metrics.csv", report.to_csv(rows))
     atomic_write(folder / "metrics.md", report.markdown_report(rows, sim.t_window))
-    atomic_write(folder / "config.resolved.toml", C.resolved_toml(cfg))
+    atomic_write(folder / RESOLVED_CONFIG, C.resolved_toml(cfg))
     arrays = run_arrays(runs, sim.t_window)
     buf = io.BytesIO()
     np.savez(buf, **arrays)

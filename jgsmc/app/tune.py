@@ -39,7 +39,7 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from jgsmc.app import config as C
     from jgsmc.app import guards, interrupt
-    from jgsmc.app.runs import atomic_write, fingerprint, resumable_folder
+    from jgsmc.app.runs import RESOLVED_CONFIG, atomic_write, fingerprint, resumable_folder
     from jgsmc.app.tuning import build_problem, parse_tuning, solve
 
     folder = resumable_folder("tune", args, lambda work: (work / CHECKPOINT).is_file())
@@ -89,7 +89,7 @@ def run(args) -> int:
     with folder.staged({"fingerprint": fp}) as work:
         ckpt = work / CHECKPOINT
         if not args.resume:
-            atomic_write(work / "config.resolved.toml", C.resolved_toml(cfg))
+            atomic_write(work / RESOLVED_CONFIG, C.resolved_toml(cfg))
         with progress_bar(steps, args.quiet) as on_step:
             result = solve(
                 problem,
