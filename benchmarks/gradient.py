@@ -5,9 +5,11 @@
     python benchmarks/gradient.py --batches 1024 --memory 12   # 12 GiB kept
     python benchmarks/gradient.py --batches 64 --kinds reverse-recompute --segment 500
     python benchmarks/gradient.py --batches 16 --steps 2500 --dt 0.002 --shared-leaves
+    python benchmarks/gradient.py --config configs/tune-4link.toml --batches 32 --steps 2500 \
+        --dt 0.002 --shared-leaves --kinds reverse-steps
 
 The loss is configs/tune.toml's (GSMC, post-transient RMS + lambda effort, the
-mean over B sampled arms), at dt and steps given here. Each measurement runs in
+mean over B sampled arms), or --config's, at dt and steps given here. Each measurement runs in
 its own process so that its peak resident memory (``ru_maxrss``) is its own;
 XLA's own plan for the compiled program (arguments + outputs + temporaries) is
 reported beside it. Times are medians of ``--repeats`` calls after one untimed
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
 import statistics
@@ -49,6 +52,7 @@ def measure(
     memory: float,
     segment=None,
     shared=False,
+    config: Path = ROOT / "configs" / "tune.toml",
 ) -> dict:
     """One kind of evaluation in this process: compile time, median time, memory."""
     import jax
@@ -60,7 +64,7 @@ def measure(
     from tuning.optimize import make_gradient
     from tuning.params import unconstrain
 
-    cfg = C.load_config(ROOT / "configs" / "tune.toml")
+    cfg = C.load_config(config)
     C.apply_precision(cfg)
     settings = parse_tuning(cfg)
     settings = settings._replace(
@@ -134,7 +138,7 @@ def _interleaved(f, forward, args, repeats: int):
     return times, fwd_times
 
 
-def run_child(kind, batch, steps, dt, repeats, memory, segment=None, shared=False) -> dict:
+def run_child(kind, batch, steps, dt, repeats, memory, segment, shared, config) -> dict:
     cmd = (
         [
             sys.executable,
@@ -154,6 +158,7 @@ def run_child(kind, batch, steps, dt, repeats, memory, segment=None, shared=Fals
         ]
         + (["--segment", str(segment)] if segment else [])
         + (["--shared-leaves"] if shared else [])
+        + ["--config", str(config)]
     )
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if out.returncode:
@@ -214,16 +219,29 @@ def main(argv=None) -> int:
         help="XLA:CPU's step loops compiled whole, as the jgsmc command runs them "
         "(jgsmc.xla_cpu), or XLA's default thunks",
     )
+    p.add_argument(
+        "--vector-width",
+        type=int,
+        default=None,
+        help="with fused loops, the SIMD width [bits] LLVM prefers (default: "
+        "jgsmc.xla_cpu.VECTOR_WIDTH, as the jgsmc command; 256 is XLA's default)",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=ROOT / "configs" / "tune.toml",
+        help="the tuning config whose loss is differentiated (default configs/tune.toml)",
+    )
     p.add_argument("--json", type=Path, help="write the records here")
     p.add_argument("--one", choices=KINDS + EXTRA, help=argparse.SUPPRESS)  # the child process
     args = p.parse_args(argv)
     if args.xla_loops == "fused" and not args.one:  # the children inherit XLA_FLAGS
         from jgsmc import xla_cpu
 
-        xla_cpu.enable_fused_loops()
+        xla_cpu.enable_fused_loops(vector_width=args.vector_width or xla_cpu.VECTOR_WIDTH)
     if args.one:
         one = (args.one, args.batches[0], args.steps, args.dt, args.repeats, args.memory)
-        rec = measure(*one, args.segment, args.shared_leaves)
+        rec = measure(*one, args.segment, args.shared_leaves, args.config.resolve())
         print(json.dumps(rec))
         return 0
     records = []
@@ -239,13 +257,15 @@ def main(argv=None) -> int:
                     args.memory,
                     args.segment,
                     args.shared_leaves,
+                    args.config.resolve(),
                 )
             )
             r = records[-1]
             print(f"B={batch} {kind}: {r['median_s']:.3g} s", file=sys.stderr, flush=True)
     header = (
         f"{time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
-        f"{_cpu_line()}, python {platform.python_version()}"
+        f"{_cpu_line()}, python {platform.python_version()}; {args.config.name}; "
+        f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}"
     )
     print(header)
     print(table(records))
@@ -255,8 +275,6 @@ def main(argv=None) -> int:
 
 
 def _cpu_line() -> str:
-    import os
-
     try:
         names = [ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if "model name" in ln]
     except OSError:

@@ -13,7 +13,9 @@ peer is checked against jgsmc's trajectories (float64, 1 s, sampled arms).
 jgsmc also runs a second way, as ``jgsmc montecarlo`` runs a study: the
 leaves every sample shares (nominal model, reference, gains, torque limit)
 passed once, unbatched (``evaluate(..., varying=mask)``), the same split of
-per-sample and shared inputs the numba peer gets. Every jgsmc row runs XLA:CPU's
+per-sample and shared inputs the numba peer gets. On the CPU every jgsmc row
+evaluates at most CHUNK (1 000) samples per device at once (``chunk_size``),
+as ``jgsmc montecarlo`` evaluates a study chunk by chunk. Every jgsmc row runs XLA:CPU's
 step loops fused, as the ``jgsmc`` command does (jgsmc.xla_cpu), except one
 float64 row on XLA's default thunks, for reference.
 Also: single-rollout latency, compile time and peak memory (ru_maxrss of the
@@ -47,15 +49,21 @@ QUICK = [(1, 1000), (100, 1000), (1000, 200), (10_000, 50)]
 NUMPY_STEPS = {1: 1000, 100: 1000, 1000: 200, 10_000: 50}  # NumPy is slow: extrapolated
 ACCEL = [(1000, 2000), (10_000, 1000), (100_000, 500), (1_000_000, 200)]
 ACCEL_QUICK = [(1000, 100), (10_000, 50)]
+# Samples per device in flight at once (``evaluate(chunk_size=...)``): a batch's
+# working set stays in cache; ``jgsmc montecarlo`` holds at most its chunk_size
+# (default 500) samples at once anyway.
+CHUNK = 1000
 ACCEL_TARGET = 100e6  # sample-steps/s in float32 (issue 3)
-# The jgsmc columns: every leaf batched on 1 and 2 devices, shared leaves once.
+# The jgsmc columns: every leaf batched, shared leaves once (on 1 and 2 devices),
+# and two float64 peers: 256-bit vectors (XLA's default width) and XLA's thunks.
 LABELS = {
     "jax64": "jgsmc f64",
     "jax32": "jgsmc f32",
-    "jax64x2": "jgsmc f64, 2 dev",
-    "jax32x2": "jgsmc f32, 2 dev",
     "jax64s": "jgsmc f64, shared",
     "jax32s": "jgsmc f32, shared",
+    "jax64x2": "jgsmc f64, shared, 2 dev",
+    "jax32x2": "jgsmc f32, shared, 2 dev",
+    "jax64w": "jgsmc f64, shared, 256-bit",
     "jax64t": "jgsmc f64, thunks",
 }
 JAX_ROWS = tuple(LABELS)
@@ -133,8 +141,10 @@ def _evaluate(gains, batched, steps, varying=None):
     from jgsmc import montecarlo as mc
 
     sim = J.Sim(dt=DT, steps=steps)
+    cpu = jax.default_backend() == "cpu"  # an accelerator takes the whole batch
+    chunk = CHUNK * len(jax.devices()) if cpu else None
     return jax.block_until_ready(
-        mc.evaluate(J.TWO_LINK, J.GSMC(), gains, batched, sim, varying=varying)
+        mc.evaluate(J.TWO_LINK, J.GSMC(), gains, batched, sim, varying=varying, chunk_size=chunk)
     )
 
 
@@ -312,8 +322,9 @@ def spawn(
     """Run one worker in a fresh process. backend: JAX_PLATFORMS for it; None
     leaves JAX its default (the accelerator), since a JAX platform name such
     as 'gpu' is not always a valid JAX_PLATFORMS value. loops: 'fused' runs
-    XLA:CPU's step loops compiled whole, as the jgsmc command does
-    (jgsmc.xla_cpu); 'thunks' is XLA's default, a kernel launch per op."""
+    XLA:CPU's step loops compiled whole with 512-bit vectors, as the jgsmc
+    command does (jgsmc.xla_cpu); 'fused-256' the same at XLA's default vector
+    width; 'thunks' is XLA's default, a kernel launch per op."""
     from jgsmc import xla_cpu
 
     env = dict(os.environ)
@@ -322,8 +333,10 @@ def spawn(
     if backend is not None:
         env["JAX_PLATFORMS"] = backend
     flags = f"--xla_force_host_platform_device_count={devices}" if devices > 1 else ""
-    if loops == "fused":
-        flags = xla_cpu.with_fused_loops(flags)
+    if loops in ("fused", "fused-256"):
+        flags = xla_cpu.with_fused_loops(
+            flags, vector_width=None if loops == "fused-256" else xla_cpu.VECTOR_WIDTH
+        )
     if flags:
         env["XLA_FLAGS"] = flags
     cmd = [
@@ -402,22 +415,18 @@ def accelerator_table(a: dict) -> list[str]:
 
 def measure(cases, repeats: int) -> dict:
     big = [c for c in cases if c[0] == 10_000]
+    s64 = {"kind": "jax", "precision": "float64", "cases": cases[1:], "repeats": repeats}
+    s64["shared"] = True
+    s32 = s64 | {"precision": "float32"}
     return {
         "check": spawn("check")["result"],
         "jax64": spawn("jax", precision="float64", cases=cases, repeats=repeats)["result"],
         "jax32": spawn("jax", precision="float32", cases=cases, repeats=repeats)["result"],
-        "jax64x2": spawn("jax", precision="float64", cases=cases[1:], repeats=repeats, devices=2)[
-            "result"
-        ],
-        "jax32x2": spawn("jax", precision="float32", cases=cases[1:], repeats=repeats, devices=2)[
-            "result"
-        ],
-        "jax64s": spawn("jax", precision="float64", cases=cases[1:], repeats=repeats, shared=True)[
-            "result"
-        ],
-        "jax32s": spawn("jax", precision="float32", cases=cases[1:], repeats=repeats, shared=True)[
-            "result"
-        ],
+        "jax64s": spawn(**s64)["result"],
+        "jax32s": spawn(**s32)["result"],
+        "jax64x2": spawn(**s64, devices=2)["result"],
+        "jax32x2": spawn(**s32, devices=2)["result"],
+        "jax64w": spawn(**s64, loops="fused-256")["result"],
         "jax64t": spawn("jax", precision="float64", cases=cases, repeats=repeats, loops="thunks")[
             "result"
         ],
@@ -463,8 +472,9 @@ def table(m: dict) -> str:
         "",
         "Throughput in M sample-steps/s (wall, median). 'shared': the leaves every "
         "sample shares passed once (as `jgsmc montecarlo` passes them; the peer's split). "
-        "Every jgsmc column but 'thunks' runs XLA:CPU's loops fused, as the jgsmc command "
-        "does (jgsmc.xla_cpu); 'thunks' is XLA's default. "
+        "Every jgsmc column but 'thunks' runs XLA:CPU's loops fused with 512-bit vectors, "
+        "as the jgsmc command does (jgsmc.xla_cpu); '256-bit' is the same at XLA's default "
+        "vector width, 'thunks' XLA's default loops. "
         "Ratios use the best jgsmc column of that precision; NumPy timed over "
         + ", ".join(f"{s} steps at B = {b}" for b, s in NUMPY_STEPS.items())
         + ".",

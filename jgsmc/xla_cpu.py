@@ -17,6 +17,12 @@ cannot be set per ``jit``; importing jgsmc never sets it. Call
 :func:`fused_loops_flag`'s text in ``XLA_FLAGS`` yourself. The ``jgsmc`` command
 calls it unless ``JGSMC_XLA_LOOPS=thunks`` or ``XLA_FLAGS`` already chooses.
 
+The same settings ask LLVM for 512-bit vectors (``xla_cpu_prefer_vector_width``,
+XLA's default 256): on a CPU with AVX-512 every batched kernel then works on 8
+float64 or 16 float32 lanes at a time, the same results bit for bit, a GSMC
+Monte-Carlo study 12-30 % and its gradient 22-28 % faster per CPU-second
+(docs/performance.md); on a CPU without it the preference has no effect.
+
 Hoisted loops run on one thread each: at B = 10 000 a study on one device is
 slower on the wall clock than on thunks (which spread a kernel over cores), and
 faster per CPU-second; shard it over one device per core
@@ -33,18 +39,30 @@ EXTRA = "--xla_backend_extra_options="
 # Larger than any loop body's bytes here (B = 10 000 of the 2-link arm: ~130 MB).
 THRESHOLD = 10**9
 ENV = "JGSMC_XLA_LOOPS"  # 'thunks': the jgsmc command leaves XLA's default
+WIDTH = "--xla_cpu_prefer_vector_width="
+VECTOR_WIDTH = 512  # bits; LLVM uses at most what the CPU has
 
 
-def fused_loops_flag(threshold: int = THRESHOLD) -> str:
-    """The ``XLA_FLAGS`` entry that hoists loops under ``threshold`` bytes.
+def _whole(name: str, value, low: int) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value < low:
+        raise ValueError(f"{name}: a whole number >= {low}, got {value!r}")
+
+
+def fused_loops_flag(threshold: int = THRESHOLD, vector_width: int | None = VECTOR_WIDTH) -> str:
+    """The ``XLA_FLAGS`` text that hoists loops under ``threshold`` bytes.
 
     Args:
       threshold: bytes a loop body may access per iteration and still be
         compiled as one function; 0 turns the hoisting off.
+      vector_width: the SIMD width [bits] LLVM is asked to prefer; None leaves
+        XLA's default (256).
     """
-    if not isinstance(threshold, int) or isinstance(threshold, bool) or threshold < 0:
-        raise ValueError(f"threshold: a whole number of bytes >= 0, got {threshold!r}")
-    return f"{EXTRA}{OPTION}={threshold}"
+    _whole("threshold", threshold, 0)
+    flag = f"{EXTRA}{OPTION}={threshold}"
+    if vector_width is None:
+        return flag
+    _whole("vector_width", vector_width, 64)
+    return f"{flag} {WIDTH}{vector_width}"
 
 
 def chosen_threshold(xla_flags: str | None = None) -> int | None:
@@ -63,35 +81,43 @@ def chosen_threshold(xla_flags: str | None = None) -> int | None:
     return None
 
 
-def with_fused_loops(xla_flags: str, threshold: int = THRESHOLD) -> str:
-    """``xla_flags`` with the threshold added, other backend options kept.
+def with_fused_loops(
+    xla_flags: str, threshold: int = THRESHOLD, vector_width: int | None = VECTOR_WIDTH
+) -> str:
+    """``xla_flags`` with the threshold (and vector width) added, other options kept.
 
-    An ``XLA_FLAGS`` that already sets the threshold is returned unchanged: an
-    explicit setting is the caller's.
+    An ``XLA_FLAGS`` that already sets the threshold is returned unchanged, and
+    one that sets the vector width keeps its own: an explicit setting is the
+    caller's.
 
     Args:
       xla_flags: an ``XLA_FLAGS`` value (may be empty).
-      threshold: as in :func:`fused_loops_flag`.
+      threshold, vector_width: as in :func:`fused_loops_flag`.
     """
-    entry = fused_loops_flag(threshold).removeprefix(EXTRA)
+    entry = fused_loops_flag(threshold, None).removeprefix(EXTRA)
     if chosen_threshold(xla_flags) is not None:
         return xla_flags
     tokens = xla_flags.split()
     for i, token in enumerate(tokens):
         if token.startswith(EXTRA):  # one map flag: append to its entries
             tokens[i] = f"{token.rstrip(',')},{entry}"
-            return " ".join(tokens)
-    return " ".join(tokens + [EXTRA + entry])
+            break
+    else:
+        tokens.append(EXTRA + entry)
+    if vector_width is not None and WIDTH not in xla_flags:
+        _whole("vector_width", vector_width, 64)
+        tokens.append(f"{WIDTH}{vector_width}")
+    return " ".join(tokens)
 
 
-def enable_fused_loops(threshold: int = THRESHOLD) -> bool:
-    """Set the threshold in ``XLA_FLAGS`` for this process, before JAX starts.
+def enable_fused_loops(threshold: int = THRESHOLD, vector_width: int | None = VECTOR_WIDTH) -> bool:
+    """Set the threshold (and vector width) in ``XLA_FLAGS``, before JAX starts.
 
     Returns True when this call set it, False when ``XLA_FLAGS`` already chose
     a threshold (the caller's setting stays).
 
     Args:
-      threshold: as in :func:`fused_loops_flag`.
+      threshold, vector_width: as in :func:`fused_loops_flag`.
 
     Raises:
       RuntimeError: JAX's backend has started, so XLA has read its flags.
@@ -103,7 +129,8 @@ def enable_fused_loops(threshold: int = THRESHOLD) -> bool:
     if xb is not None and xb.backends_are_initialized():  # no public query of this exists
         raise RuntimeError(
             "enable_fused_loops: JAX's backend has already started; call it before the "
-            f"first JAX computation, or run with XLA_FLAGS='{fused_loops_flag(threshold)}'"
+            "first JAX computation, or run with"
+            f" XLA_FLAGS='{fused_loops_flag(threshold, vector_width)}'"
         )
-    os.environ["XLA_FLAGS"] = with_fused_loops(flags, threshold)
+    os.environ["XLA_FLAGS"] = with_fused_loops(flags, threshold, vector_width)
     return True

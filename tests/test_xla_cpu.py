@@ -78,8 +78,12 @@ def test_the_flag_is_added_beside_other_options_and_an_explicit_one_is_kept():
     both = xla_cpu.with_fused_loops("--xla_force_host_platform_device_count=2", 7)
     assert both.split()[0] == "--xla_force_host_platform_device_count=2"
     assert xla_cpu.chosen_threshold(both) == 7
-    merged = xla_cpu.with_fused_loops("--xla_backend_extra_options=a=1", 9)
+    merged = xla_cpu.with_fused_loops("--xla_backend_extra_options=a=1", 9, None)
     assert merged == f"--xla_backend_extra_options=a=1,{xla_cpu.OPTION}=9"
+    assert both.split()[2] == f"{xla_cpu.WIDTH}{xla_cpu.VECTOR_WIDTH}"  # 512-bit vectors asked
+    own_width = xla_cpu.with_fused_loops(f"{xla_cpu.WIDTH}128", 9).split()
+    assert f"{xla_cpu.WIDTH}128" in own_width and len(own_width) == 2  # the caller's width stays
+    assert xla_cpu.WIDTH not in xla_cpu.fused_loops_flag(9, None)
     mine = f"--xla_backend_extra_options={xla_cpu.OPTION}=0"
     assert xla_cpu.with_fused_loops(mine, 10**9) == mine  # an explicit 0 stays 0
     assert xla_cpu.chosen_threshold("--xla_cpu_enable_fast_math=false") is None
@@ -89,6 +93,8 @@ def test_the_flag_is_added_beside_other_options_and_an_explicit_one_is_kept():
 def test_a_threshold_that_is_not_a_byte_count_is_refused(bad):
     with pytest.raises(ValueError, match="threshold"):
         xla_cpu.fused_loops_flag(bad)
+    with pytest.raises(ValueError, match="vector_width"):
+        xla_cpu.with_fused_loops("", 9, 32 if bad == -1 else bad)
 
 
 def test_enabling_after_jax_started_says_how_instead(monkeypatch):
@@ -120,6 +126,15 @@ def test_the_command_fuses_loops_except_where_it_differentiates_a_3d_chain(monke
         xla_loops.choose("simulate", None)
 
 
+def test_fused_loops_ask_for_wide_vectors_except_for_gradients_of_bigger_arms():
+    wide = xla_cpu.VECTOR_WIDTH
+    assert xla_loops.vector_width("tune", CONFIGS / "tune.toml") == wide
+    assert xla_loops.vector_width("compare", CONFIGS / "tune-4link.toml") is None
+    assert xla_loops.vector_width("montecarlo", CONFIGS / "tune-4link.toml") == wide
+    assert xla_loops.vector_width("pareto", CONFIGS / "panda-tune.toml") is None
+    assert xla_loops.vector_width("simulate", None) == wide
+
+
 def test_a_fresh_command_process_sets_the_flag_and_a_bad_choice_is_one_line(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", xla_cpu.ENV)}
     code = "import os; from jgsmc.app import xla_loops; xla_loops.apply('simulate', None); "
@@ -127,6 +142,7 @@ def test_a_fresh_command_process_sets_the_flag_and_a_bad_choice_is_one_line(tmp_
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert xla_cpu.chosen_threshold(out.stdout.strip()) == xla_cpu.THRESHOLD
+    assert f"{xla_cpu.WIDTH}{xla_cpu.VECTOR_WIDTH}" in out.stdout
     bad = tmp_path / "bad.toml"
     bad.write_text(
         (CONFIGS / "paper.toml")

@@ -12,6 +12,12 @@ this reads the config's TOML itself, before anything else, for
   its gradient's loop body is too large to compile whole in reasonable time
   (the Panda's took 11 x longer to compile, docs/performance.md).
 
+Fused loops come with 512-bit vectors (``xla_cpu.VECTOR_WIDTH``), except for
+the gradient commands on an arm of more than two joints: the 4-link tuning
+gradient runs slower with them while its forward loss runs faster
+(``benchmarks/gradient.py --config configs/tune-4link.toml``, docs/performance.md);
+they keep XLA's default width.
+
 The environment variable ``JGSMC_XLA_LOOPS=fused|thunks`` overrides the config;
 an ``XLA_FLAGS`` that sets the threshold itself overrides both. The results do
 not depend on the choice (tests/test_xla_cpu.py), only the time.
@@ -62,10 +68,25 @@ def apply(command: str, config: Path | None) -> str:
     how = choose(command, config)
     if how == "fused":
         try:
-            xla_cpu.enable_fused_loops()
+            xla_cpu.enable_fused_loops(vector_width=vector_width(command, config))
         except RuntimeError:
             pass
     return how
+
+
+def vector_width(command: str, config: Path | None) -> int | None:
+    """The SIMD width fused loops ask for: ``xla_cpu.VECTOR_WIDTH``, or None (XLA's
+    default) for a gradient command on an arm of more than two joints.
+
+    Args:
+      command, config: as in :func:`choose`.
+    """
+    plant = _peek(config).get("plant")
+    plant = plant if isinstance(plant, dict) else {}
+    model, mass = plant.get("model", "two_link"), plant.get("mass")
+    joints = 2 if model == "two_link" else len(mass) if isinstance(mass, list) else None
+    small = model in ("two_link", "planar") and joints is not None and joints <= 2
+    return xla_cpu.VECTOR_WIDTH if small or command not in DIFFERENTIATING else None
 
 
 def _peek(config: Path | None) -> dict:
