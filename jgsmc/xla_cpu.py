@@ -40,6 +40,7 @@ EXTRA = "--xla_backend_extra_options="
 THRESHOLD = 10**9
 ENV = "JGSMC_XLA_LOOPS"  # 'thunks': the jgsmc command leaves XLA's default
 WIDTH = "--xla_cpu_prefer_vector_width="
+DEVICES = "--xla_force_host_platform_device_count="
 VECTOR_WIDTH = 512  # bits; LLVM uses at most what the CPU has
 
 
@@ -125,12 +126,47 @@ def enable_fused_loops(threshold: int = THRESHOLD, vector_width: int | None = VE
     flags = os.environ.get("XLA_FLAGS", "")
     if chosen_threshold(flags) is not None:
         return False
+    _refuse_if_started(fused_loops_flag(threshold, vector_width))
+    os.environ["XLA_FLAGS"] = with_fused_loops(flags, threshold, vector_width)
+    return True
+
+
+def _refuse_if_started(flag: str) -> None:
     xb = sys.modules.get("jax._src.xla_bridge")  # not loaded: JAX cannot have started
     if xb is not None and xb.backends_are_initialized():  # no public query of this exists
         raise RuntimeError(
-            "enable_fused_loops: JAX's backend has already started; call it before the "
-            "first JAX computation, or run with"
-            f" XLA_FLAGS='{fused_loops_flag(threshold, vector_width)}'"
+            "JAX's backend has already started, so XLA has read its flags; set them before "
+            f"the first JAX computation, or run with XLA_FLAGS='{flag}'"
         )
-    os.environ["XLA_FLAGS"] = with_fused_loops(flags, threshold, vector_width)
+
+
+def usable_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def enable_host_devices(count: int | None = None) -> bool:
+    """Split the CPU into ``count`` JAX devices (default: one per usable core).
+
+    A fused loop runs on one thread, so a batch sharded over one host device
+    per core (``jgsmc.montecarlo.simulate`` shards over ``jax.devices()``) is
+    what uses every core on the wall clock. Returns False, changing nothing,
+    when ``XLA_FLAGS`` already sets a device count or ``count`` is 1.
+
+    Args:
+      count: devices; None: ``usable_cores()``.
+
+    Raises:
+      RuntimeError: JAX's backend has started.
+    """
+    count = usable_cores() if count is None else count
+    _whole("count", count, 1)
+    flags = os.environ.get("XLA_FLAGS", "")
+    if DEVICES in flags or count == 1:
+        return False
+    _refuse_if_started(f"{DEVICES}{count}")
+    os.environ["XLA_FLAGS"] = f"{flags} {DEVICES}{count}".strip()
     return True

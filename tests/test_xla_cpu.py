@@ -135,6 +135,24 @@ def test_fused_loops_ask_for_wide_vectors_except_for_gradients_of_bigger_arms():
     assert xla_loops.vector_width("simulate", None) == wide
 
 
+def test_host_devices_are_added_once_and_a_count_of_one_changes_nothing(monkeypatch):
+    monkeypatch.setattr(
+        "jax._src.xla_bridge.backends_are_initialized", lambda: False
+    )  # as in a fresh process
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
+    assert xla_cpu.enable_host_devices(3)
+    assert os.environ["XLA_FLAGS"].split() == [
+        "--xla_cpu_enable_fast_math=false",
+        f"{xla_cpu.DEVICES}3",
+    ]
+    assert not xla_cpu.enable_host_devices(5)  # the first setting stays
+    monkeypatch.delenv("XLA_FLAGS")
+    assert not xla_cpu.enable_host_devices(1) and "XLA_FLAGS" not in os.environ
+    with pytest.raises(ValueError, match="count"):
+        xla_cpu.enable_host_devices(0)
+    assert xla_cpu.usable_cores() >= 1
+
+
 def test_a_fresh_command_process_sets_the_flag_and_a_bad_choice_is_one_line(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", xla_cpu.ENV)}
     code = "import os; from jgsmc.app import xla_loops; xla_loops.apply('simulate', None); "
@@ -143,6 +161,11 @@ def test_a_fresh_command_process_sets_the_flag_and_a_bad_choice_is_one_line(tmp_
     assert out.returncode == 0, out.stderr
     assert xla_cpu.chosen_threshold(out.stdout.strip()) == xla_cpu.THRESHOLD
     assert f"{xla_cpu.WIDTH}{xla_cpu.VECTOR_WIDTH}" in out.stdout
+    assert xla_cpu.DEVICES not in out.stdout  # only montecarlo splits the CPU
+    mc = code.replace("'simulate'", "'montecarlo'")
+    out = subprocess.run([sys.executable, "-c", mc], env=env, capture_output=True, text=True)
+    cores = xla_cpu.usable_cores()
+    assert (f"{xla_cpu.DEVICES}{cores}" in out.stdout) == (cores > 1), out.stderr
     bad = tmp_path / "bad.toml"
     bad.write_text(
         (CONFIGS / "paper.toml")

@@ -18,6 +18,12 @@ gradient runs slower with them while its forward loss runs faster
 (``benchmarks/gradient.py --config configs/tune-4link.toml``, docs/performance.md);
 they keep XLA's default width.
 
+``jgsmc montecarlo`` with fused loops also splits the CPU into one JAX device
+per core (``xla_cpu.enable_host_devices``), over which ``simulate`` shards each
+chunk: a fused loop runs on one thread, so this is what uses every core
+(benchmarks/montecarlo.py's "2 dev" columns). An ``XLA_FLAGS`` that sets
+``xla_force_host_platform_device_count`` itself keeps its own.
+
 The environment variable ``JGSMC_XLA_LOOPS=fused|thunks`` overrides the config;
 an ``XLA_FLAGS`` that sets the threshold itself overrides both. The results do
 not depend on the choice (tests/test_xla_cpu.py), only the time.
@@ -34,6 +40,7 @@ from jgsmc.app.config import CHAIN_MODELS
 from jgsmc.app.errors import ConfigError
 
 DIFFERENTIATING = ("tune", "compare", "pareto")
+SHARDED = ("montecarlo",)  # commands whose batches are split over one device per core
 
 
 def choose(command: str, config: Path | None) -> str:
@@ -69,6 +76,8 @@ def apply(command: str, config: Path | None) -> str:
     if how == "fused":
         try:
             xla_cpu.enable_fused_loops(vector_width=vector_width(command, config))
+            if command in SHARDED:
+                xla_cpu.enable_host_devices()
         except RuntimeError:
             pass
     return how
