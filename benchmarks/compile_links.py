@@ -103,8 +103,9 @@ def spawn(n: int, solver: str, loops: str) -> dict:
 
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_PLATFORMS")}
     env["JAX_PLATFORMS"] = "cpu"
-    if loops == "fused":
-        env["XLA_FLAGS"] = xla_cpu.fused_loops_flag()
+    if loops in ("fused", "fused-256"):  # fused-256: at XLA's default vector width
+        width = None if loops == "fused-256" else xla_cpu.VECTOR_WIDTH
+        env["XLA_FLAGS"] = xla_cpu.fused_loops_flag(vector_width=width)
     cmd = [sys.executable, __file__, "--child", str(n), solver]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
     if out.returncode:
@@ -116,7 +117,13 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--links", type=int, nargs="+", default=[2, 3, 4, 5, 6, 7])
     p.add_argument("--solvers", nargs="+", default=["rk4", "rk4-loop"])
-    p.add_argument("--xla-loops", nargs="+", default=["fused", "thunks"])
+    p.add_argument(
+        "--xla-loops",
+        nargs="+",
+        choices=["fused", "fused-256", "thunks"],
+        default=["fused", "thunks"],
+        help="fused (512-bit vectors, as the jgsmc command), fused-256, thunks",
+    )
     p.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.child:

@@ -2,6 +2,8 @@
 
     python benchmarks/kernels.py [--batch 1000] [--steps 1000] [--rounds 3]
     python benchmarks/kernels.py --gradient --batch 64 --steps 1000
+    python benchmarks/kernels.py --gradient --config configs/tune-4link.toml --batch 32 \
+        --steps 2500 --dt 0.002 --remats forward 1
 
 1. The census: the fused kernels XLA makes of one RK4 step of
    ``vmap(rollout)`` (GSMC, paper scenario, float64), read from the optimised
@@ -13,9 +15,10 @@
    (``benchmarks/peers.field``, jitted by JAX with the sample axis last), its
    kernel count, and both throughputs in sample-steps per CPU-second, timed
    alternately in this one process.
-3. ``--gradient``: the kernels of each loop body of configs/tune.toml's loss
-   and of its reverse-mode gradient without checkpointing, with a checkpoint
-   per step and with segments (benchmarks/gradient.py's programs).
+3. ``--gradient``: the kernels and elementwise ops of each loop body of
+   configs/tune.toml's loss (or --config's) and of its reverse-mode gradient
+   without checkpointing, with a checkpoint per step and with segments
+   (benchmarks/gradient.py's programs; --remats picks some).
 """
 
 from __future__ import annotations
@@ -24,12 +27,15 @@ import argparse
 import time
 from pathlib import Path
 
-from jgsmc.hlo import loop_body_kernels, loop_body_ops, while_bodies
+from jgsmc.hlo import loop_body_kernels, loop_body_ops, while_bodies, while_body_ops
+
+ROOT = Path(__file__).resolve().parents[1]
+REMATS = ("forward", "none", "1", "segments")
 
 
-def gradient_census(batch: int, steps: int) -> None:
-    """Kernels per loop body of configs/tune.toml's loss and of its gradient under
-    each checkpointing (benchmarks/gradient.py's programs, dt = 1 ms)."""
+def gradient_census(batch: int, steps: int, dt=1e-3, config=None, remats=REMATS) -> None:
+    """Kernels and ops per loop body of a tuning config's loss and of its gradient
+    under each checkpointing in ``remats`` (benchmarks/gradient.py's programs)."""
     import jax
     import jax.numpy as jnp
 
@@ -38,10 +44,10 @@ def gradient_census(batch: int, steps: int) -> None:
     from tuning.loss import make_loss, remat_segment
     from tuning.params import unconstrain
 
-    cfg = C.load_config(Path(__file__).resolve().parents[1] / "configs" / "tune.toml")
+    cfg = C.load_config(config or ROOT / "configs" / "tune.toml")
     C.apply_precision(cfg)
     st = parse_tuning(cfg)
-    st = st._replace(dt=1e-3, steps=steps, loss=st.loss._replace(t_window=0.5e-3 * steps))
+    st = st._replace(dt=dt, steps=steps, loss=st.loss._replace(t_window=0.5 * dt * steps))
     problem = build_problem(cfg, st)
     args = (
         jnp.asarray(unconstrain(problem.gm)),
@@ -49,16 +55,19 @@ def gradient_census(batch: int, steps: int) -> None:
         jnp.asarray(st.loss.effort_weight),
     )
     segment = remat_segment(True, steps)
-    for label, remat in (
-        ("forward loss", None),
-        ("reverse, no checkpoint", False),
-        ("reverse, a checkpoint per step", 1),
-        (f"reverse, segments of {segment} steps", True),
-    ):
+    programs = {
+        "forward": ("forward loss", None),
+        "none": ("reverse, no checkpoint", False),
+        "1": ("reverse, a checkpoint per step", 1),
+        "segments": (f"reverse, segments of {segment} steps", True),
+    }
+    for label, remat in (programs[k] for k in remats):
         loss = make_loss(problem.task, problem.gm, st.loss, remat=remat or False)
         fn = jax.jit(loss if remat is None else jax.value_and_grad(loss, has_aux=True))
-        bodies = while_bodies(fn.lower(*args).compile().as_text())
-        print(f"{label}: {' / '.join(str(sum(b.values())) for b in bodies)} kernels per loop body")
+        hlo = fn.lower(*args).compile().as_text()
+        kernels = " / ".join(str(sum(b.values())) for b in while_bodies(hlo))
+        ops = " / ".join(str(sum(b.values())) for b in while_body_ops(hlo))
+        print(f"{label}: {kernels} kernels and {ops} ops (per sample) per loop body")
 
 
 def main() -> None:
@@ -69,9 +78,12 @@ def main() -> None:
     p.add_argument(
         "--gradient", action="store_true", help="the tuning loss's gradient programs instead"
     )
+    p.add_argument("--config", type=Path, help="--gradient: the tuning config (tune.toml)")
+    p.add_argument("--dt", type=float, default=1e-3, help="--gradient: the step [s]")
+    p.add_argument("--remats", nargs="+", choices=REMATS, default=list(REMATS))
     args = p.parse_args()
     if args.gradient:
-        return gradient_census(args.batch, args.steps)
+        return gradient_census(args.batch, args.steps, args.dt, args.config, args.remats)
     import jax
     import jax.numpy as jnp
 

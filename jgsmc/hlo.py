@@ -65,6 +65,22 @@ def loop_body_ops(hlo: str) -> collections.Counter:
     return ops
 
 
+def while_body_ops(hlo: str) -> list[collections.Counter]:
+    """The elementwise ops of each while loop's body, counted as ``loop_body_ops``
+    counts the first one (fused copies included), in the order of the HLO text."""
+    comps = _computations(hlo)
+    out = []
+    for body in re.findall(r"while\(.*?body=%?([\w.\-]+)", hlo):
+        ops = collections.Counter()
+        for m in filter(None, map(_INSTRUCTION.match, comps[body])):
+            if m.group(3) == "fusion":
+                ops += _ops(comps, re.search(r"calls=%?([\w.\-]+)", m.group(4)).group(1))
+            elif m.group(3) not in _NOT_OPS:
+                ops[m.group(3)] += 1
+        out.append(ops)
+    return out
+
+
 def while_bodies(hlo: str) -> list[collections.Counter]:
     """Kernels of each while loop's body, in the order of the HLO text.
 
@@ -92,4 +108,4 @@ def loop_body_kernels(hlo: str) -> collections.Counter:
     return while_bodies(hlo)[0]
 
 
-__all__ = ["loop_body_kernels", "loop_body_ops", "while_bodies"]
+__all__ = ["loop_body_kernels", "loop_body_ops", "while_bodies", "while_body_ops"]

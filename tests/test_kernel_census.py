@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 import jgsmc as J
-from jgsmc.hlo import loop_body_kernels, loop_body_ops
+from jgsmc.hlo import loop_body_kernels, loop_body_ops, while_body_ops
 
 # Measured (B = 64, float64, CPU): GSMC 150 kernels and 4 530 ops per step,
 # the passive arm 101 and 3 351.
@@ -52,3 +52,22 @@ def test_the_arm_and_metrics_alone_stay_under_theirs():
     kernels, ops = loop_body_kernels(hlo), loop_body_ops(hlo)
     assert sum(kernels.values()) <= CEILING["passive"], kernels.most_common(10)
     assert sum(ops.values()) <= OPS_CEILING["passive"], ops.most_common(10)
+
+
+def test_each_loop_bodys_ops_are_counted_and_the_first_is_the_step():
+    hlo = compiled_step(J.controllers.Passive(), ())
+    every, batched = while_body_ops(hlo), loop_body_ops(hlo)
+    assert len(every) == 1  # one loop: the steps
+    # The same ops, plus those of the scalar kernels (the step counter's) that
+    # loop_body_ops leaves out.
+    assert all(every[0][op] >= n for op, n in batched.items())
+    assert 0 < sum(every[0].values()) - sum(batched.values()) < 50
+
+    def twice(x):
+        def body(c, _):
+            return jnp.sin(c) * c + 1.0, None
+
+        return jax.lax.scan(body, x, None, length=5)[0]
+
+    two = while_body_ops(jax.jit(twice).lower(jnp.ones(8)).compile().as_text())
+    assert len(two) == 1 and two[0]["multiply"] >= 1 and two[0]["add"] >= 1
