@@ -221,13 +221,20 @@ def _poly_impl(x: Array) -> tuple[Array, Array]:
     cos_x = jnp.where(neg_cos, -cos_x, cos_x)
     # One mask for |x| > domain (no digit left) and nan/inf (|nan| <= d is false).
     ok = jnp.abs(xc) <= k.domain
-    sin_x = jnp.where(ok, sin_x, np.nan)
-    cos_x = jnp.where(ok, cos_x, np.nan)
+    # The nan comes from x (one * nan), not a broadcast constant: under reverse
+    # mode JAX hoists a constant out of the step loop once per use, and XLA then
+    # sees every sincos of the same angle reading a different loop input and
+    # evaluates each apart (in the gradient's forward loop, 72 sin/cos loops
+    # per step instead of 40: benchmarks/kernels.py --gradient).
+    one = opaque_one(xc)
+    nan = one * np.nan
+    sin_x = jnp.where(ok, sin_x, nan)
+    cos_x = jnp.where(ok, cos_x, nan)
     # Computed once, not copied into every consumer (module docstring); opaque_one
     # is nan only where x is not finite, where the result is nan already. (Fencing
     # the two polynomials apart as well, so that each loop holds one, cuts the ops
     # by 6% but adds 28 loops per RK4 step: no faster, measured at B = 1000, 10 000.)
-    sin_x, cos_x = fence((sin_x, cos_x), opaque_one(xc))
+    sin_x, cos_x = fence((sin_x, cos_x), one)
     return sin_x.astype(x.dtype), cos_x.astype(x.dtype)
 
 

@@ -71,3 +71,22 @@ def test_each_loop_bodys_ops_are_counted_and_the_first_is_the_step():
 
     two = while_body_ops(jax.jit(twice).lower(jnp.ones(8)).compile().as_text())
     assert len(two) == 1 and two[0]["multiply"] >= 1 and two[0]["add"] >= 1
+
+
+def test_the_gradients_forward_loop_does_no_more_work_than_the_rollout():
+    # Reverse mode with a checkpoint per step: its forward loop should run the
+    # rollout's step and store the carry. A constant that JAX hoists out of the
+    # loop once per use (sincos's nan, before it came from x) made XLA evaluate
+    # each sin/cos apart there: 1.55 x the rollout's ops.
+    scn = jax.tree.map(lambda a: jnp.broadcast_to(a, (16,) + a.shape), J.paper_scenario())
+    sim = J.Sim(1e-3, 50, save=J.SaveAt(None), checkpoint=J.Checkpoint(1))
+
+    def loss(gains):
+        one = lambda x: J.rollout(J.TWO_LINK, J.GSMC(), gains, x, sim).metrics.ise.sum()  # noqa: E731
+        return jax.vmap(one)(scn).mean()
+
+    gains = J.paper_gsmc_gains()
+    forward = while_body_ops(jax.jit(loss).lower(gains).compile().as_text())[0]
+    grad_loops = while_body_ops(jax.jit(jax.grad(loss)).lower(gains).compile().as_text())
+    assert len(grad_loops) == 2  # the forward loop, then the backward sweep
+    assert sum(grad_loops[0].values()) <= 1.1 * sum(forward.values()), grad_loops[0].most_common(5)
