@@ -27,6 +27,7 @@ def _computations(hlo: str) -> dict[str, list[str]]:
 
 _INSTRUCTION = re.compile(r"\s*(?:ROOT )?%?([\w.\-]+) = (\S+) (\w[\w\-]*)\((.*)")
 _NOT_OPS = _NOT_KERNELS + ("bitcast", "broadcast", "reshape")
+_BODY = re.compile(r"while\(.*?body=%?([\w.\-]+)")  # each while loop's body computation
 
 
 def _ops(comps: dict[str, list[str]], name: str) -> collections.Counter:
@@ -53,11 +54,19 @@ def loop_body_ops(hlo: str) -> collections.Counter:
     kernels with a scalar result where others are batched (they run once per
     step, not per sample: the leaves a study does not vary)."""
     comps = _computations(hlo)
-    body = re.findall(r"while\(.*?body=%?([\w.\-]+)", hlo)[0]
-    kernels = [m for m in map(_INSTRUCTION.match, comps[body]) if m]
+    kernels = _kernels(comps, _BODY.findall(hlo)[0])
     batched = [m for m in kernels if not re.match(r"\w+\[\]", m.group(2))]
+    return _kernel_ops(comps, batched or kernels)  # scalar kernels: once per step
+
+
+def _kernels(comps: dict[str, list[str]], body: str) -> list[re.Match]:
+    return [m for m in map(_INSTRUCTION.match, comps[body]) if m]
+
+
+def _kernel_ops(comps: dict[str, list[str]], kernels: list[re.Match]) -> collections.Counter:
+    """The ops of these kernels, each fusion's computation counted in full."""
     ops = collections.Counter()
-    for m in batched or kernels:  # once per step, not per sample: scalar kernels
+    for m in kernels:
         if m.group(3) == "fusion":
             ops += _ops(comps, re.search(r"calls=%?([\w.\-]+)", m.group(4)).group(1))
         elif m.group(3) not in _NOT_OPS:
@@ -69,16 +78,7 @@ def while_body_ops(hlo: str) -> list[collections.Counter]:
     """The elementwise ops of each while loop's body, counted as ``loop_body_ops``
     counts the first one (fused copies included), in the order of the HLO text."""
     comps = _computations(hlo)
-    out = []
-    for body in re.findall(r"while\(.*?body=%?([\w.\-]+)", hlo):
-        ops = collections.Counter()
-        for m in filter(None, map(_INSTRUCTION.match, comps[body])):
-            if m.group(3) == "fusion":
-                ops += _ops(comps, re.search(r"calls=%?([\w.\-]+)", m.group(4)).group(1))
-            elif m.group(3) not in _NOT_OPS:
-                ops[m.group(3)] += 1
-        out.append(ops)
-    return out
+    return [_kernel_ops(comps, _kernels(comps, body)) for body in _BODY.findall(hlo)]
 
 
 def while_bodies(hlo: str) -> list[collections.Counter]:
@@ -93,7 +93,7 @@ def while_bodies(hlo: str) -> list[collections.Counter]:
     """
     comps = _computations(hlo)
     out = []
-    for body in re.findall(r"while\(.*?body=%?([\w.\-]+)", hlo):
+    for body in _BODY.findall(hlo):
         kernels = collections.Counter()
         for line in comps[body]:
             m = re.match(r"\s*%?([\w.\-]+) = (\S+) (\w[\w\-]*)\(", line)

@@ -20,7 +20,7 @@ calls it unless ``JGSMC_XLA_LOOPS=thunks`` or ``XLA_FLAGS`` already chooses.
 The same settings ask LLVM for 512-bit vectors (``xla_cpu_prefer_vector_width``,
 XLA's default 256): on a CPU with AVX-512 every batched kernel then works on 8
 float64 or 16 float32 lanes at a time, the same results bit for bit, a GSMC
-Monte-Carlo study 12-30 % and its gradient 22-28 % faster per CPU-second
+Monte-Carlo study 25-50 % and its gradient 22-28 % faster per CPU-second
 (docs/performance.md); on a CPU without it the preference has no effect.
 
 Hoisted loops run on one thread each: at B = 10 000 a study on one device is

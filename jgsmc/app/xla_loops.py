@@ -93,8 +93,8 @@ def vector_width(command: str, config: Path | None) -> int | None:
     plant = _peek(config).get("plant")
     plant = plant if isinstance(plant, dict) else {}
     model, mass = plant.get("model", "two_link"), plant.get("mass")
-    joints = 2 if model == "two_link" else len(mass) if isinstance(mass, list) else None
-    small = model in ("two_link", "planar") and joints is not None and joints <= 2
+    planar_two = model == "planar" and isinstance(mass, list) and len(mass) <= 2
+    small = model == "two_link" or planar_two
     return xla_cpu.VECTOR_WIDTH if small or command not in DIFFERENTIATING else None
 
 
