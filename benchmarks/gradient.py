@@ -6,7 +6,7 @@
     python benchmarks/gradient.py --batches 64 --kinds reverse-recompute --segment 500
     python benchmarks/gradient.py --batches 16 --steps 2500 --dt 0.002 --shared-leaves
     python benchmarks/gradient.py --config configs/tune-4link.toml --batches 32 --steps 2500 \
-        --dt 0.002 --shared-leaves --kinds reverse-steps [--solver rk4]
+        --dt 0.002 --shared-leaves --kinds reverse-steps [--solver rk4] [--stages off]
 
 The loss is configs/tune.toml's (GSMC, post-transient RMS + lambda effort, the
 mean over B sampled arms), or --config's, at dt and steps given here. Each measurement runs in
@@ -54,6 +54,7 @@ def measure(
     shared=False,
     config: Path = ROOT / "configs" / "tune.toml",
     solver: str | None = None,
+    stages: str = "config",
 ) -> dict:
     """One kind of evaluation in this process: compile time, median time, memory."""
     import jax
@@ -81,6 +82,8 @@ def measure(
     lam = jnp.asarray(settings.loss.effort_weight)
     mask = varying(problem) if shared else None  # what jgsmc tune passes (--shared-leaves)
     task, gm, spec = problem.task, problem.gm, settings.loss
+    looped = task.sim.solver.method == "rk4-loop"  # only its stages can be checkpointed
+    by_stage = looped and {"config": settings.optim.remat_stages, "on": True, "off": False}[stages]
     forward = jax.jit(make_loss(task, gm, spec, varying=mask))
     if kind == "forward-only":
         fn = forward
@@ -89,11 +92,11 @@ def measure(
     else:
         budget = memory * 2**30 if kind == "reverse" else None
         remat = segment if segment and kind in ("reverse", "reverse-recompute") else REMAT[kind]
-        fn = make_gradient(task, gm, spec, "reverse", remat, budget, mask)
+        fn = make_gradient(task, gm, spec, "reverse", remat, budget, mask, by_stage)
     args = (theta, scn, lam)
     kept = steps if kind == "reverse-noremat" else 0
     if kind == "reverse":
-        plan = planned_checkpoint(task, gm, spec, remat, budget, *args, mask)
+        plan = planned_checkpoint(task, gm, spec, remat, budget, *args, mask, by_stage)
         kept = plan.keep_last
     t = time.perf_counter()
     compiled = fn.lower(*args).compile()
@@ -113,6 +116,7 @@ def measure(
         "kept_steps": kept,
         "segment": segment if kind in ("reverse", "reverse-recompute") else None,
         "solver": problem.task.sim.solver.method,
+        "stages_checkpointed": bool(by_stage) and kind.startswith("reverse"),
         "batch": batch,
         "steps": steps,
         "dt": dt,
@@ -142,7 +146,9 @@ def _interleaved(f, forward, args, repeats: int):
     return times, fwd_times
 
 
-def run_child(kind, batch, steps, dt, repeats, memory, segment, shared, config, solver) -> dict:
+def run_child(
+    kind, batch, steps, dt, repeats, memory, segment, shared, config, solver, stages
+) -> dict:
     cmd = (
         [
             sys.executable,
@@ -164,6 +170,7 @@ def run_child(kind, batch, steps, dt, repeats, memory, segment, shared, config, 
         + (["--shared-leaves"] if shared else [])
         + ["--config", str(config)]
         + (["--solver", solver] if solver else [])
+        + ["--stages", stages]
     )
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if out.returncode:
@@ -194,7 +201,8 @@ def _label(r: dict) -> str:
     segment = f", segments of {r['segment']}" if r.get("segment") else ""
     shared = ", shared leaves once" if r.get("shared_leaves") else ""
     solver = f", {r['solver']}" if r.get("solver", "rk4") != "rk4" else ""
-    return r["kind"] + memory + segment + shared + solver
+    stages = ", stages checkpointed" if r.get("stages_checkpointed") else ""
+    return r["kind"] + memory + segment + shared + solver + stages
 
 
 def main(argv=None) -> int:
@@ -243,6 +251,13 @@ def main(argv=None) -> int:
         choices=["rk4", "rk4-loop"],
         help="override the config's solver: RK4's stages unrolled or as a loop",
     )
+    p.add_argument(
+        "--stages",
+        choices=["config", "on", "off"],
+        default="config",
+        help="reverse mode with rk4-loop: each RK4 stage checkpointed too (the config's "
+        "remat_stages by default)",
+    )
     p.add_argument("--json", type=Path, help="write the records here")
     p.add_argument("--one", choices=KINDS + EXTRA, help=argparse.SUPPRESS)  # the child process
     args = p.parse_args(argv)
@@ -252,7 +267,14 @@ def main(argv=None) -> int:
         xla_cpu.enable_fused_loops(vector_width=args.vector_width or xla_cpu.VECTOR_WIDTH)
     if args.one:
         one = (args.one, args.batches[0], args.steps, args.dt, args.repeats, args.memory)
-        rec = measure(*one, args.segment, args.shared_leaves, args.config.resolve(), args.solver)
+        rec = measure(
+            *one,
+            args.segment,
+            args.shared_leaves,
+            args.config.resolve(),
+            args.solver,
+            args.stages,
+        )
         print(json.dumps(rec))
         return 0
     records = []
@@ -270,6 +292,7 @@ def main(argv=None) -> int:
                     args.shared_leaves,
                     args.config.resolve(),
                     args.solver,
+                    args.stages,
                 )
             )
             r = records[-1]

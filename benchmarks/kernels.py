@@ -34,12 +34,20 @@ REMATS = ("forward", "none", "1", "segments")
 
 
 def gradient_census(
-    batch: int, steps: int, dt=1e-3, config=None, remats=REMATS, shared=False, solver=None
+    batch: int,
+    steps: int,
+    dt=1e-3,
+    config=None,
+    remats=REMATS,
+    shared=False,
+    solver=None,
+    stages="config",
 ) -> None:
     """Kernels and ops per loop body of a tuning config's loss and of its gradient
     under each checkpointing in ``remats`` (benchmarks/gradient.py's programs;
     ``shared``: the unsampled leaves passed once, as ``jgsmc tune`` does; ``solver``:
-    'rk4' or 'rk4-loop' in place of the config's)."""
+    'rk4' or 'rk4-loop' in place of the config's; ``stages``: with 'rk4-loop',
+    each stage checkpointed as the config's remat_stages says, or 'on'/'off')."""
     import jax
     import jax.numpy as jnp
 
@@ -61,6 +69,8 @@ def gradient_census(
         jnp.asarray(st.loss.effort_weight),
     )
     segment = remat_segment(True, steps)
+    looped = problem.task.sim.solver.method == "rk4-loop"
+    by_stage = looped and {"config": st.optim.remat_stages, "on": True, "off": False}[stages]
     programs = {
         "forward": ("forward loss", None),
         "none": ("reverse, no checkpoint", False),
@@ -69,7 +79,14 @@ def gradient_census(
     }
     for label, remat in (programs[k] for k in remats):
         mask = varying(problem) if shared else None
-        loss = make_loss(problem.task, problem.gm, st.loss, remat=remat or False, varying=mask)
+        loss = make_loss(
+            problem.task,
+            problem.gm,
+            st.loss,
+            remat=remat or False,
+            varying=mask,
+            remat_stages=bool(by_stage and remat is not None),
+        )
         fn = jax.jit(loss if remat is None else jax.value_and_grad(loss, has_aux=True))
         hlo = fn.lower(*args).compile().as_text()
         kernels = " / ".join(str(sum(b.values())) for b in while_bodies(hlo))
@@ -96,6 +113,12 @@ def main() -> None:
     p.add_argument(
         "--solver", choices=["rk4", "rk4-loop"], help="--gradient: in place of the config's"
     )
+    p.add_argument(
+        "--stages",
+        choices=["config", "on", "off"],
+        default="config",
+        help="--gradient with rk4-loop: each RK4 stage checkpointed (the config's remat_stages)",
+    )
     args = p.parse_args()
     if args.gradient:
         return gradient_census(
@@ -106,6 +129,7 @@ def main() -> None:
             args.remats,
             args.shared_leaves,
             args.solver,
+            args.stages,
         )
     import jax
     import jax.numpy as jnp

@@ -51,7 +51,7 @@ def residual_bytes(loss_of_sim: Callable[[Sim], Callable], sim: Sim, *args, prob
         residuals outside the step loop count too: a slight over-estimate).
     """
     n = probe * (sim.save.every or 1)
-    f = loss_of_sim(sim._replace(steps=n, checkpoint=Checkpoint()))
+    f = loss_of_sim(sim._replace(steps=n, checkpoint=Checkpoint(stages=sim.checkpoint.stages)))
 
     def residuals(*a):
         return jax.vjp(lambda first: f(first, *a[1:]), a[0])[1]
@@ -78,14 +78,16 @@ def plan(loss_of_sim: Callable[[Sim], Callable], sim: Sim, memory: float | None,
         memory: bytes the stored intermediates may take (None: keep none).
 
     Returns:
-        ``Checkpoint(segment, keep_last)`` with the most final steps that fit.
+        ``sim.checkpoint`` with ``keep_last`` the most final steps that fit.
     """
     segment = sim.checkpoint.segment
     if memory is None or not segment:
-        return Checkpoint(segment, 0)
+        return sim.checkpoint._replace(keep_last=0)
     per_step = residual_bytes(loss_of_sim, sim, *args)
     every = sim.save.every or 1
-    return Checkpoint(segment, kept_steps(memory, per_step, sim.steps, segment, every))
+    return sim.checkpoint._replace(
+        keep_last=kept_steps(memory, per_step, sim.steps, segment, every)
+    )
 
 
 __all__ = ["kept_steps", "plan", "residual_bytes", "segment_near_sqrt"]

@@ -29,13 +29,21 @@ _RK4_NODES = (0.0, 0.5, 0.5, 1.0)
 _RK4_WEIGHTS = (1.0 / 6, 2.0 / 6, 2.0 / 6, 1.0 / 6)
 
 
-def rk4_loop_step(f, t, x, dt):
+def rk4_loop_step(f, t, x, dt, checkpoint_stages=False):
     """``rk4_step`` with its four stages as a ``lax.scan`` over one field evaluation.
 
     The same method; the sum is accumulated stage by stage, so results differ
     from ``rk4_step`` by rounding only. One copy of the vector field in the
     compiled program instead of four: for big arms, whose per-scalar field is
     large, compile time falls by about the factor the stages had multiplied it.
+
+    ``checkpoint_stages``: each stage under ``jax.checkpoint`` (reverse mode
+    only; no effect on the values or on a forward pass). Reverse mode then
+    keeps a stage's inputs, not its intermediates, and recomputes the stage
+    when it transposes it. Without it, the stage loop's transpose reads every
+    intermediate that the field's derivative needs from stacked buffers: on a
+    4-link planar arm 367 per stage, each written by its own kernel and copied
+    once per step, which cost more than the recomputation (docs/performance.md).
     """
     aux0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(f, t, x)[1])
     zero = jax.tree.map(jnp.zeros_like, x)
@@ -47,6 +55,8 @@ def rk4_loop_step(f, t, x, dt):
         aux = jax.tree.map(lambda a, b: jnp.where(i == 0, a, b), aux_i, aux)
         return (i + 1, k, _axpy(w, k, acc), aux), None
 
+    if checkpoint_stages:  # inside a scan: no CSE across iterations to prevent
+        stage = jax.checkpoint(stage, prevent_cse=False)
     (_, _, incr, aux), _ = jax.lax.scan(stage, (0, zero, zero, aux0), None, length=4)
     return _axpy(dt, incr, x), aux
 

@@ -374,6 +374,8 @@ def _closed_loop(plant, controller, static: Sim, gains, scenario, dt, t_window, 
     p_static = split_leaves(static_true_params(scenario), n)
     scenario, gains = _per_scalar(scenario, gains, n)
     stepper = STEPPERS[static.solver.method]
+    if static.checkpoint.stages:  # check_sim: only with 'rk4-loop'
+        stepper = partial(stepper, checkpoint_stages=True)
     field = partial(_vector_field, plant, controller, gains, scenario, p_static, t_window)
 
     def step(carry, k):

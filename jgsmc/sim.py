@@ -44,10 +44,17 @@ class Checkpoint(NamedTuple):
             by the forward pass and never recomputed, so memory buys back that
             share of the recomputation. ``jgsmc.checkpoint.plan`` sizes it from
             a memory budget.
+        stages: with ``Solver(method='rk4-loop')``, each RK4 stage under
+            ``jax.checkpoint`` as well: reverse mode keeps a stage's inputs
+            instead of its intermediates and recomputes the stage when it
+            transposes it (``jgsmc.integrators.rk4_loop_step``). Faster where
+            the field is large: the 4-link tuning gradient in half the time
+            (docs/performance.md, ## Gradient).
     """
 
     segment: int = 0
     keep_last: int = 0
+    stages: bool = False
 
 
 class Solver(NamedTuple):
@@ -136,6 +143,11 @@ def check_sim(sim: Sim) -> None:
         raise ValueError(f"Control.mode: unknown {sim.control.mode!r}; use one of {CONTROL_MODES}")
     _check_control(sim.control)
     _check_checkpoint(sim.checkpoint, steps, every)
+    if sim.checkpoint.stages and sim.solver.method != "rk4-loop":
+        raise ValueError(
+            "Checkpoint.stages: the stages are a loop only with Solver.method='rk4-loop', "
+            f"not {sim.solver.method!r}; set stages=False or use 'rk4-loop'"
+        )
 
 
 def _check_control(c: Control) -> None:

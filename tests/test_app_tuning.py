@@ -65,6 +65,18 @@ def test_remat_setting_is_read_and_checked(tmp_path):
         parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": 7})))
 
 
+def test_remat_stages_is_read_and_needs_the_looped_solver(tmp_path):
+    # small_config's solver is rk4 (the stages unrolled): nothing to checkpoint.
+    with pytest.raises(ConfigError) as err:
+        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat_stages": True})))
+    assert err.value.field == "tuning.optimizer.remat_stages" and "rk4-loop" in str(err.value)
+    with pytest.raises(ConfigError, match="tuning.optimizer.remat_stages"):
+        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat_stages": "yes"})))
+    four = parse_tuning(C.load_config(ROOT / "configs" / "tune-4link.toml"))
+    assert four.optim.remat_stages is True
+    assert parse_tuning(C.load_config(ROOT / "configs" / "tune.toml")).optim.remat_stages is False
+
+
 def test_remat_setting_must_hold_whole_sigma_sampling_periods(tmp_path):
     # (remat = true's own choice of such a segment: tests/test_tuning_loss.py.)
     loss = {"sigma_weight": 1.0, "sigma_every": 10}

@@ -1,6 +1,7 @@
 """tuning.loss: the risk measures, the loss's gradients against finite differences
 (both modes), reverse mode's checkpoint plan under a memory budget, the remat
-segments, and the stability-margin penalty (GSMC's loop rates inside RK4's limit)."""
+segments, the checkpointed RK4 stages, and the stability-margin penalty (GSMC's
+loop rates inside RK4's limit)."""
 
 import math
 
@@ -13,6 +14,7 @@ from helpers import DT, SAMPLER, STEPS, batch, pd_problem, residual_bytes
 import jgsmc as J
 from jgsmc.checkpoint import kept_steps
 from jgsmc.distributions import varying
+from jgsmc.hlo import while_bodies
 from tuning.loss import (
     LossSpec,
     Task,
@@ -193,3 +195,50 @@ def test_shared_leaves_passed_once_give_the_same_loss_and_gradient(gsmc_problem)
     v_once, g_once, _ = make_gradient(sim, gm, spec, "reverse", 1, varying=mask)(theta, scn, lam)
     assert abs(float(v_once - v_all)) <= 1e-13 * abs(float(v_all))
     np.testing.assert_allclose(np.asarray(g_once), np.asarray(g_all), rtol=1e-11, atol=0)
+
+
+# ---------------------------------------------------------------------------
+# Checkpointed RK4 stages (Checkpoint.stages, solver 'rk4-loop')
+
+
+def _stacked_stage_buffers(fn, *args) -> int:
+    """Kernels of the compiled program's loop bodies that write a [4, ...] buffer
+    (one row per RK4 stage): the stage loop's stored intermediates."""
+    hlo = fn.lower(*args).compile().as_text()
+    return sum(
+        n
+        for body in while_bodies(hlo)
+        for (name, shape), n in body.items()
+        if shape.startswith("f64[4,") and "fusion" in name
+    )
+
+
+@pytest.mark.slow
+def test_checkpointed_stages_give_the_same_gradient_from_their_inputs_alone(gsmc_problem):
+    # Each stage under jax.checkpoint: the same loss and gradient (the same
+    # arithmetic, recomputed), with and without a checkpoint per step, and the
+    # stage loop's transpose no longer reads stacked intermediates: without it the
+    # stage loop writes dozens of [4, B] buffers per step, with it only the stage's
+    # inputs are kept.
+    gm, task, spec, scn = gsmc_problem
+    task = task._replace(sim=task.sim._replace(solver=J.Solver("rk4-loop")))
+    theta = jnp.asarray(unconstrain(gm)) + 0.05
+    lam = jnp.asarray(spec.effort_weight)
+    runs = {
+        (remat, stages): make_gradient(task, gm, spec, "reverse", remat, remat_stages=stages)
+        for remat, stages in ((1, False), (1, True), (0, True))
+    }
+    v_ref, g_ref, _ = runs[1, False](theta, scn, lam)
+    for key in ((1, True), (0, True)):
+        v, g, _ = runs[key](theta, scn, lam)
+        assert abs(float(v - v_ref)) <= 1e-13 * abs(float(v_ref)), key
+        np.testing.assert_allclose(np.asarray(g), np.asarray(g_ref), rtol=1e-11, atol=0)
+    stacked = _stacked_stage_buffers(runs[1, False], theta, scn, lam)
+    kept = _stacked_stage_buffers(runs[1, True], theta, scn, lam)
+    assert stacked >= 40 and kept <= stacked // 4, (stacked, kept)
+
+
+def test_checkpointed_stages_need_the_looped_solver():
+    sim = J.Sim(DT, STEPS, checkpoint=J.Checkpoint(1, stages=True))
+    with pytest.raises(ValueError, match=r"Checkpoint.stages: .*'rk4-loop'.*not 'rk4'"):
+        J.rollout(J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), sim)

@@ -167,19 +167,29 @@ def remat_segment(remat: bool | int, steps: int, multiple: int = 1) -> int:
     return int(remat)
 
 
-def loss_sim(task: Task, spec: LossSpec, segment: int = 0, keep: int = 0) -> Sim:
+def loss_sim(
+    task: Task, spec: LossSpec, segment: int = 0, keep: int = 0, stages: bool = False
+) -> Sim:
     """The ``Sim`` of the loss's rollouts: the task's, with the loss's window, a
-    trajectory only for the sigma penalty, and the checkpointing."""
+    trajectory only for the sigma penalty, and the checkpointing
+    (``Checkpoint(segment, keep, stages)``)."""
     every = spec.sigma_every if spec.sigma_weight else None
     if every is not None and task.sim.steps % every:
         raise ValueError(f"sigma_every: {every} must divide steps={task.sim.steps}")
     return task.sim._replace(
-        t_window=spec.t_window, save=SaveAt(every), checkpoint=Checkpoint(segment, keep)
+        t_window=spec.t_window, save=SaveAt(every), checkpoint=Checkpoint(segment, keep, stages)
     )
 
 
 def make_loss(
-    task: Task, gm: GainMap, spec: LossSpec, *, remat: bool | int = False, memory=None, varying=None
+    task: Task,
+    gm: GainMap,
+    spec: LossSpec,
+    *,
+    remat: bool | int = False,
+    memory=None,
+    varying=None,
+    remat_stages: bool = False,
 ):
     """``loss(theta, scenarios, lam) -> (value, LossAux)``: the batch's risk measure.
 
@@ -200,6 +210,8 @@ def make_loss(
             the same in every sample and are passed once (``vmap_samples``),
             so the reference and the unsampled constants are computed once per
             step, not per arm. None: every leaf batched.
+        remat_stages: with the task's solver 'rk4-loop', each RK4 stage
+            checkpointed as well (``jgsmc.Checkpoint.stages``).
 
     Returns:
         The loss; ``scenarios`` is a batched ``Scenario`` (leading axis B) and
@@ -208,10 +220,13 @@ def make_loss(
     sim = loss_sim(task, spec)
     segment = remat_segment(remat, sim.steps, sim.save.every or 1)
     if memory is None or not segment:
-        return _batch_loss(task, gm, spec, sim._replace(checkpoint=Checkpoint(segment)), varying)
+        ck = Checkpoint(segment, stages=remat_stages)
+        return _batch_loss(task, gm, spec, sim._replace(checkpoint=ck), varying)
 
     def loss(theta, scenarios, lam):
-        plan = planned_checkpoint(task, gm, spec, remat, memory, theta, scenarios, lam, varying)
+        plan = planned_checkpoint(
+            task, gm, spec, remat, memory, theta, scenarios, lam, varying, remat_stages
+        )
         batch_loss = _batch_loss(task, gm, spec, sim._replace(checkpoint=plan), varying)
         return batch_loss(theta, scenarios, lam)
 
@@ -219,13 +234,22 @@ def make_loss(
 
 
 def planned_checkpoint(
-    task: Task, gm, spec: LossSpec, remat, memory, theta, scenarios, lam, varying=None
+    task: Task,
+    gm,
+    spec: LossSpec,
+    remat,
+    memory,
+    theta,
+    scenarios,
+    lam,
+    varying=None,
+    remat_stages=False,
 ):
     """The ``Checkpoint`` that ``make_loss(..., remat=remat, memory=memory)`` uses
     for this batch (keep_last 0 without a budget or without checkpointing)."""
     sim = loss_sim(task, spec)
     segment = remat_segment(remat, sim.steps, sim.save.every or 1)
-    sim = sim._replace(checkpoint=Checkpoint(segment))
+    sim = sim._replace(checkpoint=Checkpoint(segment, stages=remat_stages))
 
     def loss_of_sim(s):
         return lambda *a: _batch_loss(task, gm, spec, s, varying)(*a)[0]

@@ -79,7 +79,9 @@ class OptimSpec(NamedTuple):
     the checkpointed gradient may keep anyway, to skip recomputing the last
     steps that fit (0, the default: recompute every step, which is the faster
     at tuning's batches: storing the per-scalar step's intermediates costs
-    more than recomputing them, docs/performance.md); max_step: the largest
+    more than recomputing them, docs/performance.md); remat_stages: with the
+    solver 'rk4-loop', each RK4 stage checkpointed too (``jgsmc.Checkpoint.stages``:
+    the 4-link gradient in half the time); max_step: the largest
     change of any entry of theta in one step (inf: no limit), ``advance``'s
     trust region."""
 
@@ -101,6 +103,7 @@ class OptimSpec(NamedTuple):
     mode: str = "reverse"
     remat: bool | int = 1
     remat_memory: float = 0.0
+    remat_stages: bool = False
     max_step: float = math.inf
     batch: int = 16
     fresh_samples: bool = False
@@ -222,6 +225,7 @@ def make_gradient(
     remat: bool | int = 1,
     memory: float | None = None,
     varying=None,
+    remat_stages: bool = False,
 ):
     """jitted ``(theta, scenarios, lam) -> (loss, grad, LossAux)``.
 
@@ -233,13 +237,21 @@ def make_gradient(
     None: none kept); forward:
     ``jax.jacfwd``, one tangent per free gain (memory independent of the
     horizon; the cost grows with the number of gains). varying: the leaves of
-    the batches that differ between arms (``loss.make_loss``).
+    the batches that differ between arms (``loss.make_loss``). remat_stages:
+    reverse mode with the solver 'rk4-loop' checkpoints each RK4 stage too
+    (``jgsmc.Checkpoint.stages``).
     """
     if mode not in MODES:
         raise invalid("tuning.optimizer.mode", f"unknown {mode!r}", f"use one of {MODES}")
     reverse = mode == "reverse"
     loss = make_loss(
-        task, gm, spec, remat=remat if reverse else False, memory=memory, varying=varying
+        task,
+        gm,
+        spec,
+        remat=remat if reverse else False,
+        memory=memory,
+        varying=varying,
+        remat_stages=remat_stages and reverse,
     )
     if reverse:
         vg = jax.value_and_grad(loss, has_aux=True)

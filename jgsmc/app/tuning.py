@@ -158,6 +158,12 @@ def parse_tuning(cfg) -> TuningSettings:
         pareto=_pareto(table(t, "pareto", "tuning", required=False), names),
     )
     _remat(settings.optim.remat, steps, settings.loss)
+    if settings.optim.remat_stages and cfg.simulation.solver.method != "rk4-loop":
+        raise ConfigError(
+            "tuning.optimizer.remat_stages",
+            f"checkpoints the stages of solver 'rk4-loop', not '{cfg.simulation.solver.method}'",
+            'set [simulation] solver = "rk4-loop", or remat_stages = false',
+        )
     optim = settings.optim._replace(
         batch=settings.data.train_batch, seed=settings.data.seed, fresh_samples=settings.data.fresh
     )
@@ -233,6 +239,7 @@ def _optim(t: dict) -> OptimSpec:
         "mode": MODES,
         "remat": None,  # checked by _remat: true, false or a segment length
         "remat_memory": _NONNEG,
+        "remat_stages": bool,
         "learning_rate": _POS,
         "b1": Field(False, bound=">= 0"),
         "b2": Field(False, bound=">= 0"),
@@ -458,7 +465,7 @@ def datasets(problem: Problem, data: DataSpec):
 
 def objective(problem: Problem, loss: LossSpec, optim: OptimSpec | None = None):
     """(value_and_grad, evaluate): the jitted gradient ``optim`` asks for (its mode,
-    remat and remat_memory; default ``OptimSpec()``'s) and the forward loss, with
+    remat, remat_memory and remat_stages; default ``OptimSpec()``'s) and the forward loss, with
     the leaves the sampler does not draw passed once (``varying``)."""
     import jax
 
@@ -467,7 +474,14 @@ def objective(problem: Problem, loss: LossSpec, optim: OptimSpec | None = None):
     optim = OptimSpec() if optim is None else optim
     memory = optim.remat_memory * 2**30
     vg = make_gradient(
-        problem.task, problem.gm, loss, optim.mode, optim.remat, memory, varying(problem)
+        problem.task,
+        problem.gm,
+        loss,
+        optim.mode,
+        optim.remat,
+        memory,
+        varying(problem),
+        optim.remat_stages,
     )
     return vg, jax.jit(forward_loss(problem, loss))
 
