@@ -89,9 +89,25 @@ def gradient_census(
         )
         fn = jax.jit(loss if remat is None else jax.value_and_grad(loss, has_aux=True))
         hlo = fn.lower(*args).compile().as_text()
-        kernels = " / ".join(str(sum(b.values())) for b in while_bodies(hlo))
+        bodies = while_bodies(hlo)
+        kernels = " / ".join(str(sum(b.values())) for b in bodies)
         ops = " / ".join(str(sum(b.values())) for b in while_body_ops(hlo))
         print(f"{label}: {kernels} kernels and {ops} ops (per sample) per loop body")
+        copies = " / ".join(str(_count(b, lambda name, shape: name == "copy")) for b in bodies)
+        stacked = " / ".join(str(_count(b, _stage_rows)) for b in bodies)
+        print(
+            f"  of which copies: {copies}; writing a [4, ...] buffer (a stage per row): {stacked}"
+        )
+
+
+def _count(body, keep) -> int:
+    return sum(n for (name, shape), n in body.items() if keep(name, shape))
+
+
+def _stage_rows(name: str, shape: str) -> bool:
+    # A kernel whose result has a leading axis of 4: one row per RK4 stage (the
+    # stage loop's stored intermediates, or their copies).
+    return name != "copy" and shape.split("[", 1)[-1].startswith("4,")
 
 
 def main() -> None:

@@ -42,13 +42,14 @@ class Checkpoint(NamedTuple):
         keep_last: with ``segment >= 1``, the last steps (a multiple of the
             segment) that are not checkpointed: their intermediates are stored
             by the forward pass and never recomputed, so memory buys back that
-            share of the recomputation. ``jgsmc.checkpoint.plan`` sizes it from
-            a memory budget.
+            share of the recomputation (with ``stages``, only the stages'
+            inputs are stored and each stage is recomputed once when it is
+            transposed). ``jgsmc.checkpoint.plan`` sizes it from a memory budget.
         stages: with ``Solver(method='rk4-loop')``, each RK4 stage under
             ``jax.checkpoint`` as well: reverse mode keeps a stage's inputs
             instead of its intermediates and recomputes the stage when it
             transposes it (``jgsmc.integrators.rk4_loop_step``). Faster where
-            the field is large: the 4-link tuning gradient in half the time
+            the field is large: the 4-link tuning gradient 5.8 x its forward loss instead of 9.7 x
             (docs/performance.md, ## Gradient).
     """
 
