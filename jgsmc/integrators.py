@@ -42,7 +42,7 @@ def rk4_loop_step(f, t, x, dt, checkpoint_stages=False):
     keeps a stage's inputs, not its intermediates, and recomputes the stage
     when it transposes it. Without it, the stage loop's transpose reads every
     intermediate that the field's derivative needs from stacked buffers: on a
-    4-link planar arm 367 per stage, each written by its own kernel and copied
+    4-link planar arm 368 per stage, each written by its own kernel and copied
     once per step, which cost more than the recomputation (docs/performance.md).
     """
     aux0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(f, t, x)[1])
