@@ -61,15 +61,16 @@ VARIANTS = {
         "the mean, 60 steps",
     ),
     "4link": ("configs/tune-4link.toml", {}, "the shipped 4-link config"),
-    "4link-max-step-0.5": (
+    "4link-max-step-1": (
         "configs/tune-4link.toml",
-        {"optimizer.max_step": 0.5},
-        "the shipped 4-link config with half its step limit (max_step 0.5 instead of 1)",
+        {"optimizer.max_step": 1.0},
+        "the shipped 4-link config with twice its step limit (max_step 1 instead of 0.5)",
     ),
     "4link-60-mean-16": (
         "configs/tune-4link.toml",
         {
             "optimizer.steps": 60,
+            "optimizer.max_step": 1.0,  # the risk study's step limit
             "baselines.budgets": [],
             "loss.risk": "mean",
             "data.train_batch": 16,
@@ -80,6 +81,7 @@ VARIANTS = {
         "configs/tune-4link.toml",
         {
             "optimizer.steps": 60,
+            "optimizer.max_step": 1.0,  # the risk study's step limit
             "baselines.budgets": [],
             "loss.risk": "cvar",
             "loss.alpha": 0.8,
@@ -91,6 +93,7 @@ VARIANTS = {
         "configs/tune-4link.toml",
         {
             "optimizer.steps": 60,
+            "optimizer.max_step": 1.0,  # the risk study's step limit
             "baselines.budgets": [],
             "loss.risk": "smoothmax",
             "loss.temperature": 0.01,
@@ -102,6 +105,7 @@ VARIANTS = {
         "configs/tune-4link.toml",
         {
             "optimizer.steps": 60,
+            "optimizer.max_step": 1.0,  # the risk study's step limit
             "baselines.budgets": [],
             "loss.risk": "mean",
             "data.train_batch": 32,
@@ -112,6 +116,7 @@ VARIANTS = {
         "configs/tune-4link.toml",
         {
             "optimizer.steps": 60,
+            "optimizer.max_step": 1.0,  # the risk study's step limit
             "baselines.budgets": [],
             "loss.risk": "cvar",
             "loss.alpha": 0.8,
@@ -123,6 +128,7 @@ VARIANTS = {
         "configs/tune-4link.toml",
         {
             "optimizer.steps": 60,
+            "optimizer.max_step": 1.0,  # the risk study's step limit
             "baselines.budgets": [],
             "loss.risk": "mean",
             "data.train_batch": 16,
