@@ -62,7 +62,7 @@ def _parse_field(name: str, spec, base: Scenario, where: str) -> FieldDist:
         example = f'{name} = {{ dist = "uniform", low = -0.1, high = 0.1 }}'
         raise ConfigError(where, "expected a table with a 'dist' key", f"write e.g. {example}")
     kind = spec["dist"]
-    if kind not in KINDS:
+    if not isinstance(kind, str) or kind not in KINDS:  # a list or table is not a name
         raise ConfigError(f"{where}.dist", f"unknown {kind!r}", f"use one of {', '.join(KINDS)}")
     check_keys(spec, ("dist",) + KINDS[kind], where, f"dist '{kind}'")
     c = centre(base, name)
