@@ -167,17 +167,14 @@ def remat_segment(remat: bool | int, steps: int, multiple: int = 1) -> int:
     return int(remat)
 
 
-def loss_sim(
-    task: Task, spec: LossSpec, segment: int = 0, keep: int = 0, stages: bool = False
-) -> Sim:
+def loss_sim(task: Task, spec: LossSpec, segment: int = 0, keep: int = 0) -> Sim:
     """The ``Sim`` of the loss's rollouts: the task's, with the loss's window, a
-    trajectory only for the sigma penalty, and the checkpointing
-    (``Checkpoint(segment, keep, stages)``)."""
+    trajectory only for the sigma penalty, and the checkpointing."""
     every = spec.sigma_every if spec.sigma_weight else None
     if every is not None and task.sim.steps % every:
         raise ValueError(f"sigma_every: {every} must divide steps={task.sim.steps}")
     return task.sim._replace(
-        t_window=spec.t_window, save=SaveAt(every), checkpoint=Checkpoint(segment, keep, stages)
+        t_window=spec.t_window, save=SaveAt(every), checkpoint=Checkpoint(segment, keep)
     )
 
 
