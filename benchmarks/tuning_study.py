@@ -15,6 +15,14 @@ gradient's entry only.
     python benchmarks/tuning_study.py --summary                   # the table of what ran
     python benchmarks/tuning_study.py --figures docs/img 2link 4link  # their figures, copied
 
+``--worst-arm N`` runs a named variant's gradient again for N steps (the
+budget table's point at N steps, up to the last digits of its path) and prints
+the point's gains, its worst held-out arm's loss, tracking and effort terms, and
+its loop rates as fractions of RK4's stability limit on that arm and at most
+over the training arms (what the margin term bounds):
+
+    python benchmarks/tuning_study.py --worst-arm 60 2link-smoothmax
+
 ``--figures DIR`` draws each named run's compare.png and ecdf.png again from its
 compare.json into DIR as compare-NAME.png and ecdf-NAME.png (docs/img's figures).
 
@@ -60,7 +68,24 @@ VARIANTS = {
         {"optimizer.steps": 60, "baselines.budgets": [], "loss.risk": "mean"},
         "the mean, 60 steps",
     ),
+    "2link-smoothmax": (
+        "configs/tune.toml",
+        {"loss.risk": "smoothmax", "loss.temperature": 0.002},
+        "the shipped 2-link config with a smooth max at T = 0.002 (about the mean plus"
+        " variance / 2T: the held-out arms' spread is 0.0012 on a mean of 0.0073)",
+    ),
+    "2link-32": (
+        "configs/tune.toml",
+        {"data.train_batch": 32},
+        "the shipped 2-link config on 32 training arms instead of 16",
+    ),
     "4link": ("configs/tune-4link.toml", {}, "the shipped 4-link config"),
+    "4link-smoothmax": (
+        "configs/tune-4link.toml",
+        {"loss.risk": "smoothmax", "loss.temperature": 0.005},
+        "the shipped 4-link config with a smooth max at T = 0.005 (the held-out arms'"
+        " spread is 0.0026 on a mean of 0.018)",
+    ),
     "4link-max-step-1": (
         "configs/tune-4link.toml",
         {"optimizer.max_step": 1.0},
@@ -193,6 +218,56 @@ def fresh_gradient(problem, settings) -> dict:
     return doc
 
 
+def worst_arm(name: str, steps: int) -> None:
+    """The gradient's best point after ``steps`` steps, and its worst held-out arm."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jgsmc.app import config as C
+    from jgsmc.app import guards
+    from jgsmc.app.tuning import build_problem, datasets, objective, parse_tuning
+    from jgsmc.integrators import REAL_AXIS_LIMIT
+    from tuning.loss import start_rates
+    from tuning.optimize import as_weight, tune
+    from tuning.params import constrain, unconstrain
+
+    cfg = load(*VARIANTS[name][:2])
+    settings = parse_tuning(cfg)
+    guards.check_tune(cfg, settings)
+    C.apply_precision(cfg)
+    optim = settings.optim._replace(steps=steps, fresh_samples=False)
+    problem = build_problem(cfg, settings._replace(optim=optim))
+    vg, evaluate = objective(problem, settings.loss, optim)
+    train, test = datasets(problem, settings.data._replace(fresh=False))
+    lam = as_weight(settings.loss.effort_weight)
+    theta0 = jnp.asarray(unconstrain(problem.gm))
+    result = tune(vg, evaluate, theta0, optim, train=train, lam=lam)
+    theta = jnp.asarray(result.best_theta)
+    _, aux = evaluate(theta, test, lam)
+    per = np.asarray(aux.per_sample)
+    arm = int(per.argmax())
+    gains = constrain(problem.gm, theta)
+    limit = REAL_AXIS_LIMIT["rk4"] / problem.task.sim.dt
+
+    def rates(batch):
+        return np.asarray(start_rates(problem.task, gains, batch)) / limit
+
+    print(
+        f"{name} after {steps} steps: training {result.best_loss:.8g}, held out mean "
+        f"{per.mean():.6g}, worst {per[arm]:.6g} (arm {arm}; {int(aux.diverged)} diverged)"
+    )
+    print(
+        f"  the worst arm's tracking {float(aux.tracking[arm]):.6g},"
+        f" effort {float(aux.effort[arm]):.6g}"
+    )
+    print("  gains:", {k: np.round(np.asarray(v), 4).tolist() for k, v in gains._asdict().items()})
+    print("  loop rates / RK4's limit, the worst arm:", np.round(rates(test)[arm], 3).tolist())
+    print(
+        "  loop rates / RK4's limit, most over the training arms:",
+        np.round(rates(train(0)).max(0), 3).tolist(),
+    )
+
+
 def run_one(name: str, force: bool) -> None:
     from jgsmc.app import config as C
     from jgsmc.app import guards
@@ -263,6 +338,7 @@ def main(argv=None) -> int:
     ap.add_argument("--summary", action="store_true", help="one line per finished run")
     ap.add_argument("--force", action="store_true", help="rerun runs that finished")
     ap.add_argument("--figures", metavar="DIR", help="draw the named runs' figures into DIR")
+    ap.add_argument("--worst-arm", type=int, metavar="N", help="the named runs' point at N steps")
     args = ap.parse_args(argv)
     if args.list:
         for name, (config, overrides, what) in VARIANTS.items():
@@ -285,7 +361,10 @@ def main(argv=None) -> int:
 
         xla_loops.apply("compare", ROOT / VARIANTS[args.names[0]][0])
     for name in args.names:
-        run_one(name, args.force)
+        if args.worst_arm:
+            worst_arm(name, args.worst_arm)
+        else:
+            run_one(name, args.force)
     return 0
 
 
