@@ -210,6 +210,9 @@ def test_friction_is_zero_without_it_and_external_torque_is_the_plants():
 
 
 def _ise(gains_scale, stribeck, steps=60):
+    # RK4's stages looped and each step checkpointed, as the shipped chain configs
+    # run (configs/panda-tune.toml): the same RK4, and a gradient that traces and
+    # compiles in half the time of the unrolled stages' (18 s against 38 s).
     model, scn = spatial_scenario()
     plant = ChainPlant(model)
     scn = scn._replace(uncertainty=scn.uncertainty._replace(stribeck=stribeck))
@@ -220,7 +223,14 @@ def _ise(gains_scale, stribeck, steps=60):
         rho=jnp.full(3, 10.0),
         zeta=jnp.array(0.5),
     )
-    sim = J.Sim(dt=0.002, steps=steps, t_window=0.05, save=J.SaveAt(None))
+    sim = J.Sim(
+        dt=0.002,
+        steps=steps,
+        t_window=0.05,
+        save=J.SaveAt(None),
+        checkpoint=J.Checkpoint(1),
+        solver=J.Solver("rk4-loop"),
+    )
     return jnp.sum(J.rollout(plant, J.GSMC(plant=plant), gains, scn, sim).metrics.ise)
 
 
@@ -228,7 +238,7 @@ def _ise(gains_scale, stribeck, steps=60):
 def test_gradient_through_a_chain_rollout_matches_finite_differences():
     scale, stribeck = jnp.array(1.0), jnp.array([0.3, 0.2, 0.5])
     f = jax.jit(_ise)
-    g_scale, g_str = jax.grad(f, argnums=(0, 1))(scale, stribeck)
+    g_scale, g_str = jax.jit(jax.grad(_ise, argnums=(0, 1)))(scale, stribeck)
     h = 1e-5
     fd = (f(scale + h, stribeck) - f(scale - h, stribeck)) / (2 * h)
     np.testing.assert_allclose(g_scale, fd, rtol=1e-5)

@@ -5,8 +5,8 @@ joint and zeta, every one free, zeta bounded), the shipped Panda with a flange
 payload and joint friction its nominal model lacks, 2 arms sampled around that
 (payload mass, viscous and Coulomb friction, the start 0.5 deg off), 40 RK4 steps
 of 1 ms with the looped stages, the margin term active. The gradient is
-``tuning.optimize.make_gradient``'s (reverse mode, checkpointed as the config's
-``remat = true``), so the whole path the tuner differentiates is checked: the gain
+``tuning.optimize.make_gradient``'s (reverse mode, each step checkpointed), so
+the whole path the tuner differentiates is checked: the gain
 map, the chain's true arm, the rollout, the metrics, the penalty and the risk.
 
 Float64 comes from tests/conftest.py.
@@ -98,7 +98,10 @@ def panda_problem():
 @pytest.mark.slow
 def test_panda_gsmc_loss_gradient_matches_central_differences():
     task, gm, spec, scn = panda_problem()
-    vg = make_gradient(task, gm, spec, "reverse", True)  # checkpointed segments, as the config
+    # Each step checkpointed (remat = 1, configs/tune-4link.toml's plan): it traces
+    # and compiles in 71 s here against 89 s for the config's segments (remat =
+    # true), whose gradient equals it (tests/test_rollout.py).
+    vg = make_gradient(task, gm, spec, "reverse", 1)
     theta = jnp.asarray(unconstrain(gm)) + 0.05  # off the round starting values
     lam = as_weight(spec.effort_weight)
     value, grad, aux = vg(theta, scn, lam)

@@ -199,7 +199,9 @@ def test_grad_matches_central_differences():
 def test_every_checkpoint_plan_gives_the_same_gradient():
     # Each step checkpointed; segments of 10 for the first 60 steps with the
     # last 40 kept (what tuning's remat_memory sets up: the segmented head and
-    # the kept tail). Both against no checkpointing, computed once.
+    # the kept tail). Both against no checkpointing, computed once. The plans wrap
+    # whichever step the solver takes; RK4's stages looped compile in half the
+    # time of the unrolled ones (18 s against 35 s for the three gradients).
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
 
     def loss(gains, segment, keep):
@@ -208,6 +210,7 @@ def test_every_checkpoint_plan_gives_the_same_gradient():
             steps=100,
             save=J.SaveAt(None),
             checkpoint=J.Checkpoint(segment=segment, keep_last=keep),
+            solver=J.Solver("rk4-loop"),
         )
         return jnp.sum(J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, sim).final.cost.ise)
 

@@ -186,7 +186,10 @@ def test_margin_penalty_is_zero_inside_the_margin_and_grows_outside():
 def test_shared_leaves_passed_once_give_the_same_loss_and_gradient(gsmc_problem):
     # The sampler draws 2 of the scenario's fields; the rest (reference, nominal
     # arm, the unsampled uncertainty) go into the vmap once (in_axes None).
-    gm, sim, spec, scn = gsmc_problem
+    gm, task, spec, scn = gsmc_problem
+    # The leaves are batched or not whichever the solver; RK4's stages looped
+    # compile in about half the time of the unrolled ones.
+    sim = task._replace(sim=task.sim._replace(solver=J.Solver("rk4-loop")))
     mask = varying(SAMPLER)
     assert 0 < sum(jax.tree.leaves(mask)) < len(jax.tree.leaves(mask))
     theta = jnp.asarray(unconstrain(gm)) + 0.05
