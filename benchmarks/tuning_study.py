@@ -218,25 +218,32 @@ def fresh_gradient(problem, settings) -> dict:
     return doc
 
 
-def worst_arm(name: str, steps: int) -> None:
-    """The gradient's best point after ``steps`` steps, and its worst held-out arm."""
-    import jax.numpy as jnp
-    import numpy as np
-
+def prepared(name: str):
+    """(settings, problem) of a named run, checked as ``jgsmc compare`` checks them."""
     from jgsmc.app import config as C
     from jgsmc.app import guards
-    from jgsmc.app.tuning import build_problem, datasets, objective, parse_tuning
-    from jgsmc.integrators import REAL_AXIS_LIMIT
-    from tuning.loss import start_rates
-    from tuning.optimize import as_weight, tune
-    from tuning.params import constrain, unconstrain
+    from jgsmc.app.tuning import build_problem, parse_tuning
 
     cfg = load(*VARIANTS[name][:2])
     settings = parse_tuning(cfg)
     guards.check_tune(cfg, settings)
     C.apply_precision(cfg)
+    return settings, build_problem(cfg, settings)
+
+
+def worst_arm(name: str, steps: int) -> None:
+    """The gradient's best point after ``steps`` steps, and its worst held-out arm."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jgsmc.app.tuning import datasets, objective
+    from jgsmc.integrators import REAL_AXIS_LIMIT
+    from tuning.loss import start_rates
+    from tuning.optimize import as_weight, tune
+    from tuning.params import constrain, unconstrain
+
+    settings, problem = prepared(name)
     optim = settings.optim._replace(steps=steps, fresh_samples=False)
-    problem = build_problem(cfg, settings._replace(optim=optim))
     vg, evaluate = objective(problem, settings.loss, optim)
     train, test = datasets(problem, settings.data._replace(fresh=False))
     lam = as_weight(settings.loss.effort_weight)
@@ -269,12 +276,9 @@ def worst_arm(name: str, steps: int) -> None:
 
 
 def run_one(name: str, force: bool) -> None:
-    from jgsmc.app import config as C
-    from jgsmc.app import guards
     from jgsmc.app.compare import ecdf_figure, run_comparison
     from jgsmc.app.mc_plots import save
     from jgsmc.app.runs import write_json
-    from jgsmc.app.tuning import build_problem, parse_tuning
 
     config, overrides, what = VARIANTS[name]
     out = OUT / name
@@ -282,11 +286,7 @@ def run_one(name: str, force: bool) -> None:
         print(f"{name}: done already ({out / 'compare.json'})", file=sys.stderr)
         return
     print(f"{name}: {config} {overrides}: {what}", file=sys.stderr)
-    cfg = load(config, overrides)
-    settings = parse_tuning(cfg)
-    guards.check_tune(cfg, settings)
-    C.apply_precision(cfg)
-    problem = build_problem(cfg, settings)
+    settings, problem = prepared(name)
     t = time.perf_counter()
     if settings.data.fresh:
         doc = fresh_gradient(problem, settings)

@@ -210,9 +210,9 @@ def test_friction_is_zero_without_it_and_external_torque_is_the_plants():
 
 
 def _ise(gains_scale, stribeck, steps=60):
-    # RK4's stages looped and each step checkpointed, as the shipped chain configs
-    # run (configs/panda-tune.toml): the same RK4, and a gradient that traces and
-    # compiles in half the time of the unrolled stages' (18 s against 38 s).
+    # RK4's stages looped, as configs/panda-tune.toml runs them, and each step
+    # checkpointed: the same RK4, and a gradient that traces and compiles in half
+    # the time of the unrolled stages' without checkpoints (18 s against 38 s).
     model, scn = spatial_scenario()
     plant = ChainPlant(model)
     scn = scn._replace(uncertainty=scn.uncertainty._replace(stribeck=stribeck))

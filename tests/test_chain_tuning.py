@@ -98,7 +98,7 @@ def panda_problem():
 @pytest.mark.slow
 def test_panda_gsmc_loss_gradient_matches_central_differences():
     task, gm, spec, scn = panda_problem()
-    # Each step checkpointed (remat = 1, configs/tune-4link.toml's plan): it traces
+    # Each step checkpointed (remat = 1, as configs/tune-4link.toml): it traces
     # and compiles in 71 s here against 89 s for the config's segments (remat =
     # true), whose gradient equals it (tests/test_rollout.py).
     vg = make_gradient(task, gm, spec, "reverse", 1)
