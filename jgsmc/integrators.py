@@ -15,6 +15,43 @@ def _axpy(a, x, y):
     return jax.tree.map(lambda xi, yi: yi + a * xi, x, y)
 
 
+def tied(carry, *inputs):
+    """``carry``, unchanged in value, made to depend on every inexact leaf of ``inputs``.
+
+    Why: ``lax.scan``'s rules for ``vmap``, ``jvp`` and partial evaluation each
+    iterate to a fixpoint of which carries are batched, have a tangent or are
+    unknown, and trace the whole loop body once per pass. A carry that starts as
+    a constant (zero sums, stats, an index) and is batched or differentiable after
+    one step costs a second pass, and nested scans (segments, looped RK4 stages)
+    multiply the passes. Tied to the inputs by adding ``0 * x`` (x made finite),
+    a zero with their batch axis and tangent, each rule needs one pass. The
+    values are unchanged (c + 0 = c; -0.0 becomes +0.0).
+
+    Args:
+      carry: a pytree of arrays (floats, integers or booleans).
+      *inputs: pytrees whose batch axes and tangents the carry should take.
+    """
+    heads = [
+        jnp.ravel(leaf)[0]
+        for leaf in jax.tree.leaves(inputs)
+        if jnp.issubdtype(jnp.result_type(leaf), jnp.inexact) and jnp.size(leaf) > 0
+    ]
+    if not heads:
+        return carry
+    dtype = jnp.result_type(*heads)
+    v = jnp.stack([h.astype(dtype) for h in heads])
+    zero = 0.0 * jnp.sum(jnp.where(jnp.isfinite(v), v, 0.0))
+
+    def tie(c):
+        if jnp.issubdtype(c.dtype, jnp.inexact):
+            return c + zero.astype(c.dtype)
+        if jnp.issubdtype(c.dtype, jnp.bool_):
+            return c | (zero != 0.0)
+        return c + (zero != 0.0).astype(c.dtype)
+
+    return jax.tree.map(tie, carry)
+
+
 def rk4_step(f, t, x, dt):
     """Classical 4th-order Runge-Kutta; returns (x(t + dt), aux at (t, x))."""
     k1, aux = f(t, x)
@@ -57,6 +94,10 @@ def rk4_loop_step(f, t, x, dt, checkpoint_stages=False):
 
     if checkpoint_stages:  # inside a scan: no CSE across iterations to prevent
         stage = jax.checkpoint(stage, prevent_cse=False)
+    # The sums and aux start as constants; tied to x (its first leaf: in a rollout
+    # every leaf of x is batched and differentiable alike) they are what the first
+    # stage makes of them, so scan's rules trace the field once (``tied``).
+    zero, aux0 = tied((zero, aux0), jax.tree.leaves(x)[:1])
     (_, _, incr, aux), _ = jax.lax.scan(stage, (0, zero, zero, aux0), None, length=4)
     return _axpy(dt, incr, x), aux
 

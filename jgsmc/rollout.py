@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from jgsmc.controllers.base import ControlOutput, HasDiagnostics
-from jgsmc.integrators import STEPPERS
+from jgsmc.integrators import STEPPERS, tied
 from jgsmc.jointvec import apply, largest, split, split_leaves, stack_last, stack_tree
 from jgsmc.linalg import spd_solve
 from jgsmc.metrics import (
@@ -412,7 +412,8 @@ def _closed_loop(plant, controller, static: Sim, gains, scenario, dt, t_window, 
             x0 = x0._replace(act=_clip_torque(scenario, out0.tau))
         if sampled_law:
             sampled = Sampled(out0, (out0.tau,) * static.control.delay)
-        return x0, stats0._replace(bad_step=jnp.asarray(-1, index_dtype)), sampled
+        carry0 = x0, stats0._replace(bad_step=jnp.asarray(-1, index_dtype)), sampled
+        return tied(carry0, gains, scenario)
 
     def finish(x_final, stats, sampled, saved):
         # The end point: one more field evaluation, for the trajectory and the stats.

@@ -94,7 +94,9 @@ def pd_problem():
     """Computed-torque PD (the cheapest law to compile): (gm, task, spec, vg, evaluate)
     with vg the jitted reverse-mode loss-and-gradient, evaluate the jitted loss."""
     gm = gain_map(J.default_pd_gains())
-    task = Task(J.TWO_LINK, J.ComputedTorquePD(), J.Sim(DT, STEPS))
+    # RK4's stages looped: what these tests check does not depend on the solver, and
+    # the gradient compiles in about 60 % of the unrolled stages' time.
+    task = Task(J.TWO_LINK, J.ComputedTorquePD(), J.Sim(DT, STEPS, solver=J.Solver("rk4-loop")))
     spec = LossSpec(effort_weight=1e-4)
     vg = make_gradient(task, gm, spec, "reverse")
     evaluate = jax.jit(make_loss(task, gm, spec))

@@ -13,7 +13,10 @@ from jgsmc.rollout import SimState, _vector_field
 from jgsmc.scenario import static_true_params
 
 LAW = J.GSMC(smoothing="tanh")
-SIM = J.Sim(dt=1e-3, steps=1000, save=J.SaveAt(10))
+# RK4's stages looped (the same method to rounding, tests/test_rollout.py): each
+# rollout compiles in about 60 % of the unrolled stages' time.
+LOOP = J.Solver("rk4-loop")
+SIM = J.Sim(dt=1e-3, steps=1000, save=J.SaveAt(10), solver=LOOP)
 
 
 def lagged(lag):
@@ -110,7 +113,7 @@ def test_a_lagged_chain_equals_the_lagged_planar_arm():
     lag = jnp.array([0.004, 0.008])
     built = chain_scenario(plant.model, cscn.nominal, cscn.reference, cscn.q0, torque_lag=lag)
     np.testing.assert_array_equal(np.asarray(built.torque_lag), np.asarray(lag))
-    sim = J.Sim(dt=0.002, steps=100, save=J.SaveAt(10))
+    sim = J.Sim(dt=0.002, steps=100, save=J.SaveAt(10), solver=LOOP)
     gains = J.paper_gsmc_gains()
     ours = J.rollout(plant, J.GSMC(plant=plant), gains, cscn._replace(torque_lag=lag), sim)
     ref = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn._replace(torque_lag=lag), sim)

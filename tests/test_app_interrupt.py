@@ -282,9 +282,22 @@ def test_ctrl_c_while_python_imports_jax_exits_130(tmp_path):
         )
         for i in range(3)
     ]
+    # Timed from each copy's handlers, not from Popen: on a loaded 2-core CI runner a
+    # fixed 0.2 s after Popen once landed in Python's own start-up (before any jgsmc
+    # code ran), where Python's default handler applies (killed by SIGINT, rc -2). The
+    # command's module, and with it JAX, imports after the handlers, for about 1 s.
+    delays = dict(zip(procs, (0.0, 0.1, 0.3), strict=True))
+    ready: dict = {}
     start = time.monotonic()
-    for proc, delay in zip(procs, (0.2, 0.6, 1.0), strict=True):
-        time.sleep(max(0.0, start + delay - time.monotonic()))
-        proc.send_signal(signal.SIGINT)
+    while delays:
+        assert time.monotonic() - start < 120, "the handlers never came in"
+        now = time.monotonic()
+        for proc in list(delays):
+            if proc not in ready and (handlers_installed(proc.pid) or proc.poll() is not None):
+                ready[proc] = now
+            if proc in ready and now >= ready[proc] + delays[proc]:
+                proc.send_signal(signal.SIGINT)
+                del delays[proc]
+        time.sleep(0.002)
     codes = [proc.wait(timeout=300) for proc in procs]
     assert codes == [130, 130, 130]

@@ -47,7 +47,9 @@ LAWS = {
     "robust": (J.Robust, paper_robust_gains),
     "ctc_pd": (J.ComputedTorquePD, default_pd_gains),
 }
-SIM = J.Sim(dt=0.002, steps=100, t_window=0.1, save=J.SaveAt(10))
+# RK4's stages looped on both sides: the comparison does not depend on the solver,
+# and each rollout compiles in about 60 % of the unrolled stages' time.
+SIM = J.Sim(dt=0.002, steps=100, t_window=0.1, save=J.SaveAt(10), solver=J.Solver("rk4-loop"))
 
 
 @pytest.mark.parametrize(
@@ -257,7 +259,7 @@ def test_montecarlo_on_a_chain_equals_one_rollout_per_sample():
     payloads = jnp.array([0.0, 0.5, 1.5])
     batch = jax.tree.map(lambda a: jnp.broadcast_to(a, (3,) + jnp.shape(a)), scn)
     batch = batch._replace(uncertainty=batch.uncertainty._replace(payload_mass=payloads))
-    sim = J.Sim(dt=0.002, steps=50, t_window=0.05, save=J.SaveAt(None))
+    sim = J.Sim(dt=0.002, steps=50, t_window=0.05, save=J.SaveAt(None), solver=SIM.solver)
     res = montecarlo.simulate(plant, ctrl, gains, batch, sim)
     for i in (0, 2):
         one = scn._replace(uncertainty=scn.uncertainty._replace(payload_mass=payloads[i]))

@@ -17,9 +17,10 @@ NOMINAL = J.paper_scenario()._replace(uncertainty=no_uncertainty(2))
 
 
 def run(ctrl, gains, scn=NOMINAL, steps=10_000, save_every=10, **kw):
-    return J.rollout(
-        J.TWO_LINK, ctrl, gains, scn, J.Sim(dt=1e-3, steps=steps, save=J.SaveAt(save_every), **kw)
-    )
+    # RK4's stages looped: the same method to rounding (tests/test_rollout.py), and
+    # each rollout compiles in about 60 % of the unrolled stages' time.
+    sim = J.Sim(1e-3, steps, save=J.SaveAt(save_every), solver=J.Solver("rk4-loop"), **kw)
+    return J.rollout(J.TWO_LINK, ctrl, gains, scn, sim)
 
 
 def c0(scn, gamma):

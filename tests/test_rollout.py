@@ -16,6 +16,11 @@ from jgsmc.rollout import SimState, _vector_field
 from jgsmc.scenario import no_uncertainty, static_true_params
 
 GSMC_TANH = J.GSMC(smoothing="tanh")
+# RK4's stages as a loop, for the tests whose check does not depend on the solver
+# (segments, saving, divergence, vmap, sampling, gradients): the same method to
+# rounding (test_looped_rk4_stages_give_the_unrolled_trajectory), and a 2-link
+# rollout compiles in about 60 % of the unrolled stages' time.
+LOOP = J.Solver("rk4-loop")
 
 
 def paper_gsmc_rollout(sim):
@@ -106,7 +111,7 @@ def test_energy_conserved_without_input():
 
 @pytest.mark.slow
 def test_save_every_decimates_the_same_trajectory():
-    kw = dict(dt=1e-3, steps=400)
+    kw = dict(dt=1e-3, steps=400, solver=LOOP)
     gains, scn = J.paper_gsmc_gains(), J.paper_scenario()
     full = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, J.Sim(save=J.SaveAt(1), **kw))
     dec = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, J.Sim(save=J.SaveAt(20), **kw))
@@ -160,7 +165,7 @@ def test_divergence_is_flagged_not_hidden():
         J.GSMC(smoothing="linear"),
         gains,
         J.paper_scenario(),
-        J.Sim(dt=1e-3, steps=3000, save=J.SaveAt(None)),
+        J.Sim(dt=1e-3, steps=3000, save=J.SaveAt(None), solver=LOOP),
     )
     assert bool(r.diverged) and bool(r.metrics.diverged)
     assert 0.0 < float(r.diverged_time) < 3.0
@@ -169,14 +174,14 @@ def test_divergence_is_flagged_not_hidden():
         J.GSMC(),
         J.paper_gsmc_gains(),
         J.paper_scenario(),
-        J.Sim(dt=1e-3, steps=3000, save=J.SaveAt(None)),
+        J.Sim(dt=1e-3, steps=3000, save=J.SaveAt(None), solver=LOOP),
     )
     assert not bool(ok.diverged) and np.isnan(float(ok.diverged_time))
 
 
 def _loss(gains, scn, steps=1000):
     r = J.rollout(
-        J.TWO_LINK, J.GSMC(), gains, scn, J.Sim(dt=1e-3, steps=steps, save=J.SaveAt(None))
+        J.TWO_LINK, J.GSMC(), gains, scn, J.Sim(1e-3, steps, save=J.SaveAt(None), solver=LOOP)
     )
     return jnp.sum(r.final.cost.ise) + 1e-5 * r.final.cost.effort
 
@@ -226,7 +231,9 @@ def test_segmented_rollout_keeps_the_same_trajectory():
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
 
     def run(segment, keep_last=0):
-        sim = J.Sim(1e-3, 100, save=J.SaveAt(5), checkpoint=J.Checkpoint(segment, keep_last))
+        sim = J.Sim(
+            1e-3, 100, save=J.SaveAt(5), checkpoint=J.Checkpoint(segment, keep_last), solver=LOOP
+        )
         return J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, sim)
 
     plain = run(0)
@@ -267,7 +274,7 @@ def test_vmap_over_uncertainty_samples_matches_loop():
                 J.GSMC(),
                 J.paper_gsmc_gains(),
                 s,
-                J.Sim(dt=1e-3, steps=1000, save=J.SaveAt(None)),
+                J.Sim(dt=1e-3, steps=1000, save=J.SaveAt(None), solver=LOOP),
             ).metrics.rms
         )
     )
@@ -280,7 +287,7 @@ def test_vmap_over_uncertainty_samples_matches_loop():
             J.GSMC(),
             J.paper_gsmc_gains(),
             s,
-            J.Sim(dt=1e-3, steps=1000, save=J.SaveAt(None)),
+            J.Sim(dt=1e-3, steps=1000, save=J.SaveAt(None), solver=LOOP),
         ).metrics.rms
         np.testing.assert_allclose(rms[i], one, rtol=1e-12)
     assert np.ptp(rms[:, 1]) > 1e-3  # the samples really differ
@@ -384,7 +391,7 @@ def test_rollout_in_segments_equals_one_call():
     # step function from the same carry, so metrics, final state, divergence
     # and trajectory equal one rollout call to rounding; the step index is
     # int64 under x64.
-    sim = J.Sim(dt=2e-3, steps=600, t_window=0.5, save=J.SaveAt(5))
+    sim = J.Sim(dt=2e-3, steps=600, t_window=0.5, save=J.SaveAt(5), solver=LOOP)
     args = (J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), sim)
     whole = J.rollout(*args)
     state, saved = J.rollout_init(*args), []
@@ -421,7 +428,9 @@ def test_a_control_period_and_delay_hold_and_delay_the_laws_torque():
     law, gains, scn = J.ComputedTorquePD(), J.default_pd_gains(), J.paper_scenario()
     period, delay, dt = 3, 2, 2e-3
     control = J.Control(mode="held", period=period, delay=delay)
-    r = J.rollout(J.TWO_LINK, law, gains, scn, J.Sim(dt, 60, save=J.SaveAt(1), control=control))
+    r = J.rollout(
+        J.TWO_LINK, law, gains, scn, J.Sim(dt, 60, save=J.SaveAt(1), control=control, solver=LOOP)
+    )
     t, q, dq, tau = (np.asarray(a) for a in (r.traj.t, r.traj.q, r.traj.dq, r.traj.tau))
 
     def fresh(k):
@@ -433,7 +442,9 @@ def test_a_control_period_and_delay_hold_and_delay_the_laws_torque():
         want = fresh(max(sample, 0))
         np.testing.assert_allclose(tau[k], want, rtol=1e-13, atol=1e-12)
     # Not the undelayed loop: the delay moved the arm.
-    plain = J.rollout(J.TWO_LINK, law, gains, scn, J.Sim(dt, 60, control=J.Control(mode="held")))
+    plain = J.rollout(
+        J.TWO_LINK, law, gains, scn, J.Sim(dt, 60, control=J.Control(mode="held"), solver=LOOP)
+    )
     assert np.max(np.abs(np.asarray(plain.traj.q)[-1] - q[-1])) > 1e-6
 
 

@@ -49,7 +49,7 @@ def test_cvar_and_smooth_max_bracket_mean_and_max():
 @pytest.fixture(scope="module")
 def gsmc_problem():
     gm = gain_map(J.paper_gsmc_gains(), bounds={"zeta": (0.05, 5.0)})
-    sim = Task(J.TWO_LINK, J.GSMC(), J.Sim(DT, STEPS))
+    sim = Task(J.TWO_LINK, J.GSMC(), J.Sim(DT, STEPS, solver=J.Solver("rk4-loop")))
     # margin 0.1 at 4 ms: the boundary layer's loop (about 160/s here) is over it, so
     # the margin penalty is active and its gradient checked too.
     spec = LossSpec(
