@@ -137,7 +137,7 @@ def test_four_link_study_tunes_17_gains_from_a_start_inside_rk4s_limit():
 
 @pytest.mark.slow
 def test_tune_cli_writes_gains_that_load_back_through_the_config(tmp_path):
-    cfg = small_config(tmp_path)
+    cfg = looped_stages(small_config(tmp_path))  # what is checked does not depend on it
     out = tmp_path / "run"
     assert jgsmc_main(["tune", str(cfg), "--out", str(out), "--quiet"]) == 0
     for name in (
