@@ -56,9 +56,13 @@ def test_largest_eigenvalue_by_jacobi_matches_lapack_with_its_derivative(n, monk
     # default (JACOBI_MAX_N), so the sweep count is checked where it is tightest.
     monkeypatch.setattr(linalg, "JACOBI_MAX_N", 7)
     rng = np.random.default_rng(n)
-    for cond in (1.0 + 1e-3, 10.0, 1e4, 1e8):
-        a = _spd(rng, n, cond) * rng.uniform(0.1, 10.0)
-        got = float(max_eigenvalue_sym(jnp.asarray(a)))
+    conds = (1.0 + 1e-3, 10.0, 1e4, 1e8)
+    mats = np.stack([_spd(rng, n, cond) * rng.uniform(0.1, 10.0) for cond in conds])
+    # All four at once, op by op (vmap, not jit: XLA takes ~1 min to compile the
+    # n = 7 sweeps' gradient); the values equal one matrix at a time bitwise.
+    tops = np.asarray(jax.vmap(max_eigenvalue_sym)(jnp.asarray(mats)))
+    grads = np.asarray(jax.vmap(jax.grad(max_eigenvalue_sym))(jnp.asarray(mats)))
+    for cond, a, got, g in zip(conds, mats, tops, grads, strict=True):
         want = np.linalg.eigvalsh(a)[-1]
         assert abs(got - want) <= 1e-13 * want, (cond, got, want)
         rows = tuple(tuple(jnp.asarray(a[i, j]) for j in range(n)) for i in range(n))
@@ -66,7 +70,6 @@ def test_largest_eigenvalue_by_jacobi_matches_lapack_with_its_derivative(n, monk
         # d lambda_max / dA = v v^T for a simple top eigenvalue.
         w, v = np.linalg.eigh(a)
         if w[-1] - w[-2] > 1e-6 * w[-1]:
-            g = np.asarray(jax.grad(lambda m: max_eigenvalue_sym(m))(jnp.asarray(a)))
             sym = 0.5 * (g + g.T)
             np.testing.assert_allclose(sym, np.outer(v[:, -1], v[:, -1]), atol=1e-9)
 
