@@ -6,8 +6,9 @@ a carry that starts as a constant and changes kind after one step costs a
 second pass, and nested scans (checkpointed segments around looped RK4
 stages) multiply the passes. ``jgsmc.integrators.tied`` starts every carry as
 what the step makes of it. Before it, the batched gradient below batched the
-vector field 4 times and differentiated it twice; the Panda's tuning gradient
-traced in 32 s instead of 20 s. This counts the passes (no timing).
+vector field 4 times and differentiated it at least twice; configs/panda-tune.toml's
+loss and gradient traced in 92.5 s instead of 56.1 s (benchmarks/trace_passes.py,
+docs/performance.md). This counts the passes (no timing).
 """
 
 import collections
