@@ -107,6 +107,14 @@ def pd_problem():
     return gm, task, spec, vg, evaluate
 
 
+def looped_stages_text(text: str) -> str:
+    """A config's TOML text with ``solver = "rk4-loop"`` added to ``[simulation]``: RK4's
+    stages as a loop, the same method to rounding, compiled in about 60 % of the time
+    (for tests whose check does not depend on the solver)."""
+    assert "\nsolver = " not in text, "the config already chooses a solver"
+    return text.replace("[simulation]\n", '[simulation]\nsolver = "rk4-loop"\n', 1)
+
+
 def small_config(tmp_path: Path, **tuning) -> Path:
     """configs/tune.toml shrunk to 0.2 s, two steps and a PD controller, with the
     ``tuning`` tables' keys added to the shipped ones; written to tmp_path."""

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import looped_stages_text
 
 from jgsmc.app.runs import lock_path, partial_path
 
@@ -148,9 +149,7 @@ def folder_of(tmp_path: Path, i: int) -> Path:
 
 def test_montecarlo_ctrl_c_exits_130_in_10_of_10_keeping_only_whole_chunks(tmp_path):
     text = (ROOT / "configs" / "montecarlo.toml").read_text()
-    text = text.replace(
-        "[simulation]\n", '[simulation]\nsolver = "rk4-loop"\n', 1
-    )  # compiles faster
+    text = looped_stages_text(text)  # compiles faster
     text = re.sub(r"\nsamples = \d+", "\nsamples = 400", text)
     text = re.sub(r"\nchunk_size = \d+", "\nchunk_size = 10", text)
     runs = []
@@ -184,7 +183,7 @@ def test_tune_ctrl_c_exits_130_in_10_of_10_and_says_what_was_kept(tmp_path):
     )
     # RK4's stages looped (what is checked does not depend on the solver): each of the
     # 10 copies compiles its gradient in less time.
-    text = text.replace("[simulation]\n", '[simulation]\nsolver = "rk4-loop"\n', 1)
+    text = looped_stages_text(text)
     for key, value in (
         ("checkpoint_every", "1"),
         ("train_batch", "2"),
@@ -244,9 +243,7 @@ def test_after_sigkill_resume_takes_over_the_stale_lock_and_gives_the_same_metri
     from jgsmc.app import cli
 
     text = (ROOT / "configs" / "montecarlo.toml").read_text()
-    text = text.replace(
-        "[simulation]\n", '[simulation]\nsolver = "rk4-loop"\n', 1
-    )  # compiles faster
+    text = looped_stages_text(text)  # compiles faster
     text = re.sub(r"horizon = [0-9.]+", "horizon = 0.2", text, count=1)
     text = re.sub(r"t_window = [0-9.]+", "t_window = 0.1", text, count=1)
     for key, value in (("samples", 40), ("chunk_size", 10), ("save_every", 20)):

@@ -11,6 +11,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from helpers import looped_stages_text
 
 import jgsmc as J
 from jgsmc import montecarlo as mc
@@ -178,8 +179,7 @@ def _config(tmp_path: Path, dists=None, **montecarlo) -> Path:
     head = text.partition("[montecarlo]")[0].replace("horizon = 10.0", "horizon = 0.2")
     head = head.replace("t_window = 5.0", "t_window = 0.1")
     head = "[[controller]]".join(head.split("[[controller]]")[:3])  # GSMC, SMC: two compiles
-    # RK4's stages looped: the same method to rounding, compiled in about 60 % of the time.
-    head = head.replace("[simulation]\n", '[simulation]\nsolver = "rk4-loop"\n', 1)
+    head = looped_stages_text(head)
     options = {"samples": 10, "seed": 3, "chunk_size": 4, "save_every": 50, **montecarlo}
     lines = [f"{k} = {json.dumps(v)}" for k, v in options.items()]
     dists = [
