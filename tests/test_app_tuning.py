@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import ROOT, SAMPLER, SAMPLER_TABLE
+from helpers import ROOT, SAMPLER, SAMPLER_TABLE, looped_stages_text
 from helpers import small_config as _small_config
 
 import jgsmc as J
@@ -177,15 +177,13 @@ def test_tune_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
 # jgsmc compare and pareto
 
 
-@pytest.mark.slow
 def looped_stages(path):
     """The config at ``path`` with ``solver = "rk4-loop"``, written back."""
-    doc = tomllib.loads(path.read_text())
-    doc["simulation"]["solver"] = "rk4-loop"
-    path.write_text(C.to_toml(doc))
+    path.write_text(looped_stages_text(path.read_text()))
     return path
 
 
+@pytest.mark.slow
 def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tmp_path):
     from jgsmc.app.compare import run_comparison
     from jgsmc.app.tuning import build_problem
