@@ -23,6 +23,12 @@ over the training arms (what the margin term bounds):
 
     python benchmarks/tuning_study.py --worst-arm 60 2link-smoothmax
 
+``--redraw SEED ...`` evaluates a finished run's final gains (each method's) on
+fresh held-out draws of the config's test batch, one per seed (seed 1 is the
+config's own held-out draw), and says which method's worst arm is lower on each:
+
+    python benchmarks/tuning_study.py 2link --redraw 1 3 4 5 6
+
 ``--figures DIR`` draws each named run's compare.png and ecdf.png again from its
 compare.json into DIR as compare-NAME.png and ecdf-NAME.png (docs/img's figures).
 
@@ -79,12 +85,28 @@ VARIANTS = {
         {"data.train_batch": 32},
         "the shipped 2-link config on 32 training arms instead of 16",
     ),
+    "2link-smoothmax-0.01": (
+        "configs/tune.toml",
+        {"loss.risk": "smoothmax", "loss.temperature": 0.01},
+        "the shipped 2-link config with a smooth max at T = 0.01: about the mean plus"
+        " variance / 2T, a tie-break of about 1 % of the mean towards a narrower spread",
+    ),
+    "2link-smoothmax-0.005": (
+        "configs/tune.toml",
+        {"loss.risk": "smoothmax", "loss.temperature": 0.005},
+        "the shipped 2-link config with a smooth max at T = 0.005 (about 2 % of the mean)",
+    ),
     "4link": ("configs/tune-4link.toml", {}, "the shipped 4-link config"),
     "4link-smoothmax": (
         "configs/tune-4link.toml",
         {"loss.risk": "smoothmax", "loss.temperature": 0.005},
         "the shipped 4-link config with a smooth max at T = 0.005 (the held-out arms'"
         " spread is 0.0026 on a mean of 0.018)",
+    ),
+    "4link-64": (
+        "configs/tune-4link.toml",
+        {"data.train_batch": 64},
+        "the shipped 4-link config on 64 training arms instead of 32",
     ),
     "4link-max-step-1": (
         "configs/tune-4link.toml",
@@ -275,6 +297,39 @@ def worst_arm(name: str, steps: int) -> None:
     )
 
 
+def redraw(name: str, seeds: list[int]) -> None:
+    """Each method's final gains of a finished run on fresh held-out draws: how much
+    the worst arm, and which method has the lower one, depend on the 256 arms drawn."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jgsmc.app.tuning import objective
+    from tuning.optimize import as_weight
+    from tuning.params import constrain, unconstrain
+
+    doc = json.loads((OUT / name / "compare.json").read_text())
+    settings, problem = prepared(name)
+    _, evaluate = objective(problem, settings.loss, settings.optim)
+    sample = jax.jit(problem.sampler.sample, static_argnums=1)
+    lam = as_weight(settings.loss.effort_weight)
+    like = constrain(problem.gm, jnp.asarray(unconstrain(problem.gm)))
+    methods = [m for m in ("gradient", "cma-es") if m in doc]
+    thetas = {
+        m: jnp.asarray(unconstrain(problem.gm, like._replace(**doc[m]["gains"]))) for m in methods
+    }
+    print(f"{name}: each method's final gains on {settings.data.test_batch} held-out arms")
+    for seed in seeds:
+        test = sample(jax.random.key(seed), settings.data.test_batch)
+        row = {}
+        for m, theta in thetas.items():
+            per = np.asarray(evaluate(theta, test, lam)[1].per_sample, np.float64)
+            row[m] = (per.mean(), per.max())
+        text = ", ".join(f"{m} mean {v[0]:.8g} worst {v[1]:.8g}" for m, v in row.items())
+        lower = min(row, key=lambda m: row[m][1])
+        print(f"  seed {seed}: {text}; lower worst: {lower}")
+
+
 def run_one(name: str, force: bool) -> None:
     from jgsmc.app.compare import ecdf_figure, run_comparison
     from jgsmc.app.mc_plots import save
@@ -339,6 +394,13 @@ def main(argv=None) -> int:
     ap.add_argument("--force", action="store_true", help="rerun runs that finished")
     ap.add_argument("--figures", metavar="DIR", help="draw the named runs' figures into DIR")
     ap.add_argument("--worst-arm", type=int, metavar="N", help="the named runs' point at N steps")
+    ap.add_argument(
+        "--redraw",
+        type=int,
+        nargs="+",
+        metavar="SEED",
+        help="the named finished runs' final gains on held-out draws of these seeds",
+    )
     args = ap.parse_args(argv)
     if args.list:
         for name, (config, overrides, what) in VARIANTS.items():
@@ -363,6 +425,8 @@ def main(argv=None) -> int:
     for name in args.names:
         if args.worst_arm:
             worst_arm(name, args.worst_arm)
+        elif args.redraw:
+            redraw(name, args.redraw)
         else:
             run_one(name, args.force)
     return 0

@@ -161,9 +161,10 @@ def max_eigenvalue_sym(a) -> Array:
     return top
 
 
-# Cyclic Jacobi converges quadratically once the off-diagonal is small; for n <= 7
-# six sweeps leave it below rounding on SPD matrices of condition up to 1e8
-# (tests/test_linalg.py checks the eigenvalue against eigvalsh to 1e-13, n = 3-7).
+# Cyclic Jacobi converges quadratically once the off-diagonal is small; for n <= 4
+# (JACOBI_MAX_N) six sweeps leave it below rounding on SPD matrices of condition up
+# to 1e8 (tests/test_linalg.py checks the eigenvalue against eigvalsh to 1e-13 at
+# each n it serves). Raising JACOBI_MAX_N needs that check at the new sizes.
 JACOBI_SWEEPS = 6
 JACOBI_MAX_N = 4
 

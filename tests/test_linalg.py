@@ -50,16 +50,15 @@ def _spd(rng, n, cond):
     return (q * np.geomspace(1.0, cond, n)) @ q.T
 
 
-@pytest.mark.parametrize("n", [3, 4, 5, 6, 7])
-def test_largest_eigenvalue_by_jacobi_matches_lapack_with_its_derivative(n, monkeypatch):
-    # The sweeps themselves at every arm size, including those that use eigvalsh by
-    # default (JACOBI_MAX_N), so the sweep count is checked where it is tightest.
-    monkeypatch.setattr(linalg, "JACOBI_MAX_N", 7)
+@pytest.mark.parametrize("n", range(3, linalg.JACOBI_MAX_N + 1))
+def test_largest_eigenvalue_by_jacobi_matches_lapack_with_its_derivative(n):
+    # Every size the sweeps serve (above JACOBI_MAX_N the law calls eigvalsh), so
+    # the sweep count is checked where it is tightest, at the largest.
     rng = np.random.default_rng(n)
     conds = (1.0 + 1e-3, 10.0, 1e4, 1e8)
     mats = np.stack([_spd(rng, n, cond) * rng.uniform(0.1, 10.0) for cond in conds])
-    # All four at once, op by op (vmap, not jit: XLA takes ~1 min to compile the
-    # n = 7 sweeps' gradient); the values equal one matrix at a time bitwise.
+    # All four at once, op by op (vmap, not jit: XLA compiles the sweeps' gradient
+    # slowly); the values equal one matrix at a time bitwise.
     tops = np.asarray(jax.vmap(max_eigenvalue_sym)(jnp.asarray(mats)))
     grads = np.asarray(jax.vmap(jax.grad(max_eigenvalue_sym))(jnp.asarray(mats)))
     for cond, a, got, g in zip(conds, mats, tops, grads, strict=True):
