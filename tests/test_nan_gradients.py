@@ -19,6 +19,7 @@ it is past the largest float64. Its step 351 had a finite gradient (entries up t
 (``tuning.optimize.log_norm``).
 """
 
+import tomllib
 from pathlib import Path
 
 import jax
@@ -26,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import jgsmc as J
 from jgsmc.integrators import REAL_AXIS_LIMIT
 from jgsmc.linalg import max_eigenvalue_sym, safe_sqrt
 from tuning.loss import LossSpec, margin_penalty, start_rates, tracking_term
@@ -102,14 +104,17 @@ def test_the_nan_steps_of_tune_toml_lie_past_rk4s_limit_and_the_margin_sees_it()
 @pytest.mark.slow
 def test_tune_toml_as_shipped_tunes_without_a_rejected_step_when_shortened():
     """configs/tune.toml as shipped (margin, risk, L-BFGS), over 50 steps of dt and 2
-    arms for 4 steps: no step rejected. configs/tune-4link.toml's gradient takes
-    minutes to compile, so its full runs' rejections are counted by ``jgsmc compare``
-    instead (compare.json's gradient.rejected, quoted in docs/tuning.md)."""
-    name = "tune.toml"
+    arms for 4 steps, RK4's stages looped (the same method, compiled faster): no step
+    rejected. configs/tune-4link.toml's gradient takes minutes to compile, so its full
+    runs' rejections are counted by ``jgsmc compare`` instead (compare.json's
+    gradient.rejected, quoted in docs/tuning.md)."""
+    from helpers import looped_stages_text
+
     from jgsmc.app import config as C
     from jgsmc.app.tuning import build_problem, parse_tuning, solve
 
-    cfg = C.load_config(ROOT / "configs" / name)
+    path = ROOT / "configs" / "tune.toml"
+    cfg = C.config_from_dict(tomllib.loads(looped_stages_text(path.read_text())), path)
     C.apply_precision(cfg)
     settings = parse_tuning(cfg)
     dt = settings.dt
@@ -179,7 +184,10 @@ def test_the_nan_gradient_of_step_294_is_float64_overflow_not_an_undefined_deriv
     settings = parse_tuning(cfg)
     problem = build_problem(cfg, settings)
     arm = jax.tree.map(lambda x: x[6:7], datasets(problem, settings.data)[0](0))
-    loss = make_loss(problem.task, problem.gm, settings.loss, remat=True)
+    # A checkpoint per step and RK4's stages looped: the same gradient
+    # (tests/test_rollout.py), compiled in a fraction of the time.
+    task = problem.task._replace(sim=problem.task.sim._replace(solver=J.Solver("rk4-loop")))
+    loss = make_loss(task, problem.gm, settings.loss, remat=1)
     lam = settings.loss.effort_weight
     vg = jax.jit(jax.value_and_grad(lambda th, c: c * loss(th, arm, lam)[0]))
     theta = jnp.asarray(THETA_294)
