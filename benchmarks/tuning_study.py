@@ -51,7 +51,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "runs" / "study"
 
-# name -> (config, {dotted [tuning] key: value}, what it tests)
+# The 4-link studies before the shipped start moved off gamma = kappa were run from
+# gamma = kappa = 5; their rows in docs/tuning.md keep that start.
+DIAGONAL_START = {"start.gamma": 5.0, "start.kappa": 5.0}
+
+# name -> (config, {dotted [tuning] key or start.GAIN: value}, what it tests)
 VARIANTS = {
     "2link": ("configs/tune.toml", {}, "the shipped 2-link config (480 steps, budget table)"),
     "2link-60-cvar": (
@@ -85,6 +89,12 @@ VARIANTS = {
         {"data.train_batch": 32},
         "the shipped 2-link config on 32 training arms instead of 16",
     ),
+    "2link-split-start": (
+        "configs/tune.toml",
+        {"start.gamma": [4.0, 4.0], "start.kappa": [6.25, 6.25]},
+        "the shipped 2-link config started off gamma = kappa (4 and 6.25, as"
+        " configs/tune-4link.toml starts)",
+    ),
     "2link-smoothmax-0.01": (
         "configs/tune.toml",
         {"loss.risk": "smoothmax", "loss.temperature": 0.01},
@@ -97,25 +107,32 @@ VARIANTS = {
         "the shipped 2-link config with a smooth max at T = 0.005 (about 2 % of the mean)",
     ),
     "4link": ("configs/tune-4link.toml", {}, "the shipped 4-link config"),
+    "4link-diagonal-start": (
+        "configs/tune-4link.toml",
+        DIAGONAL_START,
+        "the shipped 4-link config started on gamma = kappa = 5, as it was before: from"
+        " there the gradient along gamma - kappa is zero and never leaves the diagonal",
+    ),
     "4link-smoothmax": (
         "configs/tune-4link.toml",
-        {"loss.risk": "smoothmax", "loss.temperature": 0.005},
+        {**DIAGONAL_START, "loss.risk": "smoothmax", "loss.temperature": 0.005},
         "the shipped 4-link config with a smooth max at T = 0.005 (the held-out arms'"
         " spread is 0.0026 on a mean of 0.018)",
     ),
     "4link-64": (
         "configs/tune-4link.toml",
-        {"data.train_batch": 64},
+        {**DIAGONAL_START, "data.train_batch": 64},
         "the shipped 4-link config on 64 training arms instead of 32",
     ),
     "4link-max-step-1": (
         "configs/tune-4link.toml",
-        {"optimizer.max_step": 1.0},
+        {**DIAGONAL_START, "optimizer.max_step": 1.0},
         "the shipped 4-link config with twice its step limit (max_step 1 instead of 0.5)",
     ),
     "4link-60-mean-16": (
         "configs/tune-4link.toml",
         {
+            **DIAGONAL_START,
             "optimizer.steps": 60,
             "optimizer.max_step": 1.0,  # the risk study's step limit
             "baselines.budgets": [],
@@ -127,6 +144,7 @@ VARIANTS = {
     "4link-60-cvar-16": (
         "configs/tune-4link.toml",
         {
+            **DIAGONAL_START,
             "optimizer.steps": 60,
             "optimizer.max_step": 1.0,  # the risk study's step limit
             "baselines.budgets": [],
@@ -139,6 +157,7 @@ VARIANTS = {
     "4link-60-smoothmax-16": (
         "configs/tune-4link.toml",
         {
+            **DIAGONAL_START,
             "optimizer.steps": 60,
             "optimizer.max_step": 1.0,  # the risk study's step limit
             "baselines.budgets": [],
@@ -151,6 +170,7 @@ VARIANTS = {
     "4link-60-mean-32": (
         "configs/tune-4link.toml",
         {
+            **DIAGONAL_START,
             "optimizer.steps": 60,
             "optimizer.max_step": 1.0,  # the risk study's step limit
             "baselines.budgets": [],
@@ -162,6 +182,7 @@ VARIANTS = {
     "4link-60-cvar-32": (
         "configs/tune-4link.toml",
         {
+            **DIAGONAL_START,
             "optimizer.steps": 60,
             "optimizer.max_step": 1.0,  # the risk study's step limit
             "baselines.budgets": [],
@@ -174,6 +195,7 @@ VARIANTS = {
     "4link-60-mean-16-fresh": (
         "configs/tune-4link.toml",
         {
+            **DIAGONAL_START,
             "optimizer.steps": 60,
             "optimizer.max_step": 1.0,  # the risk study's step limit
             "baselines.budgets": [],
@@ -187,9 +209,21 @@ VARIANTS = {
 
 
 def load(config: str, overrides: dict):
+    """The config with ``overrides`` applied: dotted [tuning] keys, and ``start.NAME``
+    keys, which replace the tuned controller's starting gain NAME."""
+    import tomllib
+
     from jgsmc.app import config as C
 
-    cfg = C.load_config(ROOT / config)
+    path = ROOT / config
+    doc = tomllib.loads(path.read_text())
+    starts = {k.removeprefix("start."): v for k, v in overrides.items() if k.startswith("start.")}
+    overrides = {k: v for k, v in overrides.items() if not k.startswith("start.")}
+    if starts:
+        label = doc["tuning"]["controller"]
+        (tuned,) = [c for c in doc["controller"] if c["name"] == label]
+        tuned["gains"] |= starts
+    cfg = C.config_from_dict(doc, path)
     tuning = copy.deepcopy(cfg.sections["tuning"])
     for key, value in overrides.items():
         *path, last = key.split(".")
