@@ -340,14 +340,14 @@ def redraw(name: str, seeds: list[int]) -> None:
 
     from jgsmc.app.tuning import objective
     from tuning.optimize import as_weight
-    from tuning.params import constrain, unconstrain
+    from tuning.params import unconstrain
 
     doc = json.loads((OUT / name / "compare.json").read_text())
     settings, problem = prepared(name)
     _, evaluate = objective(problem, settings.loss, settings.optim)
     sample = jax.jit(problem.sampler.sample, static_argnums=1)
     lam = as_weight(settings.loss.effort_weight)
-    like = constrain(problem.gm, jnp.asarray(unconstrain(problem.gm)))
+    like = problem.gm.unravel(jnp.asarray(problem.gm.base))  # the start, as a gains tuple
     methods = [m for m in ("gradient", "cma-es") if m in doc]
     thetas = {
         m: jnp.asarray(unconstrain(problem.gm, like._replace(**doc[m]["gains"]))) for m in methods

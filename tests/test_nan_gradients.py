@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import looped_stages_text
 
 import jgsmc as J
 from jgsmc.integrators import REAL_AXIS_LIMIT
@@ -108,8 +109,6 @@ def test_tune_toml_as_shipped_tunes_without_a_rejected_step_when_shortened():
     rejected. configs/tune-4link.toml's gradient takes minutes to compile, so its full
     runs' rejections are counted by ``jgsmc compare`` instead (compare.json's
     gradient.rejected, quoted in docs/tuning.md)."""
-    from helpers import looped_stages_text
-
     from jgsmc.app import config as C
     from jgsmc.app.tuning import build_problem, parse_tuning, solve
 
