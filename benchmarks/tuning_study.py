@@ -106,6 +106,16 @@ VARIANTS = {
         {"loss.risk": "smoothmax", "loss.temperature": 0.005},
         "the shipped 2-link config with a smooth max at T = 0.005 (about 2 % of the mean)",
     ),
+    "2link-max-step-0.5": (
+        "configs/tune.toml",
+        {"optimizer.max_step": 0.5},
+        "the shipped 2-link config with a step limit of 0.5 instead of 0.3",
+    ),
+    "2link-smoothmax-0.005-max-step-0.5": (
+        "configs/tune.toml",
+        {"loss.risk": "smoothmax", "loss.temperature": 0.005, "optimizer.max_step": 0.5},
+        "a smooth max at T = 0.005 and a step limit of 0.5 instead of 0.3",
+    ),
     "4link": ("configs/tune-4link.toml", {}, "the shipped 4-link config"),
     "4link-diagonal-start": (
         "configs/tune-4link.toml",

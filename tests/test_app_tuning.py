@@ -47,6 +47,12 @@ def test_the_tests_sampler_is_what_the_config_table_reads_to():
 # The [tuning] section
 
 
+@pytest.mark.parametrize("draws", [0, 101, 2.5])
+def test_test_draws_must_be_an_integer_from_1_to_100(tmp_path, draws):
+    with pytest.raises(ConfigError, match="tuning.data.test_draws"):
+        parse_tuning(C.load_config(small_config(tmp_path, data={"test_draws": draws})))
+
+
 def test_remat_setting_is_read_and_checked(tmp_path):
     settings = parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": False})))
     assert settings.optim.remat is False and settings.optim.mode == "forward"  # the others kept
@@ -185,7 +191,7 @@ def looped_stages(path):
 
 @pytest.mark.slow
 def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tmp_path):
-    from jgsmc.app.compare import run_comparison
+    from jgsmc.app.compare import budget_lines, run_comparison, worst_lower
     from jgsmc.app.tuning import build_problem
 
     baselines = {"random_popsize": 16, "budgets": [10, 15, 40]}
@@ -225,6 +231,24 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
     assert end["budget_rollouts"] == budget and end["gradient"]["best"] == doc["gradient"]["best"]
     assert end["cma-es"]["best"] == doc["cma-es"]["best"]
     assert end["cma-es"]["test_worst"] == doc["cma-es"]["test_worst"]
+    # Each budget's point carries its gains, to judge it again on other arms.
+    assert end["gradient"]["gains"] == doc["gradient"]["gains"]
+    assert end["cma-es"]["gains"] == doc["cma-es"]["gains"]
+    for a, b in zip(rows, rows[1:], strict=False):
+        for m in ("gradient", "cma-es"):
+            if a[m] is not None and a[m]["best"] > b[m]["best"]:  # a better point: other gains
+                assert a[m]["gains"] != b[m]["gains"]
+    # test_draws (tune.toml's 10): the first draw is the test set, the others differ.
+    draws = settings.data.test_draws
+    assert draws == 10
+    for d in [doc["start"], doc["gradient"], doc["cma-es"], *(r["gradient"] for r in rows)]:
+        worst = d["test_worst_draws"]
+        assert len(worst) == draws and worst[0] == d["test_worst"]
+        assert len(set(worst)) == draws and d["test_worst_median"] == np.median(worst)
+    g, c = (np.array(doc[m]["test_worst_draws"]) for m in ("gradient", "cma-es"))
+    assert worst_lower(end) == (int(np.sum(g < c)), draws)
+    assert worst_lower({"gradient": {"test_worst": 1.0}, "cma-es": {"test_worst": 2.0}}) is None
+    assert "median over 10 draws" in budget_lines(doc)[-1]
     assert end["within_of_best"] == doc["within_of_best"]
     for a, b in zip(rows, rows[1:], strict=False):
         assert a["budget_rollouts"] < b["budget_rollouts"]

@@ -90,6 +90,20 @@ def test_advance_limits_the_step_to_max_step_in_every_entry():
     np.testing.assert_allclose(small.update, [-0.1, 0.2], rtol=1e-14)
 
 
+def test_the_histories_gradient_norm_compiles_nothing_and_does_not_overflow(caplog):
+    # Computed inside the search's clock at every step: an eager jnp norm compiled
+    # six XLA programs on the first step (0.2 s of a 2-link run's 1.6 s to 0.1 %).
+    from tuning.optimize import _norm
+
+    g = {"a": jnp.array([3.0, 4.0]), "b": jnp.array([[12.0]])}
+    big = jnp.array([3e30, 4e30], jnp.float32)  # its float32 squares overflow
+    with caplog.at_level("WARNING"), jax.log_compiles():
+        values = _norm(g), _norm(big), _norm(jnp.array([jnp.nan, 1.0]))
+    assert not [r for r in caplog.records if "Compiling" in r.getMessage()]
+    assert values[0] == 13.0 and values[1] == pytest.approx(5e30, rel=1e-7)
+    assert np.isnan(values[2])
+
+
 def test_nan_in_a_rollout_is_reported_and_the_step_not_applied(pd):
     gm, _, spec, vg, evaluate = pd
     good = batch(0)

@@ -453,8 +453,14 @@ def tune(
 
 def _norm(grad) -> float:
     """||grad|| for the history and the warnings: the plain norm, or where that
-    overflows with every entry finite, ``log_norm``'s (inf only past the largest float)."""
-    plain = float(optax.tree.norm(grad))
+    overflows with every entry finite, ``log_norm``'s (inf only past the largest float).
+
+    On the host in NumPy: an eager ``optax.tree.norm`` compiled six small XLA
+    programs on the first step, 0.2 s inside the search's clock (0.27 s of a
+    2-link run's first step, against 0.027 s for its gradient)."""
+    leaves = [np.asarray(x, np.float64).ravel() for x in jax.tree.leaves(grad)]
+    with np.errstate(over="ignore", invalid="ignore"):
+        plain = math.sqrt(sum(float(np.dot(x, x)) for x in leaves))
     if math.isinf(plain):
         with np.errstate(over="ignore"):
             return float(np.exp(float(log_norm(grad))))

@@ -50,13 +50,15 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     is the run at budget N), each method's best point there judged on the
     held-out arms.
     """
-    from jgsmc.app.tuning import datasets, forward_loss, objective
+    from jgsmc.app.tuning import datasets, forward_loss, held_out_draws, objective
     from tuning import baselines
     from tuning.optimize import as_weight, tune
     from tuning.params import unconstrain
 
     vg, evaluate = objective(problem, settings.loss, settings.optim)
-    train, test = datasets(problem, settings.data._replace(fresh=False))
+    train, _ = datasets(problem, settings.data._replace(fresh=False))
+    draws = held_out_draws(problem, settings.data)  # the first is the test set
+    test = draws[0]
     batch, lam = train(0), as_weight(settings.loss.effort_weight)
     theta0 = jnp.asarray(unconstrain(problem.gm))
     # The searches' rollouts, and the unit of the budget, are the faster forward loss.
@@ -123,24 +125,33 @@ def run_comparison(problem, settings, *, log=print) -> dict:
         # The held-out arms: each method's best point on data none of them tuned on;
         # the median and the worst arm too, since one failing arm can set the mean.
         # The mean of the per-arm losses whatever the training risk measure.
-        _, aux = evaluate(jnp.asarray(theta), test, lam)
-        per = np.asarray(aux.per_sample, np.float64)
-        return {
+        # With test_draws > 1 the worst arm of every draw too: which method's worst arm
+        # is the lower on one draw of a few hundred arms is partly the draw's doing.
+        pers = [np.asarray(evaluate(jnp.asarray(theta), t, lam)[1].per_sample) for t in draws]
+        per = pers[0].astype(np.float64)
+        doc = {
             "test": float(np.mean(per)),
             "test_median": float(np.median(per)),
             "test_worst": float(np.max(per)),
         }
+        if len(draws) > 1:
+            worst = [float(np.max(p)) for p in pers]
+            doc |= {"test_worst_draws": worst, "test_worst_median": float(np.median(worst))}
+        return doc
 
-    def judged(theta) -> dict:
+    def gains(theta) -> dict:
         from jgsmc.app.config import gains_to_dict
         from tuning.params import constrain
 
+        return {"gains": gains_to_dict(jax.device_get(constrain(problem.gm, jnp.asarray(theta))))}
+
+    def judged(theta) -> dict:
         _, aux = evaluate(jnp.asarray(theta), test, lam)
         per = np.asarray(aux.per_sample, np.float64)
-        return held_out(theta) | {
-            "gains": gains_to_dict(jax.device_get(constrain(problem.gm, theta))),
-            "test_per_arm": per.tolist(),
-        }
+        return held_out(theta) | gains(theta) | {"test_per_arm": per.tolist()}
+
+    def at_budget(theta) -> dict:  # a budget's point: held out, and its gains to judge again
+        return held_out(theta) | gains(theta)
 
     doc = _summary(result, grad_curve, runs, cost, budget)
     doc["solvers"] = {"gradient": problem.task.sim.solver.method, "searches": search_solver}
@@ -149,12 +160,12 @@ def run_comparison(problem, settings, *, log=print) -> dict:
         doc[name] |= judged(run.best_theta)
     doc["start"] = judged(theta0)  # the config's own gains (the paper's)
     doc["by_budget"] = [
-        _at_budget(n, result, points, runs, settings.data.train_batch, cost, held_out)
+        _at_budget(n, result, points, runs, settings.data.train_batch, cost, at_budget)
         for n in bs.budgets
         if n < len(result.history)
     ] + [
         _at_budget(
-            len(result.history), result, points, runs, settings.data.train_batch, cost, held_out
+            len(result.history), result, points, runs, settings.data.train_batch, cost, at_budget
         )
     ]
     return doc
@@ -191,7 +202,8 @@ def _best_prefix(result, points, n: int):
 def _at_budget(n: int, result, points, runs, batch: int, cost: float, held_out) -> dict:
     """The comparison as if the gradient run had stopped after n evaluations and
     every baseline at that budget: final losses, times to within 1 % and 0.1 %
-    of the best either found, and held-out results."""
+    of the best either found, and held-out results (``held_out(theta)``: the
+    held-out summary and the point's gains)."""
     grad = gradient_curve(result, batch, cost)[:n]
     budget = grad[-1]["rollouts"]
     best, theta = _best_prefix(result, points, n)
@@ -368,10 +380,28 @@ def budget_lines(doc: dict) -> list[str]:
             parts.append(
                 f"{name} {r['best']:.7g} (1 % {when(w['0.01'].get(name))}, "
                 f"0.1 % {when(w['0.001'].get(name))}; held out mean {r['test']:.5g}, "
-                f"worst {r['test_worst']:.4g})"
+                f"worst {r['test_worst']:.4g}{_median_worst(r)})"
             )
+        lower = worst_lower(row)
+        if lower:
+            parts.append(f"the gradient's worst arm the lower on {lower[0]} of {lower[1]} draws")
         lines.append(" ".join(parts))
     return lines
+
+
+def _median_worst(r: dict) -> str:
+    draws = r.get("test_worst_draws")
+    return f", median over {len(draws)} draws {r['test_worst_median']:.6g}" if draws else ""
+
+
+def worst_lower(row: dict):
+    """(k, n): on k of the n held-out draws the gradient's worst arm is below
+    CMA-ES's (strictly); None with one draw or without both methods."""
+    g, c = row.get("gradient"), row.get("cma-es")
+    if not (g and c and "test_worst_draws" in g):
+        return None
+    pairs = list(zip(g["test_worst_draws"], c["test_worst_draws"], strict=True))
+    return sum(a < b for a, b in pairs), len(pairs)
 
 
 def add_arguments(parser) -> None:
@@ -414,8 +444,8 @@ def run(args) -> int:
             continue
         print(
             f"{k}: training loss {doc[k]['best']:.7g}, test loss {doc[k]['test']:.7g} "
-            f"(median {doc[k]['test_median']:.7g}, worst arm {doc[k]['test_worst']:.4g}), "
-            f"{doc[k]['wall']:.1f} s"
+            f"(median {doc[k]['test_median']:.7g}, worst arm {doc[k]['test_worst']:.4g}"
+            f"{_median_worst(doc[k])}), {doc[k]['wall']:.1f} s"
         )
     rej = doc["gradient"]["rejected"]
     nonfinite = sum(1 for r in rej if not r["finite"])
@@ -439,4 +469,5 @@ __all__ = [
     "gradient_curve",
     "run_comparison",
     "within_of_best",
+    "worst_lower",
 ]

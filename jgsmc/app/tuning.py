@@ -23,13 +23,19 @@ _ANY_POS = Field(False, bound="> 0", finite=False)  # may be inf
 
 
 class DataSpec(NamedTuple):
-    """train_batch: samples per step; test_batch: held-out samples; seeds of each draw."""
+    """train_batch: samples per step; test_batch: held-out samples; seeds of each draw;
+    test_draws: how many held-out draws of test_batch arms ``jgsmc compare`` judges
+    each method's worst arm on (the first is the test set)."""
 
     train_batch: int = 16
     test_batch: int = 256
     fresh: bool = False
     seed: int = 0
     test_seed: int = 1
+    test_draws: int = 1
+
+
+MAX_TEST_DRAWS = 100
 
 
 class BaselineSpec(NamedTuple):
@@ -315,12 +321,19 @@ def _data(t: dict) -> DataSpec:
             t,
             DataSpec()._asdict(),
             "tuning.data",
-            {"train_batch": int, "test_batch": int, "fresh": bool, "seed": int, "test_seed": int},
+            dict.fromkeys(("train_batch", "test_batch", "seed", "test_seed", "test_draws"), int)
+            | {"fresh": bool},
         )
     )
-    for key in ("train_batch", "test_batch"):
+    for key in ("train_batch", "test_batch", "test_draws"):
         if getattr(spec, key) < 1:
             raise ConfigError(f"tuning.data.{key}", "must be >= 1", f"set {key} = 1 or more")
+    if spec.test_draws > MAX_TEST_DRAWS:
+        raise ConfigError(
+            "tuning.data.test_draws",
+            f"is {spec.test_draws}: each draw is judged one after another",
+            f"use at most {MAX_TEST_DRAWS}",
+        )
     if spec.seed == spec.test_seed:
         raise ConfigError(
             "tuning.data.test_seed",
@@ -461,6 +474,18 @@ def datasets(problem: Problem, data: DataSpec):
     sample = jax.jit(problem.sampler.sample, static_argnums=1)
     train = training_batches(sample, jax.random.key(data.seed), data.train_batch, data.fresh)
     return train, sample(jax.random.key(data.test_seed), data.test_batch)
+
+
+def held_out_draws(problem: Problem, data: DataSpec) -> list:
+    """``data.test_draws`` held-out batches of ``data.test_batch`` arms: the test
+    set, then draws from keys folded off ``test_seed`` (never the training key's
+    stream, whatever the seeds)."""
+    import jax
+
+    sample = jax.jit(problem.sampler.sample, static_argnums=1)
+    key = jax.random.key(data.test_seed)
+    keys = [key] + [jax.random.fold_in(key, k) for k in range(1, data.test_draws)]
+    return [sample(k, data.test_batch) for k in keys]
 
 
 def objective(problem: Problem, loss: LossSpec, optim: OptimSpec | None = None):
