@@ -58,7 +58,6 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     vg, evaluate = objective(problem, settings.loss, settings.optim)
     train, _ = datasets(problem, settings.data._replace(fresh=False))
     draws = held_out_draws(problem, settings.data)  # the first is the test set
-    test = draws[0]
     batch, lam = train(0), as_weight(settings.loss.effort_weight)
     theta0 = jnp.asarray(unconstrain(problem.gm))
     # The searches' rollouts, and the unit of the budget, are the faster forward loss.
@@ -121,7 +120,7 @@ def run_comparison(problem, settings, *, log=print) -> dict:
         )
         log(f"{name}: best {runs[name].best_loss:.6g} in {time.perf_counter() - t:.0f} s")
 
-    def held_out(theta) -> dict:
+    def held_out(theta, per_arm: bool = False) -> dict:
         # The held-out arms: each method's best point on data none of them tuned on;
         # the median and the worst arm too, since one failing arm can set the mean.
         # The mean of the per-arm losses whatever the training risk measure.
@@ -137,7 +136,7 @@ def run_comparison(problem, settings, *, log=print) -> dict:
         if len(draws) > 1:
             worst = [float(np.max(p)) for p in pers]
             doc |= {"test_worst_draws": worst, "test_worst_median": float(np.median(worst))}
-        return doc
+        return doc | ({"test_per_arm": per.tolist()} if per_arm else {})
 
     def gains(theta) -> dict:
         from jgsmc.app.config import gains_to_dict
@@ -145,10 +144,8 @@ def run_comparison(problem, settings, *, log=print) -> dict:
 
         return {"gains": gains_to_dict(jax.device_get(constrain(problem.gm, jnp.asarray(theta))))}
 
-    def judged(theta) -> dict:
-        _, aux = evaluate(jnp.asarray(theta), test, lam)
-        per = np.asarray(aux.per_sample, np.float64)
-        return held_out(theta) | gains(theta) | {"test_per_arm": per.tolist()}
+    def judged(theta) -> dict:  # a method's final point: its held-out arms and its gains
+        return held_out(theta, per_arm=True) | gains(theta)
 
     def at_budget(theta) -> dict:  # a budget's point: held out, and its gains to judge again
         return held_out(theta) | gains(theta)

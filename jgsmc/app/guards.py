@@ -184,7 +184,7 @@ def check_tune(cfg, settings) -> None:
     need = (
         settings.optim.remat_memory * 2**30
         + index_bytes(settings.steps) * 2
-        + 2.0 * settings.data.test_batch * scenario_floats(cfg) * 8
+        + (1.0 + settings.data.test_draws) * settings.data.test_batch * scenario_floats(cfg) * 8
         + batch * 200.0 * cfg.n_joints * 8 * 8
         + 2 * trajectory_bytes(cfg, sim.steps, sim.save.every, 2)
     )
