@@ -53,6 +53,34 @@ def test_test_draws_must_be_an_integer_from_1_to_100(tmp_path, draws):
         parse_tuning(C.load_config(small_config(tmp_path, data={"test_draws": draws})))
 
 
+def test_a_start_on_gamma_equals_kappa_is_noted_per_joint(tmp_path, capsys):
+    # From gamma = kappa the gradient along gamma - kappa is zero (the error loop depends
+    # on their sum and product only): the tuned gains agree there to ~1e-11.
+    from jgsmc.app.tuning import build_problem, diagonal_start_note
+
+    def note(path):
+        cfg = C.load_config(path)
+        return diagonal_start_note(build_problem(cfg, parse_tuning(cfg)))
+
+    assert "on joints 1, 2:" in note(ROOT / "configs" / "tune.toml")
+    assert note(ROOT / "configs" / "tune-4link.toml") is None  # started apart
+    text = (ROOT / "configs" / "tune.toml").read_text()
+    start = "gains = { gamma = [5.0, 5.0], kappa = [5.0, 5.0],"
+    assert start in text
+    one = tmp_path / "one.toml"
+    one.write_text(text.replace(start, "gains = { gamma = [5.0, 4.0], kappa = [5.0, 6.25],"))
+    assert "on joint 1:" in note(one)
+    frozen = tmp_path / "frozen.toml"
+    frozen.write_text(text.replace("\nfrozen = []", '\nfrozen = ["kappa"]'))
+    assert note(frozen) is None  # kappa held: nothing to keep equal
+    # jgsmc tune says it on stderr, one line, and still runs (here: --check).
+    for config, said in (("tune.toml", True), ("tune-4link.toml", False)):
+        path, out = ROOT / "configs" / config, tmp_path / config
+        assert jgsmc_main(["tune", str(path), "--out", str(out), "--check"]) == 0
+        err = capsys.readouterr().err
+        assert ("jgsmc: note: gamma = kappa at the start on joints 1, 2:" in err) is said, err
+
+
 def test_remat_setting_is_read_and_checked(tmp_path):
     settings = parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": False})))
     assert settings.optim.remat is False and settings.optim.mode == "forward"  # the others kept

@@ -412,7 +412,7 @@ def run(args) -> int:
     from jgsmc.app import guards, interrupt
     from jgsmc.app.mc_plots import save
     from jgsmc.app.runs import RunFolder, fingerprint, write_json
-    from jgsmc.app.tuning import build_problem, parse_tuning
+    from jgsmc.app.tuning import build_problem, diagonal_start_note, parse_tuning
 
     out = Path(args.out)
     folder = RunFolder("compare", out, force=args.force, config=args.config)
@@ -424,6 +424,8 @@ def run(args) -> int:
     problem = build_problem(cfg, settings)
     interrupt.set_message("interrupted; nothing was written")
     with folder.staged({"fingerprint": fingerprint(cfg)}) as work:
+        if note := diagonal_start_note(problem):  # after every check: bad input stays one line
+            print(f"jgsmc: note: {note}", file=sys.stderr)
         doc = run_comparison(problem, settings, log=lambda s: print(s, file=sys.stderr))
         interrupt.check()
         write_json(work / "compare.json", doc)

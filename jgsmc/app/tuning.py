@@ -458,6 +458,31 @@ def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Pr
     return Problem(spec, gm, task, sampler)
 
 
+def diagonal_start_note(problem: Problem) -> str | None:
+    """A line for the user where GSMC's gamma and kappa start equal on a joint and
+    both are free, else None. The ideal controller's error loop e'' + (gamma +
+    kappa) e' + gamma kappa e = 0 (Eq. 6 with Baumgarte's kappa) depends on them only
+    through their sum and product, so the loss is symmetric in them and its gradient
+    along gamma - kappa is zero on gamma = kappa: a gradient tuner never leaves it."""
+    gm = problem.gm
+    entry = dict(zip(gm.names, zip(gm.base, gm.free, strict=True), strict=True))
+    joints = []
+    for name in gm.names:
+        if name.startswith("gamma"):
+            partner = entry.get("kappa" + name[len("gamma") :])
+            if partner and entry[name][1] and partner[1] and entry[name][0] == partner[0]:
+                joints.append(int(name[6:-1]) + 1 if "[" in name else 1)
+    if not joints:
+        return None
+    where = "joint " if len(joints) == 1 else "joints "
+    return (
+        f"gamma = kappa at the start on {where}{', '.join(map(str, joints))}: the loss "
+        "depends on them only through their sum and product, so the gradient keeps them "
+        "equal; to search off that line, start them apart (e.g. gamma = 4, kappa = 6.25; "
+        "docs/tuning.md, 'Where the gradient starts')"
+    )
+
+
 def _bounds_for(settings: TuningSettings, spec) -> dict:
     """The [tuning.bounds] entries that name this law's gains (others are for other laws)."""
     fields = set(spec.gains._fields)
