@@ -388,7 +388,12 @@ def budget_lines(doc: dict) -> list[str]:
 
 def _median_worst(r: dict) -> str:
     draws = r.get("test_worst_draws")
-    return f", median over {len(draws)} draws {r['test_worst_median']:.6g}" if draws else ""
+    if not draws:
+        return ""
+    return (
+        f", median over {len(draws)} draws {r['test_worst_median']:.6g}, "
+        f"worst of all {max(draws):.6g}"
+    )
 
 
 def worst_lower(row: dict):
