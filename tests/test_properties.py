@@ -9,8 +9,9 @@ angles and velocities (up to 2 rad/s):
 - dD/dt - 2 V(q, dq) is skew-symmetric (V: the Christoffel Coriolis matrix);
 - the RNEA's bias torques are V dq + G, and G is the gradient of the potential;
 - the passive arm (no torque, no friction) keeps its energy to 1e-6 of its scale
-  over 0.5 s of RK4 at 0.1 ms (at 1 ms the light, short arms tumbling
-  fastest drift by up to 1e-4 of it: RK4's error, which falls as dt^4).
+  over 0.5 s of RK4 at 0.1 ms, or, on a stiffer draw, its drift falls at RK4's
+  order when dt is halved (at 1 ms the light, short arms tumbling fastest
+  drift by up to 1e-4 of it: RK4's error, which falls as dt^4).
 
 The jitted functions compile once per link count (a shape), so the examples are
 few and the cost is mostly those four compilations.
@@ -22,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import jgsmc as J
@@ -66,9 +67,10 @@ def matrices(p, q, dq):
     return d, d_dot, PLANT.coriolis(p, q, dq), PLANT.bias(p, q, dq), PLANT.gravity(p, q), grad_p
 
 
-@jax.jit
-def passive_energy(p, q, dq):
-    """Total energy at every step of 0.5 s of the passive arm under RK4."""
+@partial(jax.jit, static_argnums=(3, 4))
+def passive_energy(p, q, dq, dt=DT, steps=STEPS):
+    """Total energy at every step of ``steps`` RK4 steps of ``dt`` (0.5 s) of the
+    passive arm."""
     zero = jnp.zeros_like(q)
 
     def field(t, x):
@@ -76,10 +78,10 @@ def passive_energy(p, q, dq):
         return (dq, dynamics.forward_dynamics(PLANT, p, q, dq, zero)), None
 
     def step(x, _):
-        x_new, _ = rk4_step(field, 0.0, x, DT)
+        x_new, _ = rk4_step(field, 0.0, x, dt)
         return x_new, x_new
 
-    _, (qs, dqs) = jax.lax.scan(step, (q, dq), None, length=STEPS)
+    _, (qs, dqs) = jax.lax.scan(step, (q, dq), None, length=steps)
     energy = partial(dynamics.total_energy, PLANT, p)
     return energy(q, dq), jax.vmap(energy)(qs, dqs), jax.vmap(partial(T, p))(qs, dqs)
 
@@ -122,16 +124,43 @@ def test_rnea_bias_is_coriolis_times_velocity_plus_gradient_of_potential(arm):
     np.testing.assert_allclose(g, grad_p, rtol=0, atol=1e-12 * lift)
 
 
+def energy_drift(p, q, dq, dt=DT, steps=STEPS):
+    """(max |E - E0| over the run / the energy's scale, E finite, the kinetic swing
+    / the scale). The scale: the energy that changes form (potential and kinetic
+    swings), not its arbitrary zero; at least the potential of lifting every link
+    by its length."""
+    e0, energy, kinetic = (np.asarray(a) for a in passive_energy(p, q, dq, dt, steps))
+    lift = float(np.sum(np.asarray(p.mass) * np.asarray(p.length))) * 9.81
+    scale = max(lift, float(kinetic.max()))
+    swing = (kinetic.max() - kinetic.min()) / scale
+    return np.abs(energy - e0).max() / scale, bool(np.all(np.isfinite(energy))), swing
+
+
+# A stiff draw hypothesis found: light links folded back (q = -pi) under a 5 kg last
+# link, every joint at -2 rad/s. Its drift at 0.1 ms is 1.05e-5, RK4's own error:
+# 7.0e-7 at 0.05 ms and 4.5e-8 at 0.025 ms (x 1/15 per halving, order 4).
+STIFF = (
+    J.ArmParams(
+        mass=jnp.array([0.5, 0.5, 0.5, 0.5, 5.0]),
+        length=jnp.full(5, 0.2),
+        com=jnp.array([0.04, 0.04, 0.04, 0.16, 0.04]),
+        inertia=jnp.array([4e-4, 4e-4, 4e-4, 4e-4, 4e-3]),
+        gravity=jnp.asarray(9.81),
+    ),
+    jnp.full(5, -np.pi),
+    jnp.full(5, -2.0),
+)
+
+
 @pytest.mark.slow
 @CHECKS
 @given(arms_and_states())
+@example(STIFF)
 def test_passive_arm_conserves_energy_under_rk4(arm):
-    p, q, dq = arm
-    e0, energy, kinetic = (np.asarray(a) for a in passive_energy(p, q, dq))
-    # The scale: the energy that changes form (potential and kinetic swings), not its
-    # arbitrary zero; at least the potential of lifting every link by its length.
-    lift = float(np.sum(np.asarray(p.mass) * np.asarray(p.length))) * 9.81
-    scale = max(lift, float(kinetic.max()))
-    drift = np.abs(energy - e0).max() / scale
-    assert np.all(np.isfinite(energy)) and drift < 1e-6, drift
-    assert kinetic.max() - kinetic.min() > 1e-3 * scale  # the arm really moved
+    drift, finite, swing = energy_drift(*arm)
+    assert finite and swing > 1e-3  # the arm really moved
+    if drift >= 1e-6:
+        # Then it must be RK4's truncation error, which falls as dt^4 (x 1/16 per
+        # halving); a wrong term in the dynamics would not fall with dt.
+        half, _, _ = energy_drift(*arm, dt=DT / 2, steps=2 * STEPS)
+        assert half < drift / 12, (drift, half)
