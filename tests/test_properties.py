@@ -138,7 +138,8 @@ def energy_drift(p, q, dq, dt=DT, steps=STEPS):
 
 # A stiff draw hypothesis found: light links folded back (q = -pi) under a 5 kg last
 # link, every joint at -2 rad/s. Its drift at 0.1 ms is 1.05e-5, RK4's own error:
-# 7.0e-7 at 0.05 ms and 4.5e-8 at 0.025 ms (x 1/15 per halving, order 4).
+# energy_drift(*STIFF, dt=DT / 2, steps=2 * STEPS) is 7.0e-7, and at DT / 4 (4 x STEPS)
+# 4.5e-8 (x 1/15 per halving, order 4).
 STIFF = (
     J.ArmParams(
         mass=jnp.array([0.5, 0.5, 0.5, 0.5, 5.0]),

@@ -92,7 +92,7 @@ def test_advance_limits_the_step_to_max_step_in_every_entry():
 
 def test_the_histories_gradient_norm_compiles_nothing_and_does_not_overflow(caplog):
     # Computed inside the search's clock at every step: an eager jnp norm compiled
-    # six XLA programs on the first step (0.2 s of a 2-link run's 1.6 s to 0.1 %).
+    # six XLA programs on the first step (docs/tuning.md's time to 0.1 % included it).
     from tuning.optimize import _norm
 
     g = {"a": jnp.array([3.0, 4.0]), "b": jnp.array([[12.0]])}

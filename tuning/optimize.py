@@ -456,8 +456,9 @@ def _norm(grad) -> float:
     overflows with every entry finite, ``log_norm``'s (inf only past the largest float).
 
     On the host in NumPy: an eager ``optax.tree.norm`` compiled six small XLA
-    programs on the first step, 0.2 s inside the search's clock (0.27 s of a
-    2-link run's first step, against 0.027 s for its gradient)."""
+    programs on the first step, inside the search's clock (``jgsmc compare
+    configs/tune.toml``'s ``gradient.curve[0].wall``: 0.42 s with it, 0.026 s
+    without)."""
     leaves = [np.asarray(x, np.float64).ravel() for x in jax.tree.leaves(grad)]
     with np.errstate(over="ignore", invalid="ignore"):
         plain = math.sqrt(sum(float(np.dot(x, x)) for x in leaves))

@@ -56,8 +56,8 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     from tuning.params import unconstrain
 
     vg, evaluate = objective(problem, settings.loss, settings.optim)
-    train, _ = datasets(problem, settings.data._replace(fresh=False))
-    draws = held_out_draws(problem, settings.data)  # the first is the test set
+    train, test = datasets(problem, settings.data._replace(fresh=False))
+    draws = held_out_draws(problem, settings.data, test)  # the first is the test set
     batch, lam = train(0), as_weight(settings.loss.effort_weight)
     theta0 = jnp.asarray(unconstrain(problem.gm))
     # The searches' rollouts, and the unit of the budget, are the faster forward loss.
@@ -377,7 +377,7 @@ def budget_lines(doc: dict) -> list[str]:
             parts.append(
                 f"{name} {r['best']:.7g} (1 % {when(w['0.01'].get(name))}, "
                 f"0.1 % {when(w['0.001'].get(name))}; held out mean {r['test']:.5g}, "
-                f"worst {r['test_worst']:.4g}{_median_worst(r)})"
+                f"worst {r['test_worst']:.4g}{_draws_text(r)})"
             )
         lower = worst_lower(row)
         if lower:
@@ -386,7 +386,7 @@ def budget_lines(doc: dict) -> list[str]:
     return lines
 
 
-def _median_worst(r: dict) -> str:
+def _draws_text(r: dict) -> str:
     draws = r.get("test_worst_draws")
     if not draws:
         return ""
@@ -417,7 +417,7 @@ def run(args) -> int:
     from jgsmc.app import guards, interrupt
     from jgsmc.app.mc_plots import save
     from jgsmc.app.runs import RunFolder, fingerprint, write_json
-    from jgsmc.app.tuning import build_problem, diagonal_start_note, parse_tuning
+    from jgsmc.app.tuning import build_problem, parse_tuning, say_diagonal_start
 
     out = Path(args.out)
     folder = RunFolder("compare", out, force=args.force, config=args.config)
@@ -429,8 +429,7 @@ def run(args) -> int:
     problem = build_problem(cfg, settings)
     interrupt.set_message("interrupted; nothing was written")
     with folder.staged({"fingerprint": fingerprint(cfg)}) as work:
-        if note := diagonal_start_note(problem):  # after every check: bad input stays one line
-            print(f"jgsmc: note: {note}", file=sys.stderr)
+        say_diagonal_start(problem)
         doc = run_comparison(problem, settings, log=lambda s: print(s, file=sys.stderr))
         interrupt.check()
         write_json(work / "compare.json", doc)
@@ -449,7 +448,7 @@ def run(args) -> int:
         print(
             f"{k}: training loss {doc[k]['best']:.7g}, test loss {doc[k]['test']:.7g} "
             f"(median {doc[k]['test_median']:.7g}, worst arm {doc[k]['test_worst']:.4g}"
-            f"{_median_worst(doc[k])}), {doc[k]['wall']:.1f} s"
+            f"{_draws_text(doc[k])}), {doc[k]['wall']:.1f} s"
         )
     rej = doc["gradient"]["rejected"]
     nonfinite = sum(1 for r in rej if not r["finite"])

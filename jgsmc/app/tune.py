@@ -40,7 +40,7 @@ def run(args) -> int:
     from jgsmc.app import config as C
     from jgsmc.app import guards, interrupt
     from jgsmc.app.runs import RESOLVED_CONFIG, atomic_write, fingerprint, resumable_folder
-    from jgsmc.app.tuning import build_problem, diagonal_start_note, parse_tuning, solve
+    from jgsmc.app.tuning import build_problem, parse_tuning, say_diagonal_start, solve
 
     folder = resumable_folder("tune", args, lambda work: (work / CHECKPOINT).is_file())
     out = folder.out
@@ -62,8 +62,7 @@ def run(args) -> int:
             "or start over with --force",
         )
     if args.check:
-        if note := diagonal_start_note(problem):
-            print(f"jgsmc: note: {note}", file=sys.stderr)
+        say_diagonal_start(problem)
         print(
             f"ok: {problem.spec.label}: {problem.gm.size} free gains "
             f"({', '.join(problem.gm.free_names)}), {settings.optim.steps} steps of "
@@ -89,8 +88,7 @@ def run(args) -> int:
 
     interrupt.set_message(interrupted)
     with folder.staged({"fingerprint": fp}) as work:
-        if note := diagonal_start_note(problem):  # after every check: bad input stays one line
-            print(f"jgsmc: note: {note}", file=sys.stderr)
+        say_diagonal_start(problem)
         ckpt = work / CHECKPOINT
         if not args.resume:
             atomic_write(work / RESOLVED_CONFIG, C.resolved_toml(cfg))

@@ -471,7 +471,7 @@ def diagonal_start_note(problem: Problem) -> str | None:
         if name.startswith("gamma"):
             partner = entry.get("kappa" + name[len("gamma") :])
             if partner and entry[name][1] and partner[1] and entry[name][0] == partner[0]:
-                joints.append(int(name[6:-1]) + 1 if "[" in name else 1)
+                joints.append(int(name[len("gamma[") : -1]) + 1 if "[" in name else 1)
     if not joints:
         return None
     where = "joint " if len(joints) == 1 else "joints "
@@ -481,6 +481,15 @@ def diagonal_start_note(problem: Problem) -> str | None:
         "equal; to search off that line, start them apart (e.g. gamma = 4, kappa = 6.25; "
         "docs/tuning.md, 'Where the gradient starts')"
     )
+
+
+def say_diagonal_start(problem: Problem) -> None:
+    """``diagonal_start_note`` on stderr, if any: after every input check, so that
+    bad input stays one line."""
+    import sys
+
+    if note := diagonal_start_note(problem):
+        print(f"jgsmc: note: {note}", file=sys.stderr)
 
 
 def _bounds_for(settings: TuningSettings, spec) -> dict:
@@ -501,16 +510,17 @@ def datasets(problem: Problem, data: DataSpec):
     return train, sample(jax.random.key(data.test_seed), data.test_batch)
 
 
-def held_out_draws(problem: Problem, data: DataSpec) -> list:
-    """``data.test_draws`` held-out batches of ``data.test_batch`` arms: the test
-    set, then draws from keys folded off ``test_seed`` (never the training key's
-    stream, whatever the seeds)."""
+def held_out_draws(problem: Problem, data: DataSpec, test) -> list:
+    """``data.test_draws`` held-out batches of ``data.test_batch`` arms: ``test``
+    (``datasets``' test set), then draws from keys folded off ``test_seed`` (never
+    the training key's stream, whatever the seeds)."""
     import jax
 
     sample = jax.jit(problem.sampler.sample, static_argnums=1)
     key = jax.random.key(data.test_seed)
-    keys = [key] + [jax.random.fold_in(key, k) for k in range(1, data.test_draws)]
-    return [sample(k, data.test_batch) for k in keys]
+    return [test] + [
+        sample(jax.random.fold_in(key, k), data.test_batch) for k in range(1, data.test_draws)
+    ]
 
 
 def objective(problem: Problem, loss: LossSpec, optim: OptimSpec | None = None):
