@@ -201,6 +201,45 @@ def _fence_jvp(primals, tangents):
     return fence(xs, one), fence(dxs, one)
 
 
+def fence_tangents(tree):
+    """``tree`` unchanged, with the tangents of its inexact leaves fenced (``fence``).
+
+    The values cost nothing extra: no division, no loop. Their tangents, and so
+    in reverse mode their cotangents (the transpose of a fence is a fence), are
+    each computed in one loop that its consumers read. A value with several
+    consumers has for cotangent a sum over all of them, which XLA:CPU would
+    otherwise copy into every loop that reads it; through a chain of such
+    values (RK4's stages, where each stage's state feeds the field and the
+    next stage) the copies multiply.
+
+    Args:
+        tree: a pytree of arrays (tracers included); integer and boolean leaves
+            pass through.
+
+    Returns:
+        ``tree``, the same values.
+    """
+    leaves, treedef = jax.tree.flatten(tree)
+    idx = [i for i, a in enumerate(leaves) if jnp.issubdtype(jnp.result_type(a), jnp.inexact)]
+    if not idx:
+        return tree
+    fenced = _fence_tangents(tuple(leaves[i] for i in idx), opaque_one(leaves[idx[0]]))
+    for i, a in zip(idx, fenced, strict=True):
+        leaves[i] = a
+    return treedef.unflatten(leaves)
+
+
+@jax.custom_jvp
+def _fence_tangents(xs, one: Array):
+    return tuple(xs)
+
+
+@_fence_tangents.defjvp
+def _fence_tangents_jvp(primals, tangents):
+    (xs, one), (dxs, _) = primals, tangents
+    return _fence_tangents(xs, one), fence(tuple(dxs), one)
+
+
 def _poly_impl(x: Array) -> tuple[Array, Array]:
     """sin x and cos x by the reduction and polynomials, nan beyond the domain."""
     dtype = np.dtype(np.float64 if x.dtype == np.float64 else np.float32)

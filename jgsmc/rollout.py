@@ -16,6 +16,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from jgsmc.controllers.base import ControlOutput, HasDiagnostics
+from jgsmc.fastmath import fence_tangents
 from jgsmc.integrators import STEPPERS, tied
 from jgsmc.jointvec import apply, largest, split, split_leaves, stack_last, stack_tree
 from jgsmc.linalg import spd_solve
@@ -88,6 +89,7 @@ def _vector_field(plant, controller, gains, scn, p_static, t_window, noise, held
     (digital) controller; ``noise`` is added to what the controller measures.
     Per-joint quantities are JVs inside ``rollout`` and (n,) arrays when called
     on arrays (the scipy cross-check)."""
+    x = _fence_cotangents(x)
     ref = scn.reference(t)
     if held is None:
         # Without noise the controller sees x.q itself, so XLA can share the
@@ -104,6 +106,23 @@ def _vector_field(plant, controller, gains, scn, p_static, t_window, noise, held
     e = x.q - ref.q
     dx = SimState(x.dq, ddq, out.dstate, integrands(t, e, tau, d_inv_tau, t_window), d_act)
     return dx, FieldAux(out, ref.q, e, tau, ddq, d)
+
+
+def _fence_cotangents(x: SimState) -> SimState:
+    """``x`` unchanged, with the cotangents of what the field reads (the state of
+    the arm, the law and the actuator) computed once each in reverse mode.
+
+    Each RK4 stage's state feeds the field and the next stage's state, so its
+    cotangent is a sum that XLA:CPU copies into every loop that reads it, and
+    the copies multiply through the four stages. Fenced
+    (``fastmath.fence_tangents``), the backward sweep of configs/tune.toml's
+    gradient executes 6 797 ops per step and sample instead of 8 434 (with
+    GSMC's sigma fenced too; ``benchmarks/kernels.py --gradient --batch 64
+    --steps 1000 --remats forward 1 --shared-leaves``). The forward pass is
+    unchanged.
+    """
+    q, dq, ctrl, act = fence_tangents((x.q, x.dq, x.ctrl, x.act))
+    return x._replace(q=q, dq=dq, ctrl=ctrl, act=act)
 
 
 def _actuator(scn, tau_law, act):

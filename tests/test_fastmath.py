@@ -251,3 +251,32 @@ def test_a_fence_keeps_a_shared_value_out_of_its_consumers_loops():
     for p, f in zip(plain, fenced, strict=True):
         np.testing.assert_array_equal(p, f)
     np.testing.assert_array_equal(fm.fence((jnp.array([0.5]),), fm.opaque_one(jnp.nan))[0], np.nan)
+
+
+def test_fence_tangents_leaves_values_and_derivatives_and_fences_only_the_tangents():
+    # The values pass through with no division (nothing added to a forward pass);
+    # the tangent, and so reverse mode's cotangent, is divided by the opaque 1
+    # once; derivatives are unchanged; integer leaves pass through.
+    def f(x, fenced):
+        y = x * x + 1.0
+        if fenced:
+            y, k = fm.fence_tangents((y, jnp.arange(3)))
+            assert k.dtype == jnp.arange(3).dtype
+        return jnp.sum(y * x + y)
+
+    x = jnp.linspace(-1.0, 2.0, 8)
+    np.testing.assert_array_equal(f(x, True), f(x, False))
+    g_plain, g_fenced = (jax.grad(f)(x, fen) for fen in (False, True))
+    np.testing.assert_allclose(g_fenced, g_plain, rtol=1e-15)
+    _, t_fenced = jax.jvp(lambda z: f(z, True), (x,), (jnp.ones_like(x),))
+    _, t_plain = jax.jvp(lambda z: f(z, False), (x,), (jnp.ones_like(x),))
+    np.testing.assert_allclose(t_fenced, t_plain, rtol=1e-15)
+
+    def divides(fn):
+        hlo = jax.jit(fn).lower(x).as_text()
+        return len(re.findall(r"stablehlo\.divide", hlo))
+
+    assert divides(lambda z: f(z, True)) == divides(lambda z: f(z, False)) == 0
+    assert divides(jax.grad(lambda z: f(z, True))) == 1
+    assert divides(jax.grad(lambda z: f(z, False))) == 0
+    assert fm.fence_tangents(jnp.arange(3)).dtype == jnp.arange(3).dtype

@@ -90,3 +90,21 @@ def test_the_gradients_forward_loop_does_no_more_work_than_the_rollout():
     grad_loops = while_body_ops(jax.jit(jax.grad(loss)).lower(gains).compile().as_text())
     assert len(grad_loops) == 2  # the forward loop, then the backward sweep
     assert sum(grad_loops[0].values()) <= 1.1 * sum(forward.values()), grad_loops[0].most_common(5)
+
+
+def test_the_gradients_backward_sweep_does_at_most_1_7_times_the_rollouts_work():
+    # Each RK4 stage's state and GSMC's sigma feed several loops; their
+    # cotangents are sums that XLA copied into every loop that read them
+    # (1.91 x the rollout's ops per step in the sweep, recomputation included)
+    # until rollout and the law fenced them (jgsmc.fastmath.fence_tangents): 1.53 x.
+    scn = jax.tree.map(lambda a: jnp.broadcast_to(a, (16,) + a.shape), J.paper_scenario())
+    sim = J.Sim(1e-3, 50, save=J.SaveAt(None), checkpoint=J.Checkpoint(1))
+
+    def loss(gains):
+        one = lambda x: J.rollout(J.TWO_LINK, J.GSMC(), gains, x, sim).metrics.ise.sum()  # noqa: E731
+        return jax.vmap(one)(scn).mean()
+
+    gains = J.paper_gsmc_gains()
+    forward = sum(while_body_ops(jax.jit(loss).lower(gains).compile().as_text())[0].values())
+    sweep = while_body_ops(jax.jit(jax.grad(loss)).lower(gains).compile().as_text())[1]
+    assert sum(sweep.values()) <= 1.7 * forward, (sum(sweep.values()), forward)

@@ -23,6 +23,7 @@ from jax import Array
 from jgsmc.controllers.base import ControlOutput, check_choice
 from jgsmc.controllers.ideal import IdealGains, tracking_torque
 from jgsmc.controllers.smoothing import SMOOTHING, safe_norm
+from jgsmc.fastmath import fence_tangents
 from jgsmc.jointvec import largest, smallest
 from jgsmc.linalg import materialise, max_eigenvalue_sym, spd_solve
 from jgsmc.plants import TWO_LINK, Plant
@@ -69,7 +70,10 @@ class GSMC:
         ideal = IdealGains(gamma=gains.gamma, kappa=gains.kappa)
         u_ideal, ddq_nominal, _ = tracking_torque(self.plant, ideal, nominal, q, dq, ref)
         eps, deps = q - state.q_a, dq - state.dq_a
-        sigma = deps + gains.l * eps
+        # sigma feeds the switching term through its norm and each component:
+        # its cotangent once (fence_tangents), the gradient's backward sweep
+        # 9 % fewer ops (benchmarks/kernels.py --gradient).
+        sigma = fence_tangents(deps + gains.l * eps)
         tau = u_ideal + self.switching(gains, sigma)
         # tau feeds several loops of the RK4 step (the solve, the integrands, the
         # next stage): computed once (linalg.materialise); q''_nominal already is.
