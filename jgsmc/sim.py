@@ -49,8 +49,8 @@ class Checkpoint(NamedTuple):
             ``jax.checkpoint`` as well: reverse mode keeps a stage's inputs
             instead of its intermediates and recomputes the stage when it
             transposes it (``jgsmc.integrators.rk4_loop_step``). Faster where
-            the field is large: the 4-link tuning gradient 5.8 x its forward
-            loss instead of 9.7 x (docs/performance.md, ## Gradient).
+            the field is large: the 4-link tuning gradient 4.2 x its forward
+            loss instead of 8.4 x (docs/performance.md, ## Gradient).
     """
 
     segment: int = 0

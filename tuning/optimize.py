@@ -81,7 +81,7 @@ class OptimSpec(NamedTuple):
     at tuning's batches: storing the per-scalar step's intermediates costs
     more than recomputing them, docs/performance.md); remat_stages: with the
     solver 'rk4-loop', each RK4 stage checkpointed too (``jgsmc.Checkpoint.stages``:
-    the 4-link gradient 5.8 x its forward loss instead of 9.7 x); max_step: the largest
+    the 4-link gradient 4.2 x its forward loss instead of 8.4 x); max_step: the largest
     change of any entry of theta in one step (inf: no limit), ``advance``'s
     trust region."""
 
