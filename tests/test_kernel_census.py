@@ -15,6 +15,7 @@ mixed shapes back, or multiplies the kernels.
 
 import jax
 import jax.numpy as jnp
+import pytest
 
 import jgsmc as J
 from jgsmc.hlo import loop_body_kernels, loop_body_ops, while_body_ops
@@ -73,11 +74,11 @@ def test_each_loop_bodys_ops_are_counted_and_the_first_is_the_step():
     assert len(two) == 1 and two[0]["multiply"] >= 1 and two[0]["add"] >= 1
 
 
-def test_the_gradients_forward_loop_does_no_more_work_than_the_rollout():
-    # Reverse mode with a checkpoint per step: its forward loop should run the
-    # rollout's step and store the carry. A constant that JAX hoists out of the
-    # loop once per use (sincos's nan, before it came from x) made XLA evaluate
-    # each sin/cos apart there: 1.55 x the rollout's ops.
+@pytest.fixture(scope="module")
+def gsmc_loss_census():
+    """The ops per loop body of a 16-arm GSMC loss (50 steps, a checkpoint per
+    step) and of its reverse-mode gradient: (the loss's loop, the gradient's
+    loops)."""
     scn = jax.tree.map(lambda a: jnp.broadcast_to(a, (16,) + a.shape), J.paper_scenario())
     sim = J.Sim(1e-3, 50, save=J.SaveAt(None), checkpoint=J.Checkpoint(1))
 
@@ -88,23 +89,24 @@ def test_the_gradients_forward_loop_does_no_more_work_than_the_rollout():
     gains = J.paper_gsmc_gains()
     forward = while_body_ops(jax.jit(loss).lower(gains).compile().as_text())[0]
     grad_loops = while_body_ops(jax.jit(jax.grad(loss)).lower(gains).compile().as_text())
+    return forward, grad_loops
+
+
+def test_the_gradients_forward_loop_does_no_more_work_than_the_rollout(gsmc_loss_census):
+    # Reverse mode with a checkpoint per step: its forward loop should run the
+    # rollout's step and store the carry. A constant that JAX hoists out of the
+    # loop once per use (sincos's nan, before it came from x) made XLA evaluate
+    # each sin/cos apart there: 1.55 x the rollout's ops.
+    forward, grad_loops = gsmc_loss_census
     assert len(grad_loops) == 2  # the forward loop, then the backward sweep
     assert sum(grad_loops[0].values()) <= 1.1 * sum(forward.values()), grad_loops[0].most_common(5)
 
 
-def test_the_gradients_backward_sweep_does_at_most_1_7_times_the_rollouts_work():
+def test_the_gradients_backward_sweep_does_at_most_1_7_times_the_rollouts_work(gsmc_loss_census):
     # Each RK4 stage's state and GSMC's sigma feed several loops; their
     # cotangents are sums that XLA copied into every loop that read them
     # (1.91 x the rollout's ops per step in the sweep, recomputation included)
     # until rollout and the law fenced them (jgsmc.fastmath.fence_tangents): 1.53 x.
-    scn = jax.tree.map(lambda a: jnp.broadcast_to(a, (16,) + a.shape), J.paper_scenario())
-    sim = J.Sim(1e-3, 50, save=J.SaveAt(None), checkpoint=J.Checkpoint(1))
-
-    def loss(gains):
-        one = lambda x: J.rollout(J.TWO_LINK, J.GSMC(), gains, x, sim).metrics.ise.sum()  # noqa: E731
-        return jax.vmap(one)(scn).mean()
-
-    gains = J.paper_gsmc_gains()
-    forward = sum(while_body_ops(jax.jit(loss).lower(gains).compile().as_text())[0].values())
-    sweep = while_body_ops(jax.jit(jax.grad(loss)).lower(gains).compile().as_text())[1]
-    assert sum(sweep.values()) <= 1.7 * forward, (sum(sweep.values()), forward)
+    forward, grad_loops = gsmc_loss_census
+    sweep = sum(grad_loops[1].values())
+    assert sweep <= 1.7 * sum(forward.values()), (sweep, sum(forward.values()))
