@@ -176,8 +176,8 @@ def unrolled(problem):
     on a planar arm the loop compiles the gradient in half the time and the
     unrolled stages run the forward loss faster (the 4-link arm's,
     benchmarks/gradient.py --config configs/tune-4link.toml), so the
-    gradient-free searches get the unrolled one. A 3-D chain keeps the loop, which it
-    has to cut its compile time (configs/panda-tune.toml)."""
+    gradient-free searches get the unrolled one. A 3-D chain keeps the loop,
+    which it has to cut its compile time (configs/panda-tune.toml)."""
     from jgsmc.app.tuning import with_solver
     from jgsmc.plants.chain import ChainPlant
 
