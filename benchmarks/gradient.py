@@ -55,6 +55,7 @@ def measure(
     config: Path = ROOT / "configs" / "tune.toml",
     solver: str | None = None,
     stages: str = "config",
+    sigma_weight: float | None = None,
 ) -> dict:
     """One kind of evaluation in this process: compile time, median time, memory."""
     import jax
@@ -74,6 +75,8 @@ def measure(
         steps=steps,
         loss=settings.loss._replace(t_window=min(settings.loss.t_window, 0.5 * dt * steps)),
     )
+    if sigma_weight is not None:  # the sliding surface's penalty on or off (--sigma-weight)
+        settings = settings._replace(loss=settings.loss._replace(sigma_weight=sigma_weight))
     problem = build_problem(cfg, settings)
     if solver:  # the config's RK4 with its stages unrolled ('rk4') or looped ('rk4-loop')
         problem = with_solver(problem, solver)
@@ -147,7 +150,7 @@ def _interleaved(f, forward, args, repeats: int):
 
 
 def run_child(
-    kind, batch, steps, dt, repeats, memory, segment, shared, config, solver, stages
+    kind, batch, steps, dt, repeats, memory, segment, shared, config, solver, stages, sigma_weight
 ) -> dict:
     cmd = (
         [
@@ -171,6 +174,7 @@ def run_child(
         + ["--config", str(config)]
         + (["--solver", solver] if solver else [])
         + ["--stages", stages]
+        + (["--sigma-weight", str(sigma_weight)] if sigma_weight is not None else [])
     )
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if out.returncode:
@@ -258,6 +262,13 @@ def main(argv=None) -> int:
         help="reverse mode with rk4-loop: each RK4 stage checkpointed too (the config's "
         "remat_stages by default)",
     )
+    p.add_argument(
+        "--sigma-weight",
+        type=float,
+        default=None,
+        help="override the config's [tuning.loss] sigma_weight (0: the loss without the "
+        "sliding surface's penalty and its saved points)",
+    )
     p.add_argument("--json", type=Path, help="write the records here")
     p.add_argument("--one", choices=KINDS + EXTRA, help=argparse.SUPPRESS)  # the child process
     args = p.parse_args(argv)
@@ -274,6 +285,7 @@ def main(argv=None) -> int:
             args.config.resolve(),
             args.solver,
             args.stages,
+            args.sigma_weight,
         )
         print(json.dumps(rec))
         return 0
@@ -293,6 +305,7 @@ def main(argv=None) -> int:
                     args.config.resolve(),
                     args.solver,
                     args.stages,
+                    args.sigma_weight,
                 )
             )
             r = records[-1]

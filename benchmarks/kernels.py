@@ -42,6 +42,7 @@ def gradient_census(
     shared=False,
     solver=None,
     stages="config",
+    sigma_weight=None,
 ) -> None:
     """Kernels and ops per loop body of a tuning config's loss and of its gradient
     under each checkpointing in ``remats`` (benchmarks/gradient.py's programs;
@@ -60,6 +61,8 @@ def gradient_census(
     C.apply_precision(cfg)
     st = parse_tuning(cfg)
     st = st._replace(dt=dt, steps=steps, loss=st.loss._replace(t_window=0.5 * dt * steps))
+    if sigma_weight is not None:  # the sliding surface's penalty on or off (--sigma-weight)
+        st = st._replace(loss=st.loss._replace(sigma_weight=sigma_weight))
     problem = build_problem(cfg, st)
     if solver:  # the config's RK4 with its stages unrolled ('rk4') or looped ('rk4-loop')
         problem = with_solver(problem, solver)
@@ -135,6 +138,11 @@ def main() -> None:
         default="config",
         help="--gradient with rk4-loop: each RK4 stage checkpointed (the config's remat_stages)",
     )
+    p.add_argument(
+        "--sigma-weight",
+        type=float,
+        help="--gradient: in place of the config's [tuning.loss] sigma_weight (0: no penalty)",
+    )
     args = p.parse_args()
     if args.gradient:
         return gradient_census(
@@ -146,6 +154,7 @@ def main() -> None:
             args.shared_leaves,
             args.solver,
             args.stages,
+            args.sigma_weight,
         )
     import jax
     import jax.numpy as jnp

@@ -17,9 +17,12 @@ gradient's entry only.
 
 ``--worst-arm N`` runs a named variant's gradient again for N steps (the
 budget table's point at N steps, up to the last digits of its path) and prints
-the point's gains, its worst held-out arm's loss, tracking and effort terms, and
-its loop rates as fractions of RK4's stability limit on that arm and at most
-over the training arms (what the margin term bounds):
+the point's gains, its worst arm over the held-out draws (its loss, tracking
+and effort terms and payload), its loop rates as fractions of RK4's stability
+limit on that arm and at most over the training arms (what the margin term
+bounds), how far its sliding surface leaves the boundary layer (most
+||sigma|| / zeta, and the same over the training arms), and its loss again at
+a quarter of the time step:
 
     python benchmarks/tuning_study.py --worst-arm 60 2link-smoothmax
 
@@ -83,6 +86,17 @@ VARIANTS = {
         {"loss.risk": "smoothmax", "loss.temperature": 0.002},
         "the shipped 2-link config with a smooth max at T = 0.002 (about the mean plus"
         " variance / 2T: the held-out arms' spread is 0.0012 on a mean of 0.0073)",
+    ),
+    "2link-smoothmax-sigma": (
+        "configs/tune.toml",
+        {
+            "loss.risk": "smoothmax",
+            "loss.temperature": 0.002,
+            "loss.sigma_weight": 1.0,
+            "loss.sigma_margin": 0.5,
+        },
+        "2link-smoothmax with configs/tune-4link.toml's sliding surface margin (sigma kept"
+        " inside half the boundary layer on the training arms)",
     ),
     "2link-32": (
         "configs/tune.toml",
@@ -217,6 +231,24 @@ VARIANTS = {
     ),
 }
 
+# The 4-link runs without the sliding surface's margin (configs/tune-4link.toml's
+# sigma_weight), as that config was before it: the rare held-out arms that lose
+# the sliding mode (docs/tuning.md).
+NO_SIGMA = {"loss.sigma_weight": 0.0}
+for _name in (
+    "4link",
+    "4link-60-mean-16",
+    "4link-60-cvar-16",
+    "4link-60-mean-32",
+    "4link-60-cvar-32",
+):
+    _config, _overrides, _what = VARIANTS[_name]
+    VARIANTS[f"{_name}-no-sigma"] = (
+        _config,
+        {**_overrides, **NO_SIGMA},
+        f"{_what}, without the sliding surface's margin (sigma_weight = 0)",
+    )
+
 
 def load(config: str, overrides: dict):
     """The config with ``overrides`` applied: dotted [tuning] keys, and ``start.NAME``
@@ -284,13 +316,15 @@ def fresh_gradient(problem, settings) -> dict:
     return doc
 
 
-def prepared(name: str):
-    """(settings, problem) of a named run, checked as ``jgsmc compare`` checks them."""
+def prepared(name: str, **extra):
+    """(settings, problem) of a named run, checked as ``jgsmc compare`` checks them;
+    ``extra``: more [tuning] keys (``dt``, say)."""
     from jgsmc.app import config as C
     from jgsmc.app import guards
     from jgsmc.app.tuning import build_problem, parse_tuning
 
-    cfg = load(*VARIANTS[name][:2])
+    config, overrides = VARIANTS[name][:2]
+    cfg = load(config, overrides | extra)
     settings = parse_tuning(cfg)
     guards.check_tune(cfg, settings)
     C.apply_precision(cfg)
@@ -298,11 +332,12 @@ def prepared(name: str):
 
 
 def worst_arm(name: str, steps: int) -> None:
-    """The gradient's best point after ``steps`` steps, and its worst held-out arm."""
+    """The gradient's best point after ``steps`` steps, and its worst held-out arm
+    over the config's ``test_draws`` held-out draws."""
     import jax.numpy as jnp
     import numpy as np
 
-    from jgsmc.app.tuning import datasets, objective
+    from jgsmc.app.tuning import datasets, held_out_draws, objective
     from jgsmc.integrators import REAL_AXIS_LIMIT
     from tuning.loss import start_rates
     from tuning.optimize import as_weight, tune
@@ -316,29 +351,69 @@ def worst_arm(name: str, steps: int) -> None:
     theta0 = jnp.asarray(unconstrain(problem.gm))
     result = tune(vg, evaluate, theta0, optim, train=train, lam=lam)
     theta = jnp.asarray(result.best_theta)
-    _, aux = evaluate(theta, test, lam)
+    draws = held_out_draws(problem, settings.data, test)
+    worst = [float(np.max(evaluate(theta, d, lam)[1].per_sample)) for d in draws]
+    k = int(np.argmax(worst))
+    batch = draws[k]
+    _, aux = evaluate(theta, batch, lam)
     per = np.asarray(aux.per_sample)
     arm = int(per.argmax())
     gains = constrain(problem.gm, theta)
     limit = REAL_AXIS_LIMIT["rk4"] / problem.task.sim.dt
 
-    def rates(batch):
-        return np.asarray(start_rates(problem.task, gains, batch)) / limit
+    def rates(b):
+        return np.asarray(start_rates(problem.task, gains, b)) / limit
 
     print(
-        f"{name} after {steps} steps: training {result.best_loss:.8g}, held out mean "
-        f"{per.mean():.6g}, worst {per[arm]:.6g} (arm {arm}; {int(aux.diverged)} diverged)"
+        f"{name} after {steps} steps: training {result.best_loss:.8g}; held-out worst arm"
+        f" per draw {np.round(worst, 4).tolist()} (the first is the test set)"
     )
     print(
-        f"  the worst arm's tracking {float(aux.tracking[arm]):.6g},"
-        f" effort {float(aux.effort[arm]):.6g}"
+        f"  the worst: draw {k}, arm {arm}, loss {per[arm]:.6g} (its draw's mean"
+        f" {per.mean():.6g}; {int(aux.diverged)} diverged), tracking"
+        f" {float(aux.tracking[arm]):.6g}, effort {float(aux.effort[arm]):.6g}"
     )
-    print("  gains:", {k: np.round(np.asarray(v), 4).tolist() for k, v in gains._asdict().items()})
-    print("  loop rates / RK4's limit, the worst arm:", np.round(rates(test)[arm], 3).tolist())
+    payload = getattr(batch.uncertainty, "payload", None)
+    if payload is not None:
+        print(
+            f"  its payload {float(np.asarray(payload)[arm]):.4g} kg; the training arms'"
+            f" largest {float(np.max(np.asarray(train(0).uncertainty.payload))):.4g} kg"
+        )
+    print("  gains:", {g: np.round(np.asarray(v), 4).tolist() for g, v in gains._asdict().items()})
+    print("  loop rates / RK4's limit, the worst arm:", np.round(rates(batch)[arm], 3).tolist())
     print(
         "  loop rates / RK4's limit, most over the training arms:",
         np.round(rates(train(0)).max(0), 3).tolist(),
     )
+    layer = surface_in_layers(problem, gains)
+    print(
+        f"  most ||sigma|| / zeta: the worst arm {float(layer(batch)[arm]):.3g},"
+        f" over the training arms {float(layer(train(0)).max()):.3g}"
+    )
+    # The same arm at a quarter of the time step: the same loss is the arm's,
+    # not RK4's (a loop past its stability limit would change with dt).
+    _, fine = prepared(name, dt=problem.task.sim.dt / 4)
+    _, fine_eval = objective(fine, settings.loss, optim)
+    fine_per = np.asarray(fine_eval(theta, batch, lam)[1].per_sample)
+    print(f"  the worst arm's loss at dt / 4: {fine_per[arm]:.6g} (at dt: {per[arm]:.6g})")
+
+
+def surface_in_layers(problem, gains):
+    """batch -> each arm's largest ||sigma|| / zeta over its rollout (saved every 5
+    steps): past 1 the sliding surface has left GSMC's boundary layer (Eq. 18)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jgsmc.rollout import rollout
+    from jgsmc.sim import SaveAt
+
+    sim = problem.task.sim._replace(save=SaveAt(5))
+
+    def one(scn):
+        r = rollout(problem.task.plant, problem.task.controller, gains, scn, sim)
+        return jnp.max(jnp.linalg.norm(r.traj.surface, axis=-1)) / gains.zeta
+
+    return jax.jit(jax.vmap(one))
 
 
 def redraw(name: str, seeds: list[int]) -> None:

@@ -128,6 +128,8 @@ def test_remat_setting_must_hold_whole_sigma_sampling_periods(tmp_path):
         ({"margin": 1.5}, "GSMC", "tuning.loss.margin"),
         ({"margin": 0.0}, "GSMC", "tuning.loss.margin"),
         ({"margin_weight": 1.0}, "SMC", "tuning.loss.margin_weight"),
+        ({"sigma_margin": 1.5}, "GSMC", "tuning.loss.sigma_margin"),
+        ({"sigma_margin": 0.0}, "GSMC", "tuning.loss.sigma_margin"),
     ],
 )
 def test_bad_margin_settings_name_their_field(tmp_path, loss, law, field):

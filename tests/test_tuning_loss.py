@@ -1,7 +1,8 @@
 """tuning.loss: the risk measures, the loss's gradients against finite differences
 (both modes), reverse mode's checkpoint plan under a memory budget, the remat
-segments, the checkpointed RK4 stages, and the stability-margin penalty (GSMC's
-loop rates inside RK4's limit)."""
+segments, the checkpointed RK4 stages, the stability-margin penalty (GSMC's
+loop rates inside RK4's limit) and the sliding surface's penalty (sigma inside a
+fraction of the boundary layer)."""
 
 import math
 
@@ -22,6 +23,7 @@ from tuning.loss import (
     margin_penalty,
     planned_checkpoint,
     remat_segment,
+    sigma_penalty,
     smooth_max,
 )
 from tuning.optimize import make_gradient
@@ -80,6 +82,28 @@ def test_gradient_matches_central_differences(gsmc_problem, mode):
     assert np.isfinite(float(value)) and rel < 1e-5, (rel, np.asarray(grad), fd)
     per_entry = np.abs(np.asarray(grad) - fd) / np.maximum(np.abs(fd), 1e-3 * np.abs(fd).max())
     assert per_entry.max() < 1e-5
+
+
+@pytest.mark.slow
+def test_sigma_penalty_gradient_matches_central_differences():
+    # sigma_margin 0.01: in 0.2 s the surface reaches 2-5 % of the layer on these two
+    # arms (the auxiliary error grows from 0), so the penalty is active on both.
+    gm = gain_map(J.paper_gsmc_gains(), bounds={"zeta": (0.05, 5.0)})
+    task = Task(J.TWO_LINK, J.GSMC(), J.Sim(DT, STEPS, solver=J.Solver("rk4-loop")))
+    spec = LossSpec(effort_weight=1e-5, sigma_weight=1.0, sigma_every=10, sigma_margin=0.01)
+    vg = make_gradient(task, gm, spec, "reverse")
+    theta, scn, lam = jnp.asarray(unconstrain(gm)) + 0.05, batch(7, 2), jnp.asarray(1e-5)
+    value, grad, aux = vg(theta, scn, lam)
+    quiet = make_gradient(task, gm, spec._replace(sigma_weight=0.0), "reverse")
+    penalty = float(value) - float(quiet(theta, scn, lam)[0])
+    assert penalty > 0.1 * float(value)  # a share of the loss that the check would see
+    h = 1e-5
+    fd = np.zeros(gm.size)
+    for i in range(gm.size):
+        e = jnp.zeros(gm.size).at[i].set(h)
+        fd[i] = (float(vg(theta + e, scn, lam)[0]) - float(vg(theta - e, scn, lam)[0])) / (2 * h)
+    rel = np.linalg.norm(np.asarray(grad) - fd) / np.linalg.norm(fd)
+    assert rel < 1e-5, (rel, np.asarray(grad), fd)
 
 
 # ---------------------------------------------------------------------------
@@ -180,6 +204,19 @@ def test_margin_penalty_is_zero_inside_the_margin_and_grows_outside():
         for f in (1.1, 1.5)
     ]
     np.testing.assert_allclose(out, [0.1**2, 0.5**2], rtol=1e-12)
+
+
+def test_sigma_penalty_counts_the_surface_past_its_margin_of_the_layer_in_widths():
+    # ||sigma|| at the saved points: 0.2, 0.6 and 1.0 against a layer zeta = 0.5 and a
+    # margin 0.8, so past 0.4 by 0, 0.5 and 1.5 of 0.4; the mean of their squares.
+    surface = jnp.array([[[0.2, 0.0], [0.36, 0.48], [0.6, 0.8]]])  # (B=1, 3 points, n=2)
+    result = J.Result(*([None] * len(J.Result._fields)))._replace(
+        traj=J.Trajectory(*([None] * len(J.Trajectory._fields)))._replace(surface=surface)
+    )
+    gains = J.paper_gsmc_gains()._replace(zeta=jnp.asarray(0.5))
+    value = float(sigma_penalty(result, gains, 0.8)[0])
+    assert value == pytest.approx((0.0 + 0.5**2 + 1.5**2) / 3, rel=1e-12)
+    assert float(sigma_penalty(result, gains._replace(zeta=jnp.asarray(2.5)), 0.8)[0]) == 0.0
 
 
 @pytest.mark.slow

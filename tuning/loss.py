@@ -9,7 +9,11 @@ unless the sigma penalty asks for one):
                  the Udwadia-Kalaba cost the ideal law minimises pointwise)
   + w_chat *     sum_j chattering_j (total variation of tau per second)
   + w_tau *      sum_j relu(peak |tau_j| - limit)^2
-  + w_sigma *    mean over saved points of relu(||sigma|| - zeta)^2 (GSMC only)
+  + w_sigma *    mean over saved points of relu(||sigma|| / (sigma_margin zeta) - 1)^2
+                 (GSMC only): keeps the surface inside a fraction of the boundary
+                 layer, where Eq. 18's switching term is linear and not saturated at
+                 rho; an arm pushed past it by more than rho can reject loses the
+                 sliding mode (docs/tuning.md)
   + w_margin *   sum_k relu(a_k dt / (margin x 2.785) - 1)^2 over the law's loop
                  rates a_k at the sample's start (GSMC only): keeps every loop
                  a margin inside RK4's stability limit, where the loss and its
@@ -56,6 +60,7 @@ class LossSpec(NamedTuple):
     torque_weight: float = 0.0
     sigma_weight: float = 0.0
     sigma_every: int = 10
+    sigma_margin: float = 1.0
     margin_weight: float = 0.0
     margin: float = 0.5
     risk: str = "mean"
@@ -120,11 +125,13 @@ def effort_term(metrics, spec: LossSpec) -> Array:
     return metrics.uk_cost if spec.effort == "uk" else metrics.effort
 
 
-def sigma_penalty(result, gains) -> Array:
-    """Mean of relu(||sigma|| - zeta)^2 over the saved points (GSMC's boundary layer)."""
+def sigma_penalty(result, gains, margin=1.0) -> Array:
+    """Mean of relu(||sigma|| / (margin zeta) - 1)^2 over the saved points: how far
+    the surface leaves ``margin`` of GSMC's boundary layer (Eq. 18), in layer widths."""
     s = result.traj.surface
     norm = jnp.sqrt(jnp.sum(s**2, axis=-1) + 1e-30)  # the epsilon keeps d/ds finite at 0
-    return jnp.mean(jax.nn.relu(norm - gains.zeta) ** 2, axis=-1)
+    excess = norm / (margin * gains.zeta) - 1.0
+    return jnp.mean(jax.nn.relu(excess) ** 2, axis=-1)
 
 
 def margin_penalty(rates: Array, dt, margin) -> Array:
@@ -154,7 +161,7 @@ def per_sample_loss(result, gains, spec: LossSpec, horizon, lam) -> tuple[Array,
         over = jax.nn.relu(m.peak_tau - spec.torque_limit)
         loss = loss + spec.torque_weight * jnp.sum(over**2, axis=-1)
     if spec.sigma_weight:
-        loss = loss + spec.sigma_weight * sigma_penalty(result, gains)
+        loss = loss + spec.sigma_weight * sigma_penalty(result, gains, spec.sigma_margin)
     return jnp.where(result.diverged, jnp.nan, loss), track, effort
 
 

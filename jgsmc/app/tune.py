@@ -284,7 +284,7 @@ def _loss_line(settings) -> str:
         for name, w in (
             ("chattering", ls.chattering_weight),
             ("torque over limit", ls.torque_weight),
-            ("sigma outside zeta", ls.sigma_weight),
+            (f"sigma outside {ls.sigma_margin:g} zeta", ls.sigma_weight),
             (f"loop rates over {ls.margin:g} of RK4's limit", ls.margin_weight),
         )
         if w

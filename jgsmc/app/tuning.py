@@ -209,6 +209,7 @@ def _loss(t: dict, horizon: float) -> LossSpec:
         "torque_weight": _NONNEG,
         "sigma_weight": _NONNEG,
         "sigma_every": int,
+        "sigma_margin": _POS,
         "margin_weight": _NONNEG,
         "margin": _POS,
         "alpha": Field(False, bound=">= 0"),
@@ -232,6 +233,12 @@ def _loss(t: dict, horizon: float) -> LossSpec:
             "tuning.loss.margin",
             f"is {spec.margin}, a fraction of RK4's stability limit",
             "choose 0 < margin <= 1, e.g. margin = 0.5",
+        )
+    if not spec.sigma_margin <= 1:
+        raise ConfigError(
+            "tuning.loss.sigma_margin",
+            f"is {spec.sigma_margin}, a fraction of the boundary layer zeta",
+            "choose 0 < sigma_margin <= 1, e.g. sigma_margin = 0.5",
         )
     if spec.sigma_every < 1:
         raise ConfigError("tuning.loss.sigma_every", "must be >= 1", "e.g. sigma_every = 10")
