@@ -71,7 +71,7 @@ def gradient_census(
         problem.sampler.sample(jax.random.key(0), batch),
         jnp.asarray(st.loss.effort_weight),
     )
-    segment = remat_segment(True, steps)
+    segment = remat_segment(True, steps, st.loss.sigma_every if st.loss.sigma_weight else 1)
     looped = problem.task.sim.solver.method == "rk4-loop"
     by_stage = looped and {"config": st.optim.remat_stages, "on": True, "off": False}[stages]
     programs = {

@@ -135,7 +135,8 @@ VARIANTS = {
         "configs/tune-4link.toml",
         DIAGONAL_START,
         "the shipped 4-link config started on gamma = kappa = 5, as it was before: from"
-        " there the gradient along gamma - kappa is zero and never leaves the diagonal",
+        " there the gradient along gamma - kappa is zero and never leaves the diagonal"
+        " (with the sliding surface's margin, as shipped now)",
     ),
     "4link-smoothmax": (
         "configs/tune-4link.toml",
@@ -352,10 +353,10 @@ def worst_arm(name: str, steps: int) -> None:
     result = tune(vg, evaluate, theta0, optim, train=train, lam=lam)
     theta = jnp.asarray(result.best_theta)
     draws = held_out_draws(problem, settings.data, test)
-    worst = [float(np.max(evaluate(theta, d, lam)[1].per_sample)) for d in draws]
+    auxes = [evaluate(theta, d, lam)[1] for d in draws]
+    worst = [float(np.max(a.per_sample)) for a in auxes]
     k = int(np.argmax(worst))
-    batch = draws[k]
-    _, aux = evaluate(theta, batch, lam)
+    batch, aux = draws[k], auxes[k]
     per = np.asarray(aux.per_sample)
     arm = int(per.argmax())
     gains = constrain(problem.gm, theta)
@@ -390,12 +391,17 @@ def worst_arm(name: str, steps: int) -> None:
         f"  most ||sigma|| / zeta: the worst arm {float(layer(batch)[arm]):.3g},"
         f" over the training arms {float(layer(train(0)).max()):.3g}"
     )
-    # The same arm at a quarter of the time step: the same loss is the arm's,
-    # not RK4's (a loop past its stability limit would change with dt).
+    # The same arm at a quarter of the time step: the same tracking and effort are
+    # the arm's, not RK4's (a loop past its stability limit would change with dt).
+    # (Not the per-arm loss: the margin term scales with dt.)
     _, fine = prepared(name, dt=problem.task.sim.dt / 4)
     _, fine_eval = objective(fine, settings.loss, optim)
-    fine_per = np.asarray(fine_eval(theta, batch, lam)[1].per_sample)
-    print(f"  the worst arm's loss at dt / 4: {fine_per[arm]:.6g} (at dt: {per[arm]:.6g})")
+    f = fine_eval(theta, batch, lam)[1]
+    print(
+        f"  the worst arm at dt / 4: tracking {float(f.tracking[arm]):.6g}, effort"
+        f" {float(f.effort[arm]):.6g} (at dt: {float(aux.tracking[arm]):.6g},"
+        f" {float(aux.effort[arm]):.6g})"
+    )
 
 
 def surface_in_layers(problem, gains):

@@ -144,6 +144,23 @@ def test_bad_margin_settings_name_their_field(tmp_path, loss, law, field):
     assert err.value.field == field
 
 
+def test_pareto_keeps_gsmcs_margins_and_sweeps_the_other_laws_without_them():
+    from jgsmc.app.pareto import _loss_for
+    from jgsmc.app.tuning import build_problem
+
+    cfg = C.load_config(ROOT / "configs" / "tune.toml")
+    settings = parse_tuning(cfg)
+    loss = settings.loss._replace(sigma_weight=1.0, margin_weight=1.0)
+    bare = settings._replace(loss=loss._replace(sigma_weight=0.0, margin_weight=0.0))
+    kept = {
+        label: _loss_for(loss, build_problem(cfg, bare, label))
+        for label in ("GSMC", "SMC", "Robust")
+    }
+    assert (kept["GSMC"].sigma_weight, kept["GSMC"].margin_weight) == (1.0, 1.0)
+    for label in ("SMC", "Robust"):  # no boundary layer zeta, no loop rates
+        assert (kept[label].sigma_weight, kept[label].margin_weight) == (0.0, 0.0)
+
+
 @pytest.mark.slow
 def test_four_link_study_tunes_17_gains_from_a_start_inside_rk4s_limit():
     """configs/tune-4link.toml: every GSMC gain of the 4 joints free (17), and the

@@ -296,6 +296,7 @@ __all__ = [
     "per_sample_loss",
     "planned_checkpoint",
     "remat_segment",
+    "sigma_penalty",
     "smooth_max",
     "start_rates",
     "tracking_term",

@@ -72,8 +72,9 @@ def study(config: str | None, out: Path, mode: str | None = None, force: bool = 
     settings = parse_tuning(cfg)
     guards.check_tune(cfg, settings)
     C.apply_precision(cfg)
-    # The stability margin is GSMC's (its loop rates); the other laws are swept without it.
-    marginless = settings._replace(loss=settings.loss._replace(margin_weight=0.0))
+    # The stability margin and the sliding surface's are GSMC's (its loop rates, its
+    # boundary layer); the other laws are swept without them (_loss_for).
+    marginless = settings._replace(loss=settings.loss._replace(margin_weight=0.0, sigma_weight=0.0))
     problems = {
         label: build_problem(cfg, marginless, label) for label in settings.pareto.controllers
     }
@@ -117,12 +118,15 @@ def _sweep(settings, problems, mode, objective, datasets, unconstrain) -> dict:
 
 
 def _loss_for(loss, problem):
-    """The sweep's loss for this law: without the margin term if it has no loop rates."""
+    """The sweep's loss for this law: without the margin term if it has no loop rates,
+    without the sliding surface's if it has no boundary layer zeta."""
     from jgsmc.controllers.base import HasLoopRates
 
-    if isinstance(problem.spec.controller, HasLoopRates):
-        return loss
-    return loss._replace(margin_weight=0.0)
+    if not isinstance(problem.spec.controller, HasLoopRates):
+        loss = loss._replace(margin_weight=0.0)
+    if "zeta" not in problem.spec.gains._fields:
+        loss = loss._replace(sigma_weight=0.0)
+    return loss
 
 
 def _controller_doc(problem, points, start, wall) -> dict:
