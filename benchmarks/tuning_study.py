@@ -135,8 +135,7 @@ VARIANTS = {
         "configs/tune-4link.toml",
         DIAGONAL_START,
         "the shipped 4-link config started on gamma = kappa = 5, as it was before: from"
-        " there the gradient along gamma - kappa is zero and never leaves the diagonal"
-        " (with the sliding surface's margin, as shipped now)",
+        " there the gradient along gamma - kappa is zero and never leaves the diagonal",
     ),
     "4link-smoothmax": (
         "configs/tune-4link.toml",
@@ -242,6 +241,8 @@ for _name in (
     "4link-60-cvar-16",
     "4link-60-mean-32",
     "4link-60-cvar-32",
+    "4link-max-step-1",
+    "4link-diagonal-start",
 ):
     _config, _overrides, _what = VARIANTS[_name]
     VARIANTS[f"{_name}-no-sigma"] = (
