@@ -241,6 +241,7 @@ for _name in (
     "4link-60-cvar-16",
     "4link-60-mean-32",
     "4link-60-cvar-32",
+    "4link-60-mean-16-fresh",
     "4link-max-step-1",
     "4link-diagonal-start",
 ):
