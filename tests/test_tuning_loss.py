@@ -65,6 +65,15 @@ def gsmc_problem():
     return gm, sim, spec, batch(7, 3)
 
 
+def central_differences(vg, theta, scn, lam, h=1e-5):
+    """d loss / d theta by central differences of the loss value ``vg(...)[0]``."""
+    fd = np.zeros(theta.size)
+    for i in range(theta.size):
+        e = jnp.zeros(theta.size).at[i].set(h)
+        fd[i] = (float(vg(theta + e, scn, lam)[0]) - float(vg(theta - e, scn, lam)[0])) / (2 * h)
+    return fd
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["reverse", "forward"])
 def test_gradient_matches_central_differences(gsmc_problem, mode):
@@ -73,11 +82,7 @@ def test_gradient_matches_central_differences(gsmc_problem, mode):
     theta = jnp.asarray(unconstrain(gm)) + 0.05  # off the round starting values
     lam = jnp.asarray(spec.effort_weight)
     value, grad, _ = vg(theta, scn, lam)
-    h = 1e-5
-    fd = np.zeros(gm.size)
-    for i in range(gm.size):
-        e = jnp.zeros(gm.size).at[i].set(h)
-        fd[i] = (float(vg(theta + e, scn, lam)[0]) - float(vg(theta - e, scn, lam)[0])) / (2 * h)
+    fd = central_differences(vg, theta, scn, lam)
     rel = np.linalg.norm(np.asarray(grad) - fd) / np.linalg.norm(fd)
     assert np.isfinite(float(value)) and rel < 1e-5, (rel, np.asarray(grad), fd)
     per_entry = np.abs(np.asarray(grad) - fd) / np.maximum(np.abs(fd), 1e-3 * np.abs(fd).max())
@@ -97,11 +102,7 @@ def test_sigma_penalty_gradient_matches_central_differences():
     quiet = make_gradient(task, gm, spec._replace(sigma_weight=0.0), "reverse")
     penalty = float(value) - float(quiet(theta, scn, lam)[0])
     assert penalty > 0.1 * float(value)  # a share of the loss that the check would see
-    h = 1e-5
-    fd = np.zeros(gm.size)
-    for i in range(gm.size):
-        e = jnp.zeros(gm.size).at[i].set(h)
-        fd[i] = (float(vg(theta + e, scn, lam)[0]) - float(vg(theta - e, scn, lam)[0])) / (2 * h)
+    fd = central_differences(vg, theta, scn, lam)
     rel = np.linalg.norm(np.asarray(grad) - fd) / np.linalg.norm(fd)
     assert rel < 1e-5, (rel, np.asarray(grad), fd)
 
