@@ -127,7 +127,7 @@ def effort_term(metrics, spec: LossSpec) -> Array:
 
 def sigma_penalty(result, gains, margin=1.0) -> Array:
     """Mean of relu(||sigma|| / (margin zeta) - 1)^2 over the saved points: how far
-    the surface leaves ``margin`` of GSMC's boundary layer (Eq. 18), in layer widths."""
+    the surface leaves ``margin`` of GSMC's boundary layer (Eq. 18), in units of margin zeta."""
     s = result.traj.surface
     norm = jnp.sqrt(jnp.sum(s**2, axis=-1) + 1e-30)  # the epsilon keeps d/ds finite at 0
     excess = norm / (margin * gains.zeta) - 1.0
