@@ -21,8 +21,8 @@ the point's gains, its worst arm over the held-out draws (its loss, tracking
 and effort terms and payload), its loop rates as fractions of RK4's stability
 limit on that arm and at most over the training arms (what the margin term
 bounds), how far its sliding surface leaves the boundary layer (most
-||sigma|| / zeta, and the same over the training arms), and its loss again at
-a quarter of the time step:
+||sigma|| / zeta, and the same over the training arms), and its tracking and
+effort terms again at a quarter of the time step:
 
     python benchmarks/tuning_study.py --worst-arm 60 2link-smoothmax
 

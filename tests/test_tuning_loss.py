@@ -98,7 +98,7 @@ def test_sigma_penalty_gradient_matches_central_differences():
     spec = LossSpec(effort_weight=1e-5, sigma_weight=1.0, sigma_every=10, sigma_margin=0.01)
     vg = make_gradient(task, gm, spec, "reverse")
     theta, scn, lam = jnp.asarray(unconstrain(gm)) + 0.05, batch(7, 2), jnp.asarray(1e-5)
-    value, grad, aux = vg(theta, scn, lam)
+    value, grad, _ = vg(theta, scn, lam)
     quiet = make_gradient(task, gm, spec._replace(sigma_weight=0.0), "reverse")
     penalty = float(value) - float(quiet(theta, scn, lam)[0])
     assert penalty > 0.1 * float(value)  # a share of the loss that the check would see
