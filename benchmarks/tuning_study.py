@@ -32,6 +32,12 @@ config's own held-out draw), and says which method's worst arm is lower on each:
 
     python benchmarks/tuning_study.py 2link --redraw 1 3 4 5 6
 
+``--path N`` runs a named variant's gradient for N steps and prints, after
+every ``test_every`` evaluations, its best training point's training loss,
+validation scores and held-out worst arms (docs/tuning.md, validation arms):
+
+    python benchmarks/tuning_study.py --path 240 4link
+
 ``--figures DIR`` draws each named run's compare.png and ecdf.png again from its
 compare.json into DIR as compare-NAME.png and ecdf-NAME.png (docs/img's figures).
 
@@ -252,6 +258,28 @@ for _name in (
         f"{_what}, without the sliding surface's margin (sigma_weight = 0)",
     )
 
+# The point each method returns: configs/tune-4link.toml picks it on 256 validation
+# arms ([tuning.data] validation_batch), configs/tune.toml takes the lowest training
+# loss's. Every other run keeps the lowest training loss's point, as they were
+# measured; "4link-no-validation" is the shipped 4-link config so, and
+# "2link-validation" the shipped 2-link config picked on validation arms.
+NO_VALIDATION = {"data.validation_batch": 0}
+for _name in list(VARIANTS):
+    _config, _overrides, _what = VARIANTS[_name]
+    if _name != "4link":
+        VARIANTS[_name] = (_config, {**_overrides, **NO_VALIDATION}, _what)
+VARIANTS["4link-no-validation"] = (
+    "configs/tune-4link.toml",
+    NO_VALIDATION,
+    "the shipped 4-link config, its point the lowest training loss's (no validation arms)",
+)
+VARIANTS["2link-validation"] = (
+    "configs/tune.toml",
+    {"data.validation_batch": 256, "data.validation_seed": 2},
+    "the shipped 2-link config, its point picked on 256 validation arms (as"
+    " configs/tune-4link.toml's)",
+)
+
 
 def load(config: str, overrides: dict):
     """The config with ``overrides`` applied: dotted [tuning] keys, and ``start.NAME``
@@ -340,7 +368,7 @@ def worst_arm(name: str, steps: int) -> None:
     import jax.numpy as jnp
     import numpy as np
 
-    from jgsmc.app.tuning import datasets, held_out_draws, objective
+    from jgsmc.app.tuning import datasets, held_out_draws, objective, validation_set
     from jgsmc.integrators import REAL_AXIS_LIMIT
     from tuning.loss import start_rates
     from tuning.optimize import as_weight, tune
@@ -352,7 +380,8 @@ def worst_arm(name: str, steps: int) -> None:
     train, test = datasets(problem, settings.data._replace(fresh=False))
     lam = as_weight(settings.loss.effort_weight)
     theta0 = jnp.asarray(unconstrain(problem.gm))
-    result = tune(vg, evaluate, theta0, optim, train=train, lam=lam)
+    validation = validation_set(problem, settings.data)  # picked as jgsmc compare picks
+    result = tune(vg, evaluate, theta0, optim, train=train, validation=validation, lam=lam)
     theta = jnp.asarray(result.best_theta)
     draws = held_out_draws(problem, settings.data, test)
     auxes = [evaluate(theta, d, lam)[1] for d in draws]
@@ -404,6 +433,66 @@ def worst_arm(name: str, steps: int) -> None:
         f" {float(f.effort[arm]):.6g} (at dt: {float(aux.tracking[arm]):.6g},"
         f" {float(aux.effort[arm]):.6g})"
     )
+
+
+def held_out_path(name: str, steps: int) -> None:
+    """The gradient run of ``name`` for ``steps`` steps, and after every
+    ``test_every`` evaluations its best training point so far: that point's
+    training loss, its score on the validation arms (the config's, else 256 of
+    seed 2) and on 256 of seed 3, its held-out mean, and its worst arm on the
+    test set, as the median over the held-out draws and over all of them.
+    Where the training loss still falls and the held-out loss rises, a point
+    picked on the training loss is over-fitted."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jgsmc.app.tuning import datasets, held_out_draws, objective
+    from tuning.optimize import as_weight, tune
+    from tuning.params import unconstrain
+
+    settings, problem = prepared(name)
+    optim = settings.optim._replace(steps=steps, fresh_samples=False)
+    vg, evaluate = objective(problem, settings.loss, optim)
+    train, test = datasets(problem, settings.data._replace(fresh=False))
+    draws = held_out_draws(problem, settings.data, test)
+    sample = jax.jit(problem.sampler.sample, static_argnums=1)
+    data = settings.data
+    seeds = (data.validation_seed if data.validation_batch else 2, 3)
+    size = data.validation_batch or 256
+    others = [sample(jax.random.key(s), size) for s in seeds]
+    lam = as_weight(settings.loss.effort_weight)
+    points = []
+
+    def recorded(theta, scenarios, lam):
+        points.append(np.asarray(theta, np.float64))
+        return vg(theta, scenarios, lam)
+
+    theta0 = jnp.asarray(unconstrain(problem.gm))
+    result = tune(recorded, evaluate, theta0, optim, train=train, lam=lam)
+    print(
+        f"{name}: the best training point after every {optim.test_every} evaluations;"
+        f" validation on {size} arms of seeds {seeds[0]} and {seeds[1]}"
+    )
+    print(
+        "evals  training    valid[s0]   valid[s1]   held-out mean  test worst  median worst"
+        "  worst of all"
+    )
+    best, theta = np.inf, None
+    for k, (h, p) in enumerate(zip(result.history, points, strict=True)):
+        if h["accepted"] and h["loss"] < best:
+            best, theta = h["loss"], p
+        if (k + 1) % optim.test_every and k + 1 != len(points):
+            continue
+        x = jnp.asarray(theta)
+        worst = [float(np.max(evaluate(x, d, lam)[1].per_sample)) for d in draws]
+        mean = float(np.mean(evaluate(x, draws[0], lam)[1].per_sample))
+        valid = [float(evaluate(x, o, lam)[0]) for o in others]
+        print(
+            f"{k + 1:5d}  {best:.8f}  {valid[0]:.8f}  {valid[1]:.8f}  {mean:.8f}     "
+            f"{worst[0]:.8f}  {float(np.median(worst)):.8f}    {max(worst):.8f}",
+            flush=True,
+        )
 
 
 def surface_in_layers(problem, gains):
@@ -522,6 +611,9 @@ def main(argv=None) -> int:
     ap.add_argument("--figures", metavar="DIR", help="draw the named runs' figures into DIR")
     ap.add_argument("--worst-arm", type=int, metavar="N", help="the named runs' point at N steps")
     ap.add_argument(
+        "--path", type=int, metavar="N", help="held-out losses along N steps of the gradient run"
+    )
+    ap.add_argument(
         "--redraw",
         type=int,
         nargs="+",
@@ -552,6 +644,8 @@ def main(argv=None) -> int:
     for name in args.names:
         if args.worst_arm:
             worst_arm(name, args.worst_arm)
+        elif args.path:
+            held_out_path(name, args.path)
         elif args.redraw:
             redraw(name, args.redraw)
         else:

@@ -127,7 +127,7 @@ def small_config(tmp_path: Path, **tuning) -> Path:
     t["controller"] = "PD"
     # Forward mode here (the other tests use reverse): it also compiles faster.
     t["optimizer"] |= {"steps": 2, "checkpoint_every": 1, "test_every": 1, "mode": "forward"}
-    t["data"] |= {"train_batch": 2, "test_batch": 3}
+    t["data"] |= {"train_batch": 2, "test_batch": 3, "validation_batch": 0}
     t["loss"] |= {"t_window": 0.1}
     for key, value in tuning.items():  # a table's keys are added to the shipped ones
         t[key] = t[key] | value if isinstance(value, dict) and key in t else value

@@ -188,6 +188,7 @@ def test_tune_ctrl_c_exits_130_in_10_of_10_and_says_what_was_kept(tmp_path):
         ("checkpoint_every", "1"),
         ("train_batch", "2"),
         ("test_batch", "4"),
+        ("validation_batch", "4"),  # the test set's shape: no second forward compiled
         ("remat", "false"),
     ):
         text, count = re.subn(rf"\n{key} = \S+", f"\n{key} = {value}", text)

@@ -53,6 +53,22 @@ def test_test_draws_must_be_an_integer_from_1_to_100(tmp_path, draws):
         parse_tuning(C.load_config(small_config(tmp_path, data={"test_draws": draws})))
 
 
+@pytest.mark.parametrize(
+    ("data", "field"),
+    [
+        ({"validation_batch": -1}, "tuning.data.validation_batch"),
+        ({"validation_batch": 4, "validation_seed": 0}, "tuning.data.validation_seed"),  # seed's
+        ({"validation_batch": 4, "validation_seed": 1}, "tuning.data.validation_seed"),  # test's
+    ],
+)
+def test_validation_arms_need_their_own_seed(tmp_path, data, field):
+    with pytest.raises(ConfigError, match=field):
+        parse_tuning(C.load_config(small_config(tmp_path, data=data)))
+    # Without validation arms their seed is never drawn from, and is not checked.
+    off = parse_tuning(C.load_config(small_config(tmp_path, data={"validation_seed": 0})))
+    assert off.data.validation_batch == 0
+
+
 def test_a_start_on_gamma_equals_kappa_is_noted_per_joint(tmp_path, capsys):
     # From gamma = kappa the gradient along gamma - kappa is zero (the error loop depends
     # on their sum and product only): the tuned gains agree there to ~1e-11.
@@ -242,7 +258,8 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
     from jgsmc.app.tuning import build_problem
 
     baselines = {"random_popsize": 16, "budgets": [10, 15, 40]}
-    path = small_config(tmp_path, optimizer={"steps": 2}, baselines=baselines)
+    data = {"validation_batch": 3}
+    path = small_config(tmp_path, optimizer={"steps": 2}, baselines=baselines, data=data)
     cfg = C.load_config(looped_stages(path))
     settings = parse_tuning(cfg)
     problem = build_problem(cfg, settings)
@@ -281,10 +298,18 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
     # Each budget's point carries its gains, to judge it again on other arms.
     assert end["gradient"]["gains"] == doc["gradient"]["gains"]
     assert end["cma-es"]["gains"] == doc["cma-es"]["gains"]
-    for a, b in zip(rows, rows[1:], strict=False):
-        for m in ("gradient", "cma-es"):
-            if a[m] is not None and a[m]["best"] > b[m]["best"]:  # a better point: other gains
-                assert a[m]["gains"] != b[m]["gains"]
+    # Every method's point is picked on the 3 validation arms, at the gradient's 20
+    # checks (test_every = 1): within a longer budget its score can only fall.
+    picked = doc["validation"]
+    assert picked["checks"] == 20 and [r["steps"] for r in picked["by_budget"]] == [10, 15, 20]
+    for m in ("gradient", "cma-es", "random"):
+        scores = [r[m]["validation"] for r in picked["by_budget"] if m in r]
+        assert scores == sorted(scores, reverse=True) and all(np.isfinite(scores))
+        for r in picked["by_budget"]:
+            assert m not in r or r[m]["evals"] <= r["steps"]
+    assert picked["by_budget"][-1]["gradient"]["validation"] == min(
+        c["loss"] for c in doc["gradient"]["validations"]
+    )
     # test_draws (tune.toml's 10): the first draw is the test set, the others differ.
     draws = settings.data.test_draws
     assert draws == 10

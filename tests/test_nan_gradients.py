@@ -122,7 +122,7 @@ def test_tune_toml_as_shipped_tunes_without_a_rejected_step_when_shortened():
         steps=50,
         loss=settings.loss._replace(t_window=25 * dt),
         optim=settings.optim._replace(steps=4, batch=2, test_every=100),
-        data=settings.data._replace(train_batch=2, test_batch=2),
+        data=settings.data._replace(train_batch=2, test_batch=2, validation_batch=2),
     )
     problem = build_problem(cfg, short)
     result = solve(problem, short)

@@ -172,3 +172,43 @@ def test_resume_refuses_other_settings(pd):
         vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, resume_from=json.dumps(doc)
     )
     assert again.best_loss == first.best_loss and len(again.history) == len(first.history)
+
+
+def test_validation_picks_the_lowest_scored_check_and_resumes_to_it(pd):
+    # Every test_every evaluations the best training point so far is scored on the
+    # validation arms; the point returned is the lowest score's, and a resumed run
+    # holds the same checks. Scored on a batch the loss is not trained on, the
+    # pick must equal an independent evaluate() of each check's point.
+    gm, _, spec, vg, evaluate = pd
+    opts = OptimSpec(steps=7, learning_rate=0.2, checkpoint_every=2, test_every=3)
+    train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
+    args = dict(train=train, validation=batch(2), lam=spec.effort_weight)
+    full = tune(vg, evaluate, unconstrain(gm), opts, **args)
+    assert [c["step"] for c in full.validations] == [3, 6, 7]  # and once at the end
+    for c in full.validations:
+        own = float(evaluate(jnp.asarray(c["theta"]), batch(2), spec.effort_weight)[0])
+        assert c["loss"] == pytest.approx(own, rel=1e-12)
+    scores = [c["loss"] for c in full.validations]
+    best = full.validations[int(np.argmin(scores))]
+    np.testing.assert_array_equal(full.best_theta, best["theta"])
+    plain = tune(vg, evaluate, unconstrain(gm), opts, train=train, lam=spec.effort_weight)
+    assert full.best_loss == plain.best_loss  # the training path is the same
+
+    def interrupt(rec):
+        if rec["step"] == 4:
+            raise KeyboardInterrupt
+
+    saved = Store()
+    with pytest.raises(KeyboardInterrupt):
+        tune(vg, evaluate, unconstrain(gm), opts, on_step=interrupt, on_checkpoint=saved, **args)
+    resumed = tune(vg, evaluate, unconstrain(gm), opts, resume_from=saved.text, **args)
+    assert [c["loss"] for c in resumed.validations] == scores
+    np.testing.assert_array_equal(resumed.best_theta, full.best_theta)
+
+
+def test_best_check_skips_nan_and_takes_the_first_of_equals():
+    from tuning.optimize import best_check
+
+    checks = [{"loss": 2.0, "step": 1}, {"loss": np.nan, "step": 2}, {"loss": 1.0, "step": 3}]
+    checks.append({"loss": 1.0, "step": 4})
+    assert best_check(checks)["step"] == 3

@@ -126,12 +126,17 @@ class StepState(NamedTuple):
 
 
 class TuneResult(NamedTuple):
+    """best_theta: the point returned, the lowest training loss's, or with a
+    validation batch the lowest validation loss's of the checks (``validations``);
+    best_loss: the lowest training loss."""
+
     best_theta: np.ndarray
     best_loss: float
     history: list  # one dict per step
     tests: list  # one dict per test-set evaluation
     stopped: str  # why the loop ended
     state: StepState
+    validations: list = []  # one dict per validation check: step, evals, loss, theta
 
 
 def make_optimizer(spec: OptimSpec) -> optax.GradientTransformation:
@@ -297,6 +302,7 @@ class _Loop:
         self.evals = 0
         self.history: list = []
         self.tests: list = []
+        self.validations: list = []
         self.stopped = ""
 
     def to_json(self, spec: OptimSpec) -> str:
@@ -310,6 +316,7 @@ class _Loop:
             "evals",
             "history",
             "tests",
+            "validations",
             "stopped",
         )
         doc = {k: getattr(self, k) for k in keep}
@@ -344,6 +351,7 @@ class _Loop:
             "stopped",
         ):
             setattr(self, k, doc[k])
+        self.validations = doc.get("validations", [])
 
 
 def tune(
@@ -354,6 +362,7 @@ def tune(
     *,
     train: Callable[[int], Any],
     test=None,
+    validation=None,
     lam=0.0,
     resume_from: str | None = None,
     on_step: Callable[[dict], None] | None = None,
@@ -363,7 +372,11 @@ def tune(
     """Minimise the loss from ``theta0`` for ``spec.steps`` steps (or until early stop).
 
     The best point is the lowest training loss with fixed samples, the lowest
-    test loss with fresh ones (a noisy batch would otherwise pick it).
+    test loss with fresh ones (a noisy batch would otherwise pick it). With a
+    ``validation`` batch and fixed samples the point returned is picked on it
+    instead (``validation_checks``): past the minimum the training loss still
+    falls while the loss on other arms rises (docs/tuning.md, "Validation
+    arms").
 
     Args:
         value_and_grad: from ``make_gradient``.
@@ -373,6 +386,12 @@ def tune(
         train: step -> training batch (``training_batches``).
         test: a held-out batch, evaluated at the start, every ``test_every``
             accepted steps and at the end (None: none).
+        validation: a batch the point returned is picked on (None: none): after
+            every ``test_every`` evaluations and at the end, the best training
+            point so far is scored on it, and the lowest score's point is
+            returned (the first of equals). Its time is left out of the
+            history's wall clock, as ``jgsmc compare`` leaves it out of the
+            baselines'. With fresh samples it takes the test set's place.
         lam: the effort weight.
         resume_from: a checkpoint's text (what ``on_checkpoint`` was given);
             the loop continues from it exactly as if never interrupted.
@@ -393,6 +412,8 @@ def tune(
     # Compile the step rule before the clock starts (its result is discarded), so
     # that the wall times in the history are the search's, not the compiler's.
     jax.block_until_ready(step_fn(loop.state, 0.0, jnp.zeros_like(loop.state.theta)))
+    if spec.fresh_samples and validation is not None:
+        test, validation = validation, None
     select_on_test = spec.fresh_samples and test is not None
     lam = as_weight(lam)
     say = log or (lambda line: None)
@@ -431,6 +452,8 @@ def tune(
             if select_on_test:
                 _note_best(loop, theta, t_value, spec, steps=spec.test_every)
         loop.step = k + 1
+        if validation is not None and (loop.step % spec.test_every == 0):
+            t0 += _validate(loop, evaluate, validation, lam)
         loop.wall = time.perf_counter() - t0
         rec["wall"] = loop.wall
         loop.history.append(rec)
@@ -442,13 +465,47 @@ def tune(
         if on_checkpoint is not None and (loop.step % spec.checkpoint_every == 0):
             on_checkpoint(loop.to_json(spec))
     loop.stopped = loop.stopped or f"{spec.steps} steps"
+    if validation is not None and (
+        not loop.validations or loop.validations[-1]["step"] != loop.step
+    ):
+        _validate(loop, evaluate, validation, lam)
     if test is not None and (not loop.tests or loop.tests[-1].get("final") is not True):
         _test(loop, evaluate, loop.best_theta, test, lam, loop.step, final=True)
     if on_checkpoint is not None:
         on_checkpoint(loop.to_json(spec))
+    best_theta = loop.best_theta
+    if loop.validations:
+        best_theta = np.asarray(best_check(loop.validations)["theta"], np.float64)
     return TuneResult(
-        loop.best_theta, loop.best_loss, loop.history, loop.tests, loop.stopped, loop.state
+        best_theta,
+        loop.best_loss,
+        loop.history,
+        loop.tests,
+        loop.stopped,
+        loop.state,
+        loop.validations,
     )
+
+
+def best_check(checks: list) -> dict:
+    """The check with the lowest validation loss (the first of equals; NaN never)."""
+    finite = [c for c in checks if math.isfinite(c["loss"])]
+    return min(finite or checks, key=lambda c: c["loss"])
+
+
+def _validate(loop: _Loop, evaluate, validation, lam) -> float:
+    """Score the best training point so far on ``validation``; its seconds."""
+    t = time.perf_counter()
+    last = loop.validations[-1] if loop.validations else None
+    theta = loop.best_theta
+    if last is not None and np.array_equal(np.asarray(last["theta"]), theta):
+        value = last["loss"]  # the same point: its score again, without a rollout
+    else:
+        value = float(evaluate(jnp.asarray(theta), validation, lam)[0])
+    loop.validations.append(
+        {"step": loop.step, "evals": loop.evals, "loss": value, "theta": theta.tolist()}
+    )
+    return time.perf_counter() - t
 
 
 def _norm(grad) -> float:
@@ -511,6 +568,7 @@ __all__ = [
     "TuneResult",
     "advance",
     "as_weight",
+    "best_check",
     "init_state",
     "log_norm",
     "make_gradient",

@@ -49,8 +49,20 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     of them (neither search depends on its budget except where it stops, so this
     is the run at budget N), each method's best point there judged on the
     held-out arms.
+
+    With ``[tuning.data] validation_batch`` every method's point is picked on
+    the validation arms at the same checks: the gradient run's best training
+    point after every ``test_every`` evaluations, each baseline's best point
+    at the same count of rollouts (``picked_on_validation``). The checks are
+    outside every method's budget and clock alike.
     """
-    from jgsmc.app.tuning import datasets, forward_loss, held_out_draws, objective
+    from jgsmc.app.tuning import (
+        datasets,
+        forward_loss,
+        held_out_draws,
+        objective,
+        validation_set,
+    )
     from tuning import baselines
     from tuning.optimize import as_weight, tune
     from tuning.params import unconstrain
@@ -58,6 +70,7 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     vg, evaluate = objective(problem, settings.loss, settings.optim)
     train, test = datasets(problem, settings.data._replace(fresh=False))
     draws = held_out_draws(problem, settings.data, test)  # the first is the test set
+    validation = validation_set(problem, settings.data)
     batch, lam = train(0), as_weight(settings.loss.effort_weight)
     theta0 = jnp.asarray(unconstrain(problem.gm))
     # The searches' rollouts, and the unit of the budget, are the faster forward loss.
@@ -83,6 +96,7 @@ def run_comparison(problem, settings, *, log=print) -> dict:
         theta0,
         settings.optim._replace(fresh_samples=False),
         train=train,
+        validation=validation,
         lam=lam,
     )
     log(f"gradient: best {result.best_loss:.6g} in {time.perf_counter() - t:.0f} s")
@@ -150,21 +164,27 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     def at_budget(theta) -> dict:  # a budget's point: held out, and its gains to judge again
         return held_out(theta) | gains(theta)
 
+    score = None
+    if validation is not None:
+
+        def score(theta) -> float:
+            return float(evaluate(jnp.asarray(theta), validation, lam)[0])
+
+    picks = Picks(result, grad_curve, runs, score)
     doc = _summary(result, grad_curve, runs, cost, budget)
     doc["solvers"] = {"gradient": problem.task.sim.solver.method, "searches": search_solver}
-    doc["gradient"] |= judged(result.best_theta)
+    n_all = len(result.history)
+    doc["gradient"] |= judged(picks.theta("gradient", n_all, result.best_theta))
     for name, run in runs.items():
-        doc[name] |= judged(run.best_theta)
+        doc[name] |= judged(picks.theta(name, n_all, run.best_theta))
     doc["start"] = judged(theta0)  # the config's own gains (the paper's)
+    rows = [n for n in bs.budgets if n < n_all] + [n_all]
+    batch_size = settings.data.train_batch
     doc["by_budget"] = [
-        _at_budget(n, result, points, runs, settings.data.train_batch, cost, at_budget)
-        for n in bs.budgets
-        if n < len(result.history)
-    ] + [
-        _at_budget(
-            len(result.history), result, points, runs, settings.data.train_batch, cost, at_budget
-        )
+        _at_budget(n, result, points, runs, batch_size, cost, at_budget, picks) for n in rows
     ]
+    if score is not None:
+        doc["validation"] = picks.summary(rows)
     return doc
 
 
@@ -196,14 +216,69 @@ def _best_prefix(result, points, n: int):
     return best, theta
 
 
-def _at_budget(n: int, result, points, runs, batch: int, cost: float, held_out) -> dict:
+class Picks:
+    """Each method's point on the validation arms, at the gradient run's checks.
+
+    A check after the gradient run's e-th evaluation scores its best training
+    point so far (``tuning.optimize.tune``'s ``validations``) and each
+    baseline's best point after as many rollouts (``gradient_curve``'s at e).
+    A method's point at a budget is its lowest score among the checks within
+    it, the first of equals. Without validation arms (``score`` None) it is
+    the lowest training loss's."""
+
+    def __init__(self, result, grad_curve: list, runs: dict, score):
+        self.checks = list(result.validations) if score is not None else []
+        self.rollouts = [grad_curve[c["evals"] - 1]["rollouts"] for c in self.checks]
+        self.runs, self.score, self.cache = runs, score, {}
+
+    def _scored(self, name: str, n: int) -> list:
+        """(evals, score, theta) of method ``name``'s checks within n evaluations."""
+        out = []
+        for c, r in zip(self.checks, self.rollouts, strict=True):
+            if c["evals"] > n:
+                break
+            if name == "gradient":
+                out.append((c["evals"], c["loss"], np.asarray(c["theta"], np.float64)))
+                continue
+            run = self.runs[name]
+            k = sum(1 for p in run.history if p["rollouts"] <= r)
+            if k and (name, k) not in self.cache:
+                self.cache[name, k] = self.score(run.thetas[k - 1])
+            if k:
+                out.append((c["evals"], self.cache[name, k], run.thetas[k - 1]))
+        return out
+
+    def theta(self, name: str, n: int, fallback):
+        """Method ``name``'s point within n evaluations (``fallback`` without checks)."""
+        scored = [s for s in self._scored(name, n) if np.isfinite(s[1])] if self.checks else []
+        return min(scored, key=lambda s: s[1])[2] if scored else fallback
+
+    def summary(self, rows: list) -> dict:
+        """Per budget row and method: the picked check's evaluations and score."""
+        doc = {"checks": len(self.checks), "by_budget": []}
+        for n in rows:
+            row = {"steps": n}
+            for name in ["gradient", *self.runs]:
+                scored = [s for s in self._scored(name, n) if np.isfinite(s[1])]
+                if scored:
+                    evals, value, _ = min(scored, key=lambda s: s[1])
+                    row[name] = {"evals": evals, "validation": value}
+            doc["by_budget"].append(row)
+        return doc
+
+
+def _at_budget(
+    n: int, result, points, runs, batch: int, cost: float, held_out, picks: Picks
+) -> dict:
     """The comparison as if the gradient run had stopped after n evaluations and
     every baseline at that budget: final losses, times to within 1 % and 0.1 %
     of the best either found, and held-out results (``held_out(theta)``: the
-    held-out summary and the point's gains)."""
+    held-out summary and the point's gains) of each method's point there
+    (``picks``)."""
     grad = gradient_curve(result, batch, cost)[:n]
     budget = grad[-1]["rollouts"]
     best, theta = _best_prefix(result, points, n)
+    theta = picks.theta("gradient", n, theta)
     row = {
         "steps": n,
         "budget_rollouts": int(budget),
@@ -218,7 +293,7 @@ def _at_budget(n: int, result, points, runs, batch: int, cost: float, held_out) 
         if name == "cma-es":  # within_of_best: of the gradient and CMA-ES, as at the end
             curves[name] = run.history[:k]
         row[name] = {"best": run.history[k - 1]["best"], "wall": run.history[k - 1]["wall"]}
-        row[name] |= held_out(run.thetas[k - 1])
+        row[name] |= held_out(picks.theta(name, n, run.thetas[k - 1]))
     row["within_of_best"] = within_of_best(curves)
     return row
 
@@ -252,6 +327,7 @@ def _summary(result, grad_curve, runs, cost, budget) -> dict:
             "wall": grad_curve[-1]["wall"],
             "curve": grad_curve,
             "evaluations": len(result.history),
+            "validations": result.validations,  # the checks its point is picked from
             # Rejected steps: non-finite loss or gradient, or an exploding gradient.
             "rejected": [
                 {

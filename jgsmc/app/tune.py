@@ -103,8 +103,14 @@ def run(args) -> int:
             )
         interrupt.check()
         write_outputs(work, cfg, settings, problem, result)
+    picked = ""
+    if result.validations:
+        from tuning.optimize import best_check
+
+        steps = best_check(result.validations)["evals"]
+        picked = f", picked on the validation arms after {steps} steps"
     print(
-        f"tuned {problem.spec.label}: loss {result.best_loss:.6g} ({result.stopped}); "
+        f"tuned {problem.spec.label}: loss {result.best_loss:.6g} ({result.stopped}{picked}); "
         f"results in {out}"
     )
     return 0
@@ -179,6 +185,7 @@ def write_outputs(out: Path, cfg, settings, problem, result) -> None:
             "best_loss": result.best_loss,
             "history": result.history,
             "tests": result.tests,
+            "validations": result.validations,
         },
     )
     figures = _figures(out, cfg, problem, spec, result)
@@ -206,6 +213,14 @@ def _report(cfg, settings, problem, spec, result, figures, fragment) -> str:
         "test samples": f"{data.test_batch} (seed {data.test_seed})",
         "best training loss": f"{result.best_loss:.6g}",
     }
+    if result.validations:
+        from tuning.optimize import best_check
+
+        pick = best_check(result.validations)
+        meta["picked on"] = (
+            f"{data.validation_batch} validation arms (seed {data.validation_seed}): the best "
+            f"training point after {pick['evals']} steps, validation loss {pick['loss']:.6g}"
+        )
     gm, tuned = problem.gm, np.concatenate([np.ravel(v) for v in spec.gains])
     return report.report_markdown(
         title=f"Tuning {problem.spec.label}",

@@ -25,7 +25,9 @@ _ANY_POS = Field(False, bound="> 0", finite=False)  # may be inf
 class DataSpec(NamedTuple):
     """train_batch: samples per step; test_batch: held-out samples; seeds of each draw;
     test_draws: how many held-out draws of test_batch arms ``jgsmc compare`` judges
-    each method's worst arm on (the first is the test set)."""
+    each method's worst arm on (the first is the test set); validation_batch: arms
+    (of their own seed, validation_seed) the tuned point is picked on (0: the
+    lowest training loss's point)."""
 
     train_batch: int = 16
     test_batch: int = 256
@@ -33,6 +35,8 @@ class DataSpec(NamedTuple):
     seed: int = 0
     test_seed: int = 1
     test_draws: int = 1
+    validation_batch: int = 0
+    validation_seed: int = 2
 
 
 MAX_TEST_DRAWS = 100
@@ -328,10 +332,27 @@ def _data(t: dict) -> DataSpec:
             t,
             DataSpec()._asdict(),
             "tuning.data",
-            dict.fromkeys(("train_batch", "test_batch", "seed", "test_seed", "test_draws"), int)
+            dict.fromkeys(
+                (
+                    "train_batch",
+                    "test_batch",
+                    "seed",
+                    "test_seed",
+                    "test_draws",
+                    "validation_batch",
+                    "validation_seed",
+                ),
+                int,
+            )
             | {"fresh": bool},
         )
     )
+    if spec.validation_batch < 0:
+        raise ConfigError(
+            "tuning.data.validation_batch",
+            "must be >= 0",
+            "set validation_batch = 0 (pick on the training loss) or more",
+        )
     for key in ("train_batch", "test_batch", "test_draws"):
         if getattr(spec, key) < 1:
             raise ConfigError(f"tuning.data.{key}", "must be >= 1", f"set {key} = 1 or more")
@@ -346,6 +367,12 @@ def _data(t: dict) -> DataSpec:
             "tuning.data.test_seed",
             "equals seed: the test set would be the training set",
             "give the test set its own seed",
+        )
+    if spec.validation_batch and spec.validation_seed in (spec.seed, spec.test_seed):
+        raise ConfigError(
+            "tuning.data.validation_seed",
+            f"is {spec.validation_seed}, the seed of the training or the test arms",
+            "give the validation arms their own seed",
         )
     return spec
 
@@ -517,6 +544,17 @@ def datasets(problem: Problem, data: DataSpec):
     return train, sample(jax.random.key(data.test_seed), data.test_batch)
 
 
+def validation_set(problem: Problem, data: DataSpec):
+    """The ``data.validation_batch`` arms the tuned point is picked on, from
+    ``validation_seed``; None without them."""
+    import jax
+
+    if not data.validation_batch:
+        return None
+    sample = jax.jit(problem.sampler.sample, static_argnums=1)
+    return sample(jax.random.key(data.validation_seed), data.validation_batch)
+
+
 def held_out_draws(problem: Problem, data: DataSpec, test) -> list:
     """``data.test_draws`` held-out batches of ``data.test_batch`` arms: ``test``
     (``datasets``' test set), then draws from keys folded off ``test_seed`` (never
@@ -592,6 +630,7 @@ def solve(problem: Problem, settings: TuningSettings, *, lam=None, **options):
         settings.optim,
         train=train,
         test=test,
+        validation=validation_set(problem, settings.data),
         lam=lam,
         **options,
     )
@@ -608,4 +647,5 @@ __all__ = [
     "objective",
     "parse_tuning",
     "solve",
+    "validation_set",
 ]
