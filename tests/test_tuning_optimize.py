@@ -193,6 +193,13 @@ def test_validation_picks_the_lowest_scored_check_and_resumes_to_it(pd):
     np.testing.assert_array_equal(full.best_theta, best["theta"])
     plain = tune(vg, evaluate, unconstrain(gm), opts, train=train, lam=spec.effort_weight)
     assert full.best_loss == plain.best_loss  # the training path is the same
+    assert [c["train"] for c in full.validations] == sorted(
+        [c["train"] for c in full.validations], reverse=True
+    )  # each check's point is the best training point so far
+    # The final test is of the point returned, not of the lowest training loss's.
+    tested = tune(vg, evaluate, unconstrain(gm), opts, test=batch(1), **args)
+    final = float(evaluate(jnp.asarray(tested.best_theta), batch(1), spec.effort_weight)[0])
+    assert tested.tests[-1]["final"] and tested.tests[-1]["loss"] == pytest.approx(final)
 
     def interrupt(rec):
         if rec["step"] == 4:
@@ -212,3 +219,22 @@ def test_best_check_skips_nan_and_takes_the_first_of_equals():
     checks = [{"loss": 2.0, "step": 1}, {"loss": np.nan, "step": 2}, {"loss": 1.0, "step": 3}]
     checks.append({"loss": 1.0, "step": 4})
     assert best_check(checks)["step"] == 3
+    assert best_check([{"loss": np.nan, "step": 1}]) is None and best_check([]) is None
+
+
+def test_fresh_samples_pick_on_the_validation_arms_and_still_test_the_test_set(pd):
+    # With a fresh draw per step each tested point is scored on the validation arms
+    # (not on the test set, which stays held out); the final test is of the point
+    # returned.
+    gm, _, spec, vg, evaluate = pd
+    opts = OptimSpec(steps=6, learning_rate=0.2, test_every=2, fresh_samples=True)
+    train = training_batches(SAMPLE, jax.random.key(3), 2, fresh=True)
+    lam, test, valid = spec.effort_weight, batch(1), batch(2)
+    r = tune(vg, evaluate, unconstrain(gm), opts, train=train, test=test, validation=valid, lam=lam)
+    assert [t["step"] for t in r.tests] == [0, 2, 4, 6] and r.tests[-1]["final"]
+    assert not r.validations  # no fixed-sample checks
+    own = float(evaluate(jnp.asarray(r.best_theta), valid, lam)[0])
+    assert r.best_loss == pytest.approx(own, rel=1e-12)  # the best point's validation loss
+    assert r.tests[-1]["loss"] == pytest.approx(
+        float(evaluate(jnp.asarray(r.best_theta), test, lam)[0]), rel=1e-12
+    )

@@ -136,7 +136,7 @@ class TuneResult(NamedTuple):
     tests: list  # one dict per test-set evaluation
     stopped: str  # why the loop ended
     state: StepState
-    validations: list = []  # one dict per validation check: step, evals, loss, theta
+    validations: tuple | list = ()  # per validation check: step, evals, loss, train, theta
 
 
 def make_optimizer(spec: OptimSpec) -> optax.GradientTransformation:
@@ -374,7 +374,7 @@ def tune(
     The best point is the lowest training loss with fixed samples, the lowest
     test loss with fresh ones (a noisy batch would otherwise pick it). With a
     ``validation`` batch and fixed samples the point returned is picked on it
-    instead (``validation_checks``): past the minimum the training loss still
+    instead (``TuneResult.validations``, ``best_check``): past the minimum the training loss still
     falls while the loss on other arms rises (docs/tuning.md, "Validation
     arms").
 
@@ -391,7 +391,8 @@ def tune(
             point so far is scored on it, and the lowest score's point is
             returned (the first of equals). Its time is left out of the
             history's wall clock, as ``jgsmc compare`` leaves it out of the
-            baselines'. With fresh samples it takes the test set's place.
+            baselines'. With fresh samples each tested point is scored on it
+            instead of on the test set, and the test set is still evaluated.
         lam: the effort weight.
         resume_from: a checkpoint's text (what ``on_checkpoint`` was given);
             the loop continues from it exactly as if never interrupted.
@@ -412,9 +413,11 @@ def tune(
     # Compile the step rule before the clock starts (its result is discarded), so
     # that the wall times in the history are the search's, not the compiler's.
     jax.block_until_ready(step_fn(loop.state, 0.0, jnp.zeros_like(loop.state.theta)))
-    if spec.fresh_samples and validation is not None:
-        test, validation = validation, None
-    select_on_test = spec.fresh_samples and test is not None
+    # Fixed samples: the best training points are checked on the validation arms.
+    # Fresh ones: each tested point is scored on them (else on the test set), and
+    # the lowest score is the best point (a noisy batch would otherwise pick it).
+    checks = None if spec.fresh_samples else validation
+    select_on = (test if validation is None else validation) if spec.fresh_samples else None
     lam = as_weight(lam)
     say = log or (lambda line: None)
     t0 = time.perf_counter() - loop.wall
@@ -437,7 +440,7 @@ def tune(
         }
         if ok:
             loop.rejects = 0
-            if not select_on_test:
+            if select_on is None:
                 _note_best(loop, theta, value, spec)
         else:
             loop.rejects += 1
@@ -447,13 +450,15 @@ def tune(
             )
             if loop.rejects > spec.max_rejects:
                 loop.stopped = f"{loop.rejects} rejected steps in a row"
-        if test is not None and ok and (k % spec.test_every == 0):
-            t_value = _test(loop, evaluate, theta, test, lam, k)
-            if select_on_test:
+        if ok and (k % spec.test_every == 0):
+            t_value = None if test is None else _test(loop, evaluate, theta, test, lam, k)
+            if select_on is not None:
+                if select_on is not test:
+                    t_value = float(evaluate(jnp.asarray(theta), select_on, lam)[0])
                 _note_best(loop, theta, t_value, spec, steps=spec.test_every)
         loop.step = k + 1
-        if validation is not None and (loop.step % spec.test_every == 0):
-            t0 += _validate(loop, evaluate, validation, lam)
+        if checks is not None and (loop.step % spec.test_every == 0):
+            t0 += _validate(loop, evaluate, checks, lam)
         loop.wall = time.perf_counter() - t0
         rec["wall"] = loop.wall
         loop.history.append(rec)
@@ -465,17 +470,13 @@ def tune(
         if on_checkpoint is not None and (loop.step % spec.checkpoint_every == 0):
             on_checkpoint(loop.to_json(spec))
     loop.stopped = loop.stopped or f"{spec.steps} steps"
-    if validation is not None and (
-        not loop.validations or loop.validations[-1]["step"] != loop.step
-    ):
-        _validate(loop, evaluate, validation, lam)
+    if checks is not None and (not loop.validations or loop.validations[-1]["step"] != loop.step):
+        _validate(loop, evaluate, checks, lam)
+    best_theta = _returned(loop, checks)
     if test is not None and (not loop.tests or loop.tests[-1].get("final") is not True):
-        _test(loop, evaluate, loop.best_theta, test, lam, loop.step, final=True)
+        _test(loop, evaluate, best_theta, test, lam, loop.step, final=True)
     if on_checkpoint is not None:
         on_checkpoint(loop.to_json(spec))
-    best_theta = loop.best_theta
-    if loop.validations:
-        best_theta = np.asarray(best_check(loop.validations)["theta"], np.float64)
     return TuneResult(
         best_theta,
         loop.best_loss,
@@ -487,10 +488,19 @@ def tune(
     )
 
 
-def best_check(checks: list) -> dict:
-    """The check with the lowest validation loss (the first of equals; NaN never)."""
+def best_check(checks: list) -> dict | None:
+    """The check with the lowest validation loss (the first of equals); None when
+    no check is finite."""
     finite = [c for c in checks if math.isfinite(c["loss"])]
-    return min(finite or checks, key=lambda c: c["loss"])
+    return min(finite, key=lambda c: c["loss"]) if finite else None
+
+
+def _returned(loop: _Loop, checks) -> np.ndarray:
+    """The point ``tune`` returns: the best check's (with validation arms and a
+    finite check), else the lowest training loss's. A checkpoint's checks count
+    only where this run has validation arms too."""
+    best = best_check(loop.validations) if checks is not None else None
+    return loop.best_theta if best is None else np.asarray(best["theta"], np.float64)
 
 
 def _validate(loop: _Loop, evaluate, validation, lam) -> float:
@@ -503,7 +513,13 @@ def _validate(loop: _Loop, evaluate, validation, lam) -> float:
     else:
         value = float(evaluate(jnp.asarray(theta), validation, lam)[0])
     loop.validations.append(
-        {"step": loop.step, "evals": loop.evals, "loss": value, "theta": theta.tolist()}
+        {
+            "step": loop.step,
+            "evals": loop.evals,
+            "loss": value,
+            "train": loop.best_loss,  # the point's training loss
+            "theta": theta.tolist(),
+        }
     )
     return time.perf_counter() - t
 

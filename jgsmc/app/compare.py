@@ -53,7 +53,7 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     With ``[tuning.data] validation_batch`` every method's point is picked on
     the validation arms at the same checks: the gradient run's best training
     point after every ``test_every`` evaluations, each baseline's best point
-    at the same count of rollouts (``picked_on_validation``). The checks are
+    at the same count of rollouts (``Picks``; ``doc['validation']`` says which). The checks are
     outside every method's budget and clock alike.
     """
     from jgsmc.app.tuning import (
@@ -248,10 +248,19 @@ class Picks:
                 out.append((c["evals"], self.cache[name, k], run.thetas[k - 1]))
         return out
 
+    def _pick(self, name: str, n: int):
+        """(evals, score, theta) of method ``name``'s lowest finite score within n
+        evaluations (``tuning.optimize.best_check``'s rule); None without one."""
+        from tuning.optimize import best_check
+
+        scored = [{"evals": e, "loss": v, "theta": t} for e, v, t in self._scored(name, n)]
+        best = best_check(scored)
+        return None if best is None else (best["evals"], best["loss"], best["theta"])
+
     def theta(self, name: str, n: int, fallback):
         """Method ``name``'s point within n evaluations (``fallback`` without checks)."""
-        scored = [s for s in self._scored(name, n) if np.isfinite(s[1])] if self.checks else []
-        return min(scored, key=lambda s: s[1])[2] if scored else fallback
+        pick = self._pick(name, n)
+        return fallback if pick is None else pick[2]
 
     def summary(self, rows: list) -> dict:
         """Per budget row and method: the picked check's evaluations and score."""
@@ -259,10 +268,9 @@ class Picks:
         for n in rows:
             row = {"steps": n}
             for name in ["gradient", *self.runs]:
-                scored = [s for s in self._scored(name, n) if np.isfinite(s[1])]
-                if scored:
-                    evals, value, _ = min(scored, key=lambda s: s[1])
-                    row[name] = {"evals": evals, "validation": value}
+                pick = self._pick(name, n)
+                if pick is not None:
+                    row[name] = {"evals": pick[0], "validation": pick[1]}
             doc["by_budget"].append(row)
         return doc
 

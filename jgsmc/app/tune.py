@@ -103,17 +103,28 @@ def run(args) -> int:
             )
         interrupt.check()
         write_outputs(work, cfg, settings, problem, result)
-    picked = ""
-    if result.validations:
-        from tuning.optimize import best_check
-
-        steps = best_check(result.validations)["evals"]
-        picked = f", picked on the validation arms after {steps} steps"
+    pick = picked_check(result)
+    said = "" if pick is None else f"; {_pick_text(pick)}"
     print(
-        f"tuned {problem.spec.label}: loss {result.best_loss:.6g} ({result.stopped}{picked}); "
+        f"tuned {problem.spec.label}: loss {result.best_loss:.6g} ({result.stopped}{said}); "
         f"results in {out}"
     )
     return 0
+
+
+def picked_check(result):
+    """The validation check whose point ``result`` returns, or None (no validation
+    arms, or no finite check)."""
+    from tuning.optimize import best_check
+
+    return best_check(result.validations) if result.validations else None
+
+
+def _pick_text(pick: dict) -> str:
+    return (
+        f"picked on the validation arms after {pick['evals']} steps: validation loss "
+        f"{pick['loss']:.6g}, training loss {pick['train']:.6g}"
+    )
 
 
 def _untouched(out: Path) -> str:
@@ -213,13 +224,10 @@ def _report(cfg, settings, problem, spec, result, figures, fragment) -> str:
         "test samples": f"{data.test_batch} (seed {data.test_seed})",
         "best training loss": f"{result.best_loss:.6g}",
     }
-    if result.validations:
-        from tuning.optimize import best_check
-
-        pick = best_check(result.validations)
-        meta["picked on"] = (
-            f"{data.validation_batch} validation arms (seed {data.validation_seed}): the best "
-            f"training point after {pick['evals']} steps, validation loss {pick['loss']:.6g}"
+    pick = picked_check(result)
+    if pick is not None:
+        meta["tuned point"] = (
+            f"{_pick_text(pick)} ({data.validation_batch} arms, seed {data.validation_seed})"
         )
     gm, tuned = problem.gm, np.concatenate([np.ravel(v) for v in spec.gains])
     return report.report_markdown(
