@@ -322,6 +322,8 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
     assert worst_lower({"gradient": {"test_worst": 1.0}, "cma-es": {"test_worst": 2.0}}) is None
     worst_of_all = f"worst of all {max(doc['gradient']['test_worst_draws']):.6g}"
     assert "median over 10 draws" in budget_lines(doc)[-1] and worst_of_all in budget_lines(doc)[-1]
+    picked_at = picked["by_budget"][-1]["gradient"]["evals"]
+    assert f"its point the check after {picked_at}" in budget_lines(doc)[-1]
     assert end["within_of_best"] == doc["within_of_best"]
     for a, b in zip(rows, rows[1:], strict=False):
         assert a["budget_rollouts"] < b["budget_rollouts"]

@@ -442,15 +442,16 @@ def ecdf_figure(doc: dict, title: str = ""):
 
 
 def budget_lines(doc: dict) -> list[str]:
-    """One line per budget of ``by_budget``: each method's final training loss, its
-    time to within 1 % and 0.1 % of the best either found, and its held-out mean
-    and worst arm."""
+    """One line per budget of ``by_budget``: each method's lowest training loss, its
+    time to within 1 % and 0.1 % of the best either found, its held-out mean and
+    worst arm, and with validation arms the check its point was picked at."""
 
     def when(hit):
         return "never" if hit is None else f"{hit['wall']:.1f} s"
 
     lines = []
-    for row in doc["by_budget"]:
+    picks = doc.get("validation", {}).get("by_budget", [])
+    for i, row in enumerate(doc["by_budget"]):
         parts = [f"{row['steps']} steps ({row['budget_rollouts']} rollouts):"]
         for name in ("gradient", "cma-es"):
             r = row.get(name)
@@ -458,10 +459,12 @@ def budget_lines(doc: dict) -> list[str]:
                 parts.append(f"{name} not one generation")
                 continue
             w = row["within_of_best"]
+            pick = picks[i].get(name) if i < len(picks) else None
+            at = "" if pick is None else f"; its point the check after {pick['evals']}"
             parts.append(
                 f"{name} {r['best']:.7g} (1 % {when(w['0.01'].get(name))}, "
                 f"0.1 % {when(w['0.001'].get(name))}; held out mean {r['test']:.5g}, "
-                f"worst {r['test_worst']:.4g}{_draws_text(r)})"
+                f"worst {r['test_worst']:.4g}{_draws_text(r)}{at})"
             )
         lower = worst_lower(row)
         if lower:
