@@ -206,7 +206,8 @@ def test_four_link_study_tunes_17_gains_from_a_start_inside_rk4s_limit():
 
 @pytest.mark.slow
 def test_tune_cli_writes_gains_that_load_back_through_the_config(tmp_path):
-    cfg = looped_stages(small_config(tmp_path))  # what is checked does not depend on it
+    # The point picked on 3 validation arms (the test set's shape: nothing more compiled).
+    cfg = looped_stages(small_config(tmp_path, data={"validation_batch": 3}))
     out = tmp_path / "run"
     assert jgsmc_main(["tune", str(cfg), "--out", str(out), "--quiet"]) == 0
     for name in (
@@ -230,6 +231,14 @@ def test_tune_cli_writes_gains_that_load_back_through_the_config(tmp_path):
     assert tuned != {"kp": [100.0, 100.0], "kd": [20.0, 20.0]}
     report = (out / "report.md").read_text()
     assert "before: mean" in report and "RMS error" in report
+    # The gains written are the validation pick's: its check's point, said in the report.
+    history = json.loads((out / "history.json").read_text())
+    checks = history["validations"]
+    assert [c["step"] for c in checks] == [1, 2]  # test_every = 1, two steps
+    pick = min(checks, key=lambda c: c["loss"])
+    theta = json.loads((out / "gains.json").read_text())["theta"]
+    assert theta == pick["theta"]
+    assert f"picked on the validation arms after {pick['evals']} steps" in report
 
 
 def test_tune_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
