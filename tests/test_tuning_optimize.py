@@ -26,6 +26,20 @@ def pd():
     return pd_problem()
 
 
+def resumed_after_stop(vg, evaluate, theta0, opts, at: int, **args):
+    """(checkpoint text, result): a run stopped by Ctrl-C at step ``at``, then resumed
+    from its last checkpoint."""
+
+    def interrupt(rec):
+        if rec["step"] == at:
+            raise KeyboardInterrupt
+
+    saved = Store()
+    with pytest.raises(KeyboardInterrupt):
+        tune(vg, evaluate, theta0, opts, on_step=interrupt, on_checkpoint=saved, **args)
+    return saved.text, tune(vg, evaluate, theta0, opts, resume_from=saved.text, **args)
+
+
 def test_loss_falls_on_a_small_problem(pd):
     gm, _, spec, vg, evaluate = pd
     train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
@@ -50,15 +64,7 @@ def test_lbfgs_loss_falls_and_resumes_to_the_same_point(pd):
     args = dict(train=train, lam=spec.effort_weight)
     full = tune(vg, evaluate, unconstrain(gm), opts, **args)
     assert full.best_loss < 0.8 * full.history[0]["loss"]
-
-    def interrupt(rec):
-        if rec["step"] == 3:
-            raise KeyboardInterrupt
-
-    saved = Store()
-    with pytest.raises(KeyboardInterrupt):
-        tune(vg, evaluate, unconstrain(gm), opts, on_step=interrupt, on_checkpoint=saved, **args)
-    resumed = tune(vg, evaluate, unconstrain(gm), opts, resume_from=saved.text, **args)
+    _, resumed = resumed_after_stop(vg, evaluate, unconstrain(gm), opts, 3, **args)
     np.testing.assert_array_equal(resumed.state.theta, full.state.theta)
 
 
@@ -139,17 +145,8 @@ def test_resume_equals_uninterrupted(pd):
     train = training_batches(SAMPLE, jax.random.key(3), 2, fresh=True)
     args = dict(train=train, test=batch(1), lam=spec.effort_weight)
     full = tune(vg, evaluate, unconstrain(gm), opts, **args)
-
-    def interrupt(rec):
-        if rec["step"] == 3:
-            raise KeyboardInterrupt
-
-    saved = Store()
-    with pytest.raises(KeyboardInterrupt):
-        tune(vg, evaluate, unconstrain(gm), opts, on_step=interrupt, on_checkpoint=saved, **args)
-    done = json.loads(saved.text)
-    assert done["step"] == 2  # the interrupted run had checkpointed after step 2 only
-    resumed = tune(vg, evaluate, unconstrain(gm), opts, resume_from=saved.text, **args)
+    text, resumed = resumed_after_stop(vg, evaluate, unconstrain(gm), opts, 3, **args)
+    assert json.loads(text)["step"] == 2  # the stopped run had checkpointed after step 2 only
     np.testing.assert_array_equal(resumed.best_theta, full.best_theta)
     np.testing.assert_array_equal(resumed.state.theta, full.state.theta)
     assert [h["loss"] for h in resumed.history] == [h["loss"] for h in full.history]
@@ -200,15 +197,7 @@ def test_validation_picks_the_lowest_scored_check_and_resumes_to_it(pd):
     tested = tune(vg, evaluate, unconstrain(gm), opts, test=batch(1), **args)
     final = float(evaluate(jnp.asarray(tested.best_theta), batch(1), spec.effort_weight)[0])
     assert tested.tests[-1]["final"] and tested.tests[-1]["loss"] == pytest.approx(final)
-
-    def interrupt(rec):
-        if rec["step"] == 4:
-            raise KeyboardInterrupt
-
-    saved = Store()
-    with pytest.raises(KeyboardInterrupt):
-        tune(vg, evaluate, unconstrain(gm), opts, on_step=interrupt, on_checkpoint=saved, **args)
-    resumed = tune(vg, evaluate, unconstrain(gm), opts, resume_from=saved.text, **args)
+    _, resumed = resumed_after_stop(vg, evaluate, unconstrain(gm), opts, 4, **args)
     assert [c["loss"] for c in resumed.validations] == scores
     np.testing.assert_array_equal(resumed.best_theta, full.best_theta)
 
