@@ -447,6 +447,7 @@ def held_out_path(name: str, steps: int) -> None:
     import jax.numpy as jnp
     import numpy as np
 
+    from jgsmc.app.compare import _best_prefix
     from jgsmc.app.tuning import datasets, held_out_draws, objective
     from tuning.optimize import as_weight, tune
     from tuning.params import unconstrain
@@ -478,18 +479,16 @@ def held_out_path(name: str, steps: int) -> None:
         "evals  training    valid[s0]   valid[s1]   held-out mean  test worst  median worst"
         "  worst of all"
     )
-    best, theta = np.inf, None
-    for k, (h, p) in enumerate(zip(result.history, points, strict=True)):
-        if h["accepted"] and h["loss"] < best:
-            best, theta = h["loss"], p
-        if (k + 1) % optim.test_every and k + 1 != len(points):
+    for n in range(1, len(points) + 1):
+        if n % optim.test_every and n != len(points):
             continue
+        best, theta = _best_prefix(result, points, n)  # as jgsmc compare takes it
         x = jnp.asarray(theta)
-        worst = [float(np.max(evaluate(x, d, lam)[1].per_sample)) for d in draws]
-        mean = float(np.mean(evaluate(x, draws[0], lam)[1].per_sample))
+        per = [np.asarray(evaluate(x, d, lam)[1].per_sample) for d in draws]
+        worst, mean = [float(np.max(p)) for p in per], float(np.mean(per[0]))
         valid = [float(evaluate(x, o, lam)[0]) for o in others]
         print(
-            f"{k + 1:5d}  {best:.8f}  {valid[0]:.8f}  {valid[1]:.8f}  {mean:.8f}     "
+            f"{n:5d}  {best:.8f}  {valid[0]:.8f}  {valid[1]:.8f}  {mean:.8f}     "
             f"{worst[0]:.8f}  {float(np.median(worst)):.8f}    {max(worst):.8f}",
             flush=True,
         )

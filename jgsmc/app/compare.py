@@ -231,36 +231,33 @@ class Picks:
         self.rollouts = [grad_curve[c["evals"] - 1]["rollouts"] for c in self.checks]
         self.runs, self.score, self.cache = runs, score, {}
 
-    def _scored(self, name: str, n: int) -> list:
-        """(evals, score, theta) of method ``name``'s checks within n evaluations."""
-        out = []
+    def _pick(self, name: str, n: int) -> dict | None:
+        """Method ``name``'s lowest finite check within n evaluations (evals, loss,
+        theta; ``tuning.optimize.best_check``'s rule), or None."""
+        from tuning.optimize import best_check
+
+        scored = []
         for c, r in zip(self.checks, self.rollouts, strict=True):
             if c["evals"] > n:
                 break
             if name == "gradient":
-                out.append((c["evals"], c["loss"], np.asarray(c["theta"], np.float64)))
+                scored.append(c | {"theta": np.asarray(c["theta"], np.float64)})
                 continue
             run = self.runs[name]
             k = sum(1 for p in run.history if p["rollouts"] <= r)
-            if k and (name, k) not in self.cache:
+            if not k:
+                continue
+            if (name, k) not in self.cache:
                 self.cache[name, k] = self.score(run.thetas[k - 1])
-            if k:
-                out.append((c["evals"], self.cache[name, k], run.thetas[k - 1]))
-        return out
-
-    def _pick(self, name: str, n: int):
-        """(evals, score, theta) of method ``name``'s lowest finite score within n
-        evaluations (``tuning.optimize.best_check``'s rule); None without one."""
-        from tuning.optimize import best_check
-
-        scored = [{"evals": e, "loss": v, "theta": t} for e, v, t in self._scored(name, n)]
-        best = best_check(scored)
-        return None if best is None else (best["evals"], best["loss"], best["theta"])
+            scored.append(
+                {"evals": c["evals"], "loss": self.cache[name, k], "theta": run.thetas[k - 1]}
+            )
+        return best_check(scored)
 
     def theta(self, name: str, n: int, fallback):
         """Method ``name``'s point within n evaluations (``fallback`` without checks)."""
         pick = self._pick(name, n)
-        return fallback if pick is None else pick[2]
+        return fallback if pick is None else pick["theta"]
 
     def summary(self, rows: list) -> dict:
         """Per budget row and method: the picked check's evaluations and score."""
@@ -270,7 +267,7 @@ class Picks:
             for name in ["gradient", *self.runs]:
                 pick = self._pick(name, n)
                 if pick is not None:
-                    row[name] = {"evals": pick[0], "validation": pick[1]}
+                    row[name] = {"evals": pick["evals"], "validation": pick["loss"]}
             doc["by_budget"].append(row)
         return doc
 

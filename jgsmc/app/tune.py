@@ -117,7 +117,7 @@ def picked_check(result):
     arms, or no finite check)."""
     from tuning.optimize import best_check
 
-    return best_check(result.validations) if result.validations else None
+    return best_check(result.validations)
 
 
 def _pick_text(pick: dict) -> str:
