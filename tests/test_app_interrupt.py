@@ -27,6 +27,7 @@ from jgsmc.app.runs import lock_path, partial_path
 ROOT = Path(__file__).resolve().parent.parent
 DELAYS = (0.0, 0.05, 0.2, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)  # s after the handlers
 _SIGTERM_BIT = 1 << (signal.SIGTERM - 1)
+UNCACHED = ("JAX_COMPILATION_CACHE", "JAX_PERSISTENT_CACHE", "JGSMC_TESTS_XLA_CACHE")
 
 pytestmark = [
     pytest.mark.slow,
@@ -50,7 +51,9 @@ def handlers_installed(pid: int) -> bool:
 def signal_at(argv: list[str], cwd: Path, delay: float, after: str | None = None) -> dict:
     """Start ``jgsmc argv``; ``delay`` s after its handlers are in (and, with
     ``after``, a file matching that glob under ``cwd`` exists), send SIGINT."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
+    # Without the suite's compilation cache (tests/conftest.py): every copy compiles.
+    env = {k: v for k, v in os.environ.items() if not k.startswith(UNCACHED)}
+    env |= {"PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "jgsmc", *argv],
         cwd=cwd,
@@ -252,10 +255,13 @@ def test_after_sigkill_resume_takes_over_the_stale_lock_and_gives_the_same_metri
         assert n >= 1, key  # save_every: [simulation]'s and [montecarlo]'s
     text = text.replace("\n[montecarlo]\n", '\n[montecarlo]\ncontrollers = ["GSMC"]\n', 1)
     (tmp_path / "c.toml").write_text(text)
-    # The resumed and reference runs below are in-process, on XLA's thunks
-    # (tests/conftest.py); fused loops round differently in the last bit, so the
-    # killed run uses thunks too, as a real resume uses the setting of the first run.
+    # The resumed and reference runs below are in-process, under the suite's XLA
+    # flags (tests/conftest.py); fused loops and thunks round differently in the last
+    # bit, so the killed run gets the same flags, as a real resume has the setting of
+    # the first run. JGSMC_XLA_LOOPS=thunks: the command adds nothing to them (no
+    # split into one device per core).
     env = {**os.environ, "PYTHONPATH": str(ROOT), "JGSMC_XLA_LOOPS": "thunks"}
+    env["XLA_FLAGS"] = os.environ["JGSMC_TESTS_XLA_FLAGS"]
     cmd = [sys.executable, "-m", "jgsmc", "montecarlo", "c.toml", "--out", "out"]
     proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stderr=subprocess.DEVNULL)
     chunks = tmp_path / ".out.partial" / "chunks"
