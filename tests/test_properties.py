@@ -67,10 +67,11 @@ def matrices(p, q, dq):
     return d, d_dot, PLANT.coriolis(p, q, dq), PLANT.bias(p, q, dq), PLANT.gravity(p, q), grad_p
 
 
-@partial(jax.jit, static_argnums=(3, 4))
-def passive_energy(p, q, dq, dt=DT, steps=STEPS):
-    """Total energy at every step of ``steps`` RK4 steps of ``dt`` (0.5 s) of the
-    passive arm."""
+@jax.jit
+def passive_energy(p, q, dq, dt=DT):
+    """The energy at the start, the total and kinetic energy at each of STEPS RK4
+    steps of ``dt`` (0.5 s at DT) of the passive arm, and the state at the end. One
+    program per link count: dt is traced, so a run at DT / 2 is two calls."""
     zero = jnp.zeros_like(q)
 
     def field(t, x):
@@ -81,9 +82,9 @@ def passive_energy(p, q, dq, dt=DT, steps=STEPS):
         x_new, _ = rk4_step(field, 0.0, x, dt)
         return x_new, x_new
 
-    _, (qs, dqs) = jax.lax.scan(step, (q, dq), None, length=steps)
+    end, (qs, dqs) = jax.lax.scan(step, (q, dq), None, length=STEPS)
     energy = partial(dynamics.total_energy, PLANT, p)
-    return energy(q, dq), jax.vmap(energy)(qs, dqs), jax.vmap(partial(T, p))(qs, dqs)
+    return energy(q, dq), jax.vmap(energy)(qs, dqs), jax.vmap(partial(T, p))(qs, dqs), end
 
 
 def T(p, q, dq):
@@ -124,12 +125,20 @@ def test_rnea_bias_is_coriolis_times_velocity_plus_gradient_of_potential(arm):
     np.testing.assert_allclose(g, grad_p, rtol=0, atol=1e-12 * lift)
 
 
-def energy_drift(p, q, dq, dt=DT, steps=STEPS):
-    """(max |E - E0| over the run / the energy's scale, E finite, the kinetic swing
-    / the scale). The scale: the energy that changes form (potential and kinetic
-    swings), not its arbitrary zero; at least the potential of lifting every link
-    by its length."""
-    e0, energy, kinetic = (np.asarray(a) for a in passive_energy(p, q, dq, dt, steps))
+def energy_drift(p, q, dq, halvings=0):
+    """(max |E - E0| over 0.5 s / the energy's scale, E finite, the kinetic swing
+    / the scale), at DT / 2**halvings. The scale: the energy that changes form
+    (potential and kinetic swings), not its arbitrary zero; at least the potential
+    of lifting every link by its length."""
+    # Not weak-typed (as jnp.full's are), so one program per link count.
+    p, q, dq = jax.tree.map(lambda a: jnp.asarray(np.asarray(a)), (p, q, dq))
+    e0, parts = None, []
+    for _ in range(2**halvings):  # the 0.5 s in 2**halvings calls of STEPS steps
+        e, energy, kinetic, (q, dq) = passive_energy(p, q, dq, DT / 2**halvings)
+        e0 = e if e0 is None else e0
+        parts.append((np.asarray(energy), np.asarray(kinetic)))
+    e0 = np.asarray(e0)
+    energy, kinetic = (np.concatenate(a) for a in zip(*parts, strict=True))
     lift = float(np.sum(np.asarray(p.mass) * np.asarray(p.length))) * 9.81
     scale = max(lift, float(kinetic.max()))
     swing = (kinetic.max() - kinetic.min()) / scale
@@ -138,7 +147,7 @@ def energy_drift(p, q, dq, dt=DT, steps=STEPS):
 
 # A stiff draw hypothesis found: light links folded back (q = -pi) under a 5 kg last
 # link, every joint at -2 rad/s. Its drift at 0.1 ms is 1.05e-5, RK4's own error:
-# energy_drift(*STIFF, dt=DT / 2, steps=2 * STEPS) is 7.0e-7, and at DT / 4 (4 x STEPS)
+# energy_drift(*STIFF, halvings=1) is 7.0e-7, and at DT / 4 (halvings=2)
 # 4.5e-8 (x 1/15 per halving, order 4).
 STIFF = (
     J.ArmParams(
@@ -163,5 +172,5 @@ def test_passive_arm_conserves_energy_under_rk4(arm):
     if drift >= 1e-6:
         # Then it must be RK4's truncation error, which falls as dt^4 (x 1/16 per
         # halving); a wrong term in the dynamics would not fall with dt.
-        half, _, _ = energy_drift(*arm, dt=DT / 2, steps=2 * STEPS)
+        half, _, _ = energy_drift(*arm, halvings=1)
         assert half < drift / 12, (drift, half)
