@@ -61,5 +61,5 @@ else:
 
 
 def pytest_unconfigure(config):
-    if _OWN_CACHE and not hasattr(config, "workerinput"):
+    if _OWN_CACHE:  # the workers inherit the folder's variable, so only its maker
         shutil.rmtree(_root, ignore_errors=True)

@@ -27,7 +27,7 @@ from jgsmc.app.runs import lock_path, partial_path
 ROOT = Path(__file__).resolve().parent.parent
 DELAYS = (0.0, 0.05, 0.2, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)  # s after the handlers
 _SIGTERM_BIT = 1 << (signal.SIGTERM - 1)
-UNCACHED = ("JAX_COMPILATION_CACHE", "JAX_PERSISTENT_CACHE", "JGSMC_TESTS_XLA_CACHE")
+UNCACHED = ("JAX_COMPILATION_CACHE", "JAX_PERSISTENT_CACHE")
 
 pytestmark = [
     pytest.mark.slow,
