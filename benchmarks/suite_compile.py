@@ -3,6 +3,7 @@
     python benchmarks/suite_compile.py                      # the whole suite, as CI runs it
     python benchmarks/suite_compile.py -- tests/test_rollout.py -n 0
 
+Needs the test extra as well as the bench one (``pip install -e '.[test,bench]'``).
 Runs ``pytest`` with this file as a plugin in every xdist worker (its child gets
 ``PYTHONPATH`` set to this folder, so that ``-p suite_compile`` finds it). Each
 test call appends one JSON line to the log: its wall time and the seconds JAX
