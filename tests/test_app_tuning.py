@@ -54,6 +54,14 @@ def test_test_draws_must_be_an_integer_from_1_to_100(tmp_path, draws):
         parse_tuning(C.load_config(small_config(tmp_path, data={"test_draws": draws})))
 
 
+@pytest.mark.parametrize("seeds", [0, -1, 1.5, True])
+def test_cma_seeds_must_be_an_integer_of_at_least_1(tmp_path, seeds):
+    with pytest.raises(ConfigError, match="tuning.baselines.cma_seeds"):
+        parse_tuning(C.load_config(small_config(tmp_path, baselines={"cma_seeds": seeds})))
+    path = small_config(tmp_path, baselines={"cma_seeds": 2})
+    assert parse_tuning(C.load_config(path)).baselines.cma_seeds == 2
+
+
 @pytest.mark.parametrize(
     ("data", "field"),
     [
@@ -257,6 +265,11 @@ def test_tune_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
 # jgsmc compare and pareto
 
 
+def worst_of(entry: dict) -> float:
+    """A held-out summary's worst arm over all its draws."""
+    return max(entry["test_worst_draws"])
+
+
 def looped_stages(path):
     """The config at ``path`` with ``solver = "rk4-loop"``, written back."""
     path.write_text(looped_stages_text(path.read_text()))
@@ -268,7 +281,7 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
     from jgsmc.app.compare import budget_lines, run_comparison, worst_lower
     from jgsmc.app.tuning import build_problem
 
-    baselines = {"random_popsize": 16, "budgets": [10, 15, 40]}
+    baselines = {"random_popsize": 16, "budgets": [10, 15, 40], "cma_seeds": 3}
     data = {"validation_batch": 3}
     path = small_config(tmp_path, optimizer={"steps": 2}, baselines=baselines, data=data)
     cfg = C.load_config(looped_stages(path))
@@ -331,10 +344,31 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
     g, c = (np.array(doc[m]["test_worst_draws"]) for m in ("gradient", "cma-es"))
     assert worst_lower(end) == (int(np.sum(g < c)), draws)
     assert worst_lower({"gradient": {"test_worst": 1.0}, "cma-es": {"test_worst": 2.0}}) is None
+    # Each budget's line, then CMA-ES's spread over its three seeds there.
+    lines = budget_lines(doc)
+    assert len(lines) == 2 * len(rows) and lines[-1].startswith("  CMA-ES over 3 seeds")
     worst_of_all = f"worst of all {max(doc['gradient']['test_worst_draws']):.6g}"
-    assert "median over 10 draws" in budget_lines(doc)[-1] and worst_of_all in budget_lines(doc)[-1]
+    assert "median over 10 draws" in lines[-2] and worst_of_all in lines[-2]
     picked_at = picked["by_budget"][-1]["gradient"]["evals"]
-    assert f"its point the check after {picked_at}" in budget_lines(doc)[-1]
+    assert f"its point the check after {picked_at}" in lines[-2]
+    # cma_seeds = 3: per budget the first run is the row's CMA-ES, the other two
+    # (seeds 1 and 2) search apart, each picked on the validation arms as it is.
+    for row, spread in zip(rows, doc["cma_seeds"], strict=True):
+        runs, summary = spread["runs"], spread["summary"]
+        assert spread["steps"] == row["steps"] and len(runs) == 3
+        assert runs[0]["test_worst"] == row["cma-es"]["test_worst"]
+        assert runs[0]["within"] == row["within_of_best"]["0.001"]
+        for r in runs:  # each run's 0.1 % is of the lower of its and the gradient's best
+            hit = r["within"]["cma-es"]
+            assert hit is None or hit["wall"] <= r["wall"]
+        assert len({r["test_worst"] for r in runs}) == 3
+        for key, s in summary.items():
+            values = [r[key] for r in runs]
+            assert s["median"] == np.median(values) and s["min"] <= s["median"] <= s["max"]
+            g = row["gradient"][key] if key != "test_worst_all" else worst_of(row["gradient"])
+            assert s["below_gradient"] == sum(v < g for v in values)
+        assert summary["test_worst_all"]["max"] == max(worst_of(r) for r in runs)
+    assert doc["cma_seeds"][-1]["runs"][0]["best"] == doc["cma-es"]["best"]
     assert end["within_of_best"] == doc["within_of_best"]
     for a, b in zip(rows, rows[1:], strict=False):
         assert a["budget_rollouts"] < b["budget_rollouts"]

@@ -133,6 +133,13 @@ def run_comparison(problem, settings, *, log=print) -> dict:
             **extra,
         )
         log(f"{name}: best {runs[name].best_loss:.6g} in {time.perf_counter() - t:.0f} s")
+    more = []  # CMA-ES again from the next seeds: one run is one draw of a random search
+    _, fn, _, extra = searches[0]
+    for i in range(1, bs.cma_seeds):
+        seed = settings.data.seed + i
+        kw = {"budget": budget, "batch": settings.data.train_batch, "seed": seed, **extra}
+        more.append(fn(many, theta0, batch, lam, **kw))
+        log(f"cma-es, seed {seed}: best {more[-1].best_loss:.6g}")
 
     def held_out(theta, per_arm: bool = False) -> dict:
         # The held-out arms: each method's best point on data none of them tuned on;
@@ -185,7 +192,57 @@ def run_comparison(problem, settings, *, log=print) -> dict:
     ]
     if score is not None:
         doc["validation"] = picks.summary(rows)
+    if more:
+        spread = [(run, Picks(result, grad_curve, {"cma-es": run}, score)) for run in more]
+        doc["cma_seeds"] = seed_spread(doc["by_budget"], spread, grad_curve, at_budget)
     return doc
+
+
+# The held-out measures ``seed_spread`` summarises over CMA-ES's runs.
+SPREAD = ("best", "test", "test_worst", "test_worst_median", "test_worst_all")
+
+
+def seed_spread(rows: list, runs: list, grad_curve: list, held_out) -> list[dict]:
+    """Per budget row of ``by_budget``: every CMA-ES run's result there (the row's
+    own first, then ``runs``' (SearchResult, Picks) pairs, seeds data.seed + 1,
+    ...), and per measure of SPREAD their median, least and most, and on how
+    many runs it is below the gradient's. Each run's ``within`` is when it and
+    the gradient came within 0.1 % of the lower of their two best losses."""
+    out = []
+    for row in rows:
+        n, grad = row["steps"], grad_curve[: row["steps"]]
+        # Seed 0 is the row's own CMA-ES (None where one generation did not fit).
+        first = row["cma-es"] and row["cma-es"] | {"within": row["within_of_best"]["0.001"]}
+        entries = [_with_all(first)] if first else []
+        for run, picks in runs:
+            k = sum(1 for p in run.history if p["rollouts"] <= grad[-1]["rollouts"])
+            if not k:
+                continue
+            hist = run.history[:k]
+            within = within_of_best({"gradient": grad, "cma-es": hist}, (0.001,))["0.001"]
+            entry = {"best": hist[-1]["best"], "wall": hist[-1]["wall"], "within": within}
+            entries.append(_with_all(entry | held_out(picks.theta("cma-es", n, run.thetas[k - 1]))))
+        g = _with_all(row["gradient"])
+        summary = {}
+        for key in SPREAD:
+            values = [e[key] for e in entries if key in e]
+            if values and key in g:
+                summary[key] = {
+                    "median": float(np.median(values)),
+                    "min": min(values),
+                    "max": max(values),
+                    "below_gradient": sum(v < g[key] for v in values),
+                    "runs": len(values),
+                }
+        out.append({"steps": n, "runs": entries, "summary": summary})
+    return out
+
+
+def _with_all(entry: dict | None) -> dict:
+    """``entry`` with ``test_worst_all``, its worst arm over every held-out draw."""
+    if not entry or "test_worst_draws" not in entry:
+        return entry or {}
+    return entry | {"test_worst_all": max(entry["test_worst_draws"])}
 
 
 def unrolled(problem):
@@ -467,7 +524,24 @@ def budget_lines(doc: dict) -> list[str]:
         if lower:
             parts.append(f"the gradient's worst arm the lower on {lower[0]} of {lower[1]} draws")
         lines.append(" ".join(parts))
+        if i < len(doc.get("cma_seeds", [])):
+            lines.append("  " + spread_text(doc["cma_seeds"][i]["summary"]))
     return lines
+
+
+def spread_text(summary: dict) -> str:
+    """One line of ``seed_spread``'s summary of a budget row."""
+    names = {"test_worst": "test-set worst arm", "test_worst_median": "median worst arm"}
+    parts = []
+    for key, name in names.items():
+        s = summary.get(key)
+        if s:
+            parts.append(
+                f"{name} {s['median']:.6g} [{s['min']:.6g}, {s['max']:.6g}], "
+                f"below the gradient's on {s['below_gradient']}"
+            )
+    runs = max((s["runs"] for s in summary.values()), default=0)
+    return f"CMA-ES over {runs} seeds, median [least, most]: " + "; ".join(parts)
 
 
 def _draws_text(r: dict) -> str:
@@ -555,6 +629,8 @@ __all__ = [
     "first_reaching",
     "gradient_curve",
     "run_comparison",
+    "seed_spread",
+    "spread_text",
     "within_of_best",
     "worst_lower",
 ]

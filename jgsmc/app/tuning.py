@@ -47,13 +47,17 @@ class BaselineSpec(NamedTuple):
     spread and population (0: no random search); all in theta units (log-gains for the
     'log' map). budgets: the optimiser step counts (each <= steps) at which ``jgsmc
     compare`` also reports the comparison as if the run had stopped there (those
-    below the steps the gradient ran; empty: only at its end)."""
+    below the steps the gradient ran; empty: only at its end). cma_seeds: how many
+    CMA-ES runs, from seeds ``data.seed``, ``data.seed + 1``, ...: the first is the
+    comparison's; with more, each budget also gets every run's held-out results
+    and their median (CMA-ES is random: one run is one draw of its result)."""
 
     sigma0: float = 0.5
     popsize: int = 0
     random_scale: float = 1.0
     random_popsize: int = 16
     budgets: tuple = ()
+    cma_seeds: int = 1
 
 
 class ParetoSpec(NamedTuple):
@@ -379,7 +383,13 @@ def _data(t: dict) -> DataSpec:
 
 def _baselines(t: dict) -> BaselineSpec:
     kinds = {"sigma0": _POS, "popsize": int, "random_scale": _POS, "random_popsize": int}
-    values = _read(t, BaselineSpec()._asdict(), "tuning.baselines", kinds)
+    values = _read(t, BaselineSpec()._asdict(), "tuning.baselines", kinds | {"cma_seeds": int})
+    if values["cma_seeds"] < 1:
+        raise ConfigError(
+            "tuning.baselines.cma_seeds",
+            f"is {values['cma_seeds']}, expected at least one CMA-ES run",
+            "write cma_seeds = 1 (one run) or more",
+        )
     budgets = values["budgets"]
     ok = isinstance(budgets, (list, tuple)) and all(
         isinstance(b, int) and not isinstance(b, bool) and b >= 1 for b in budgets
