@@ -215,13 +215,13 @@ def seed_spread(rows: list, runs: list, grad_curve: list, held_out) -> list[dict
         first = row["cma-es"] and row["cma-es"] | {"within": row["within_of_best"]["0.001"]}
         entries = [_with_all(first)] if first else []
         for run, picks in runs:
-            k = sum(1 for p in run.history if p["rollouts"] <= grad[-1]["rollouts"])
+            k = _generations_within(run, grad[-1]["rollouts"])
             if not k:
                 continue
-            hist = run.history[:k]
-            within = within_of_best({"gradient": grad, "cma-es": hist}, (0.001,))["0.001"]
-            entry = {"best": hist[-1]["best"], "wall": hist[-1]["wall"], "within": within}
-            entries.append(_with_all(entry | held_out(picks.theta("cma-es", n, run.thetas[k - 1]))))
+            curves = {"gradient": grad, "cma-es": run.history[:k]}
+            within = within_of_best(curves, (0.001,))["0.001"]
+            entry = _search_at(run, "cma-es", n, k, held_out, picks) | {"within": within}
+            entries.append(_with_all(entry))
         g = _with_all(row["gradient"])
         summary = {}
         for key in SPREAD:
@@ -238,10 +238,10 @@ def seed_spread(rows: list, runs: list, grad_curve: list, held_out) -> list[dict
     return out
 
 
-def _with_all(entry: dict | None) -> dict:
+def _with_all(entry: dict) -> dict:
     """``entry`` with ``test_worst_all``, its worst arm over every held-out draw."""
-    if not entry or "test_worst_draws" not in entry:
-        return entry or {}
+    if "test_worst_draws" not in entry:
+        return entry
     return entry | {"test_worst_all": max(entry["test_worst_draws"])}
 
 
@@ -348,16 +348,29 @@ def _at_budget(
     }
     curves = {"gradient": grad}
     for name, run in runs.items():
-        k = sum(1 for p in run.history if p["rollouts"] <= budget)
-        if not k:
-            row[name] = None
-            continue
-        if name == "cma-es":  # within_of_best: of the gradient and CMA-ES, as at the end
+        k = _generations_within(run, budget)
+        if name == "cma-es" and k:  # within_of_best: of the gradient and CMA-ES, as at the end
             curves[name] = run.history[:k]
-        row[name] = {"best": run.history[k - 1]["best"], "wall": run.history[k - 1]["wall"]}
-        row[name] |= held_out(picks.theta(name, n, run.thetas[k - 1]))
+        row[name] = _search_at(run, name, n, k, held_out, picks)
     row["within_of_best"] = within_of_best(curves)
     return row
+
+
+def _generations_within(run, budget: float) -> int:
+    """How many of a search's generations fit in ``budget`` rollouts."""
+    return sum(1 for p in run.history if p["rollouts"] <= budget)
+
+
+def _search_at(run, name: str, n: int, k: int, held_out, picks) -> dict | None:
+    """Search ``name``'s result after its first k generations (the budget of n
+    gradient steps): its best loss, wall time and held-out results at its point
+    there (``picks``); None where no generation fits."""
+    if not k:
+        return None
+    last = run.history[k - 1]
+    return {"best": last["best"], "wall": last["wall"]} | held_out(
+        picks.theta(name, n, run.thetas[k - 1])
+    )
 
 
 def _check_budget(budget: int, settings, cma_popsize: int) -> None:
