@@ -26,6 +26,7 @@ import shutil
 import tempfile
 
 import jax
+import pytest
 
 from jgsmc import xla_cpu
 
@@ -63,3 +64,38 @@ else:
 def pytest_unconfigure(config):
     if _OWN_CACHE:  # the workers inherit the folder's variable, so only its maker
         shutil.rmtree(_root, ignore_errors=True)
+
+
+# Test tiers (docs/architecture.md#tests). Plain ``pytest`` runs the fast tier, in
+# this process: unit tests of small programs. ``pytest --all`` runs every test, the
+# slow tier (marked ``slow``: whole commands, big programs, long horizons) included,
+# in parallel worker processes; it is what CI runs. ``-m`` still selects as usual.
+def pytest_addoption(parser):
+    parser.addoption(
+        "--all",
+        action="store_true",
+        dest="all_tiers",
+        help="run every test (the fast and the slow tier) in worker processes: what CI runs",
+    )
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist reads -n (conftest hooks run first)
+def pytest_cmdline_main(config):
+    if config.option.all_tiers and getattr(config.option, "numprocesses", None) is None:
+        if not hasattr(config, "workerinput"):  # an xdist worker runs as it is told
+            config.option.numprocesses = "auto"
+            config.option.maxprocesses = config.option.maxprocesses or 4
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.option.all_tiers or config.option.markexpr:
+        return
+    slow = [item for item in items if item.get_closest_marker("slow")]
+    if slow:
+        config.hook.pytest_deselected(items=slow)
+        items[:] = [item for item in items if not item.get_closest_marker("slow")]
+
+
+def pytest_report_header(config):
+    if not (config.option.all_tiers or config.option.markexpr):
+        return "tier: fast (tests marked slow are deselected; pytest --all runs every test)"

@@ -31,7 +31,9 @@ FIRST_PARTY = {"jgsmc", "tuning", "peers", "helpers", "conftest", "benchmarks"}
 # packages_distributions() cannot map it (pin installs pinocchio through cmeel).
 KNOWN = {"pinocchio": "pin"}
 TOOLS = {"pytest", "ruff"}  # test-extra entries used as commands, not imports
-PLUGINS = {"pytest-xdist": "-n "}  # test-extra pytest plugins, and the addopts flag that uses each
+# test-extra pytest plugins, and the option that tests/conftest.py sets to use each
+# (--all's worker processes)
+PLUGINS = {"pytest-xdist": "config.option.numprocesses"}
 
 
 def normalize(name: str) -> str:
@@ -151,8 +153,8 @@ def test_test_imports_are_declared_and_the_test_extra_used():
     )
     ci = (ROOT / ".ci" / "run").read_text()
     assert all(re.search(rf"\b{tool}\b", ci) for tool in TOOLS)
-    addopts = PYPROJECT["tool"]["pytest"]["ini_options"]["addopts"]
-    assert all(flag in addopts for flag in PLUGINS.values())
+    conftest = (ROOT / "tests" / "conftest.py").read_text()
+    assert all(option in conftest for option in PLUGINS.values())
     assert set(PLUGINS) <= EXTRAS["test"], "a pytest plugin addopts uses is not in the test extra"
     used = set().union(*(distributions(m) for m, *_ in tests + PACKAGE)) | TOOLS | set(PLUGINS)
     unused = EXTRAS["test"] - used
