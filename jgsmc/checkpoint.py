@@ -24,7 +24,9 @@ def segment_near_sqrt(steps: int, multiple: int = 1) -> int:
     """The divisor of ``steps`` nearest sqrt(steps) that is a multiple of ``multiple``.
 
     Stored carries (steps / K) and one segment's intermediates (K) then both grow
-    as sqrt(steps), the fastest checkpointing measured (docs/performance.md).
+    as sqrt(steps): the least memory that recomputes each step only once. It buys
+    memory, not speed: a checkpoint on each step is the faster gradient at
+    tuning's batch sizes (docs/performance.md#gradient).
     Ties go to the smaller segment.
     """
     fits = [k for k in range(multiple, steps + 1, multiple) if steps % k == 0]

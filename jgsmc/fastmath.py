@@ -1,11 +1,10 @@
 """Vectorisable sine and cosine for the CPU hot path.
 
 XLA:CPU lowers ``sin`` and ``cos`` to one scalar libm call per element (the
-LLVM vector intrinsic is scalarised), ~10-25 ns per element in float64, and
-the fused loop around the call cannot use SIMD either. Written as multiplies,
-adds, ``floor`` and ``where`` only, the same functions fuse with their
-neighbours and run at vector width: an order of magnitude faster
-(``benchmarks/fastmath.py``).
+LLVM vector intrinsic is scalarised), and the fused loop around the call
+cannot use SIMD either. Written as multiplies, adds, ``floor`` and ``where``
+only, the same functions fuse with their neighbours and run at vector width
+(docs/performance.md#sin-and-cos-on-the-cpu, ``benchmarks/fastmath.py``).
 
 The method is the classical one: Cody and Waite's reduction, then Cephes's
 minimax polynomials written the way fdlibm evaluates them.
@@ -30,8 +29,8 @@ XLA:CPU arithmetic is. For NumPy's values at any ``|x|`` use ``sincos_xla``.
 
 There is deliberately no ``where(in_range, poly, jnp.sin(x))`` fallback:
 ``where`` evaluates both operands for every element, so that costs the full
-scalar ``sin`` and ``cos`` on top of the polynomial (measured: slower than
-``jnp.sin`` + ``jnp.cos`` alone).
+scalar ``sin`` and ``cos`` on top of the polynomial, slower than ``jnp.sin`` +
+``jnp.cos`` alone (docs/performance.md#design-notes).
 
 ``sincos`` is the polynomial on CPU and XLA's own functions elsewhere (GPUs
 and TPUs have fast native ones), chosen at lowering by
@@ -44,9 +43,9 @@ Cost under jit: the polynomial path ends in a fusion fence (``fence``):
 XLA:CPU computes sin x and cos x once each, in one loop per output that is
 used (each loop evaluates the reduction and both polynomials), and its
 consumers read them. Unfenced, XLA deems the multiplies and adds cheap and
-copies the whole evaluation into every loop that consumes it: in a batched
-GSMC rollout step 133 evaluations instead of 40, three fifths of the step's
-work (the op census of ``benchmarks/kernels.py``).
+copies the whole evaluation into every loop that consumes it, several copies
+per angle and most of a batched GSMC step's work (docs/performance.md#design-notes,
+the op census of ``benchmarks/kernels.py``).
 """
 
 from __future__ import annotations
@@ -249,7 +248,8 @@ def _poly_impl(x: Array) -> tuple[Array, Array]:
     s, c = _kernels(y, lo, k)
     # Quadrant j mod 4: sin x = s, c, -s, -c and cos x = c, -s, -c, s. Its bits
     # from floats (j is integral; halving and floor are exact): no conversion to
-    # an integer vector (about 7% of a batched GSMC step, in one A/B run).
+    # an integer vector, which would add its own loops to a batched GSMC step
+    # (docs/performance.md#design-notes).
     half = jnp.floor(0.5 * j)
     swap = j != 2.0 * half  # bit 0 of j
     neg_sin = half != 2.0 * jnp.floor(0.5 * half)  # bit 1
@@ -263,16 +263,16 @@ def _poly_impl(x: Array) -> tuple[Array, Array]:
     # The nan comes from x (one * nan), not a broadcast constant: under reverse
     # mode JAX hoists a constant out of the step loop once per use, and XLA then
     # sees every sincos of the same angle reading a different loop input and
-    # evaluates each apart (in the gradient's forward loop, 72 sin/cos loops
-    # per step instead of 40: benchmarks/kernels.py --gradient).
+    # evaluates each apart in the gradient's forward loop
+    # (docs/performance.md#design-notes, benchmarks/kernels.py --gradient).
     one = opaque_one(xc)
     nan = one * np.nan
     sin_x = jnp.where(ok, sin_x, nan)
     cos_x = jnp.where(ok, cos_x, nan)
     # Computed once, not copied into every consumer (module docstring); opaque_one
     # is nan only where x is not finite, where the result is nan already. (Fencing
-    # the two polynomials apart as well, so that each loop holds one, cuts the ops
-    # by 6% but adds 28 loops per RK4 step: no faster, measured at B = 1000, 10 000.)
+    # the two polynomials apart as well, so that each loop holds one, trades fewer
+    # ops for more loops per RK4 step and is no faster: docs/performance.md#design-notes.)
     sin_x, cos_x = fence((sin_x, cos_x), one)
     return sin_x.astype(x.dtype), cos_x.astype(x.dtype)
 

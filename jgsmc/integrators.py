@@ -78,9 +78,10 @@ def rk4_loop_step(f, t, x, dt, checkpoint_stages=False):
     only; no effect on the values or on a forward pass). Reverse mode then
     keeps a stage's inputs, not its intermediates, and recomputes the stage
     when it transposes it. Without it, the stage loop's transpose reads every
-    intermediate that the field's derivative needs from stacked buffers: on a
-    4-link planar arm 368 per stage, each written by its own kernel and copied
-    once per step, which cost more than the recomputation (docs/performance.md).
+    intermediate that the field's derivative needs from stacked buffers, each
+    written by its own kernel and copied once per step, which for a large field
+    costs more than the recomputation
+    (docs/performance.md#checkpointed-stages-the-4-link-gradient counts them).
     """
     aux0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(f, t, x)[1])
     zero = jax.tree.map(jnp.zeros_like, x)

@@ -136,10 +136,9 @@ def max_eigenvalue_sym(a) -> Array:
 
     Jacobi for n <= JACOBI_MAX_N, not ``eigvalsh``: the LAPACK call that lowers to
     is a custom call, which keeps XLA:CPU from compiling the step loop around it
-    as one function (jgsmc.xla_cpu): a 4-link GSMC rollout at B = 1 runs 8 x
-    faster fused with Jacobi (benchmarks/compile_links.py). Above, the sweeps'
-    n^2 rotations cost more than they save: the Panda's rollout compiled 3 x
-    slower with them.
+    as one function (jgsmc.xla_cpu; docs/performance.md#fused-step-loops, the
+    3- and 4-link rows against the larger ones). Above, the sweeps' n^2
+    rotations cost more compile time than the fused loop saves.
 
     Args:
       a: the (n, n) symmetric matrix.

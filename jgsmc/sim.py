@@ -49,8 +49,9 @@ class Checkpoint(NamedTuple):
             ``jax.checkpoint`` as well: reverse mode keeps a stage's inputs
             instead of its intermediates and recomputes the stage when it
             transposes it (``jgsmc.integrators.rk4_loop_step``). Faster where
-            the field is large: the 4-link tuning gradient 4.2 x its forward
-            loss instead of 8.4 x (docs/performance.md, ## Gradient).
+            the field is large, whose stage-stacked intermediates cost more to
+            store and copy than a stage costs to recompute
+            (docs/performance.md#checkpointed-stages-the-4-link-gradient).
     """
 
     segment: int = 0

@@ -2,14 +2,14 @@
 
 XLA:CPU runs a compiled program as a sequence of thunks, one per fused kernel,
 and a ``lax.scan`` as a while thunk that launches every kernel of its body once
-per step: about 0.1 µs each, so a GSMC step of 150 kernels costs some 12 µs at
-B = 1 however little arithmetic it does (docs/performance.md). XLA can instead
+per step, so at small batches a step costs its kernels' launches however little
+arithmetic it does (docs/performance.md#fused-step-loops). XLA can instead
 hoist a while loop whose body accesses fewer than
 ``xla_cpu_small_while_loop_byte_threshold`` bytes into one call compiled as a
 whole, with no launch per kernel. The default threshold is small enough to
 leave every rollout of this project on thunks; raised, the same programs give
-the same results (tests/test_xla_cpu.py) several times faster at small batches
-(docs/performance.md).
+the same results (tests/test_xla_cpu.py) faster at small batches, with no launch
+per kernel (docs/performance.md#fused-step-loops).
 
 The option is process-wide and read once, when JAX starts its CPU backend, so it
 cannot be set per ``jit``; importing jgsmc never sets it. Call
@@ -19,9 +19,9 @@ calls it unless ``JGSMC_XLA_LOOPS=thunks`` or ``XLA_FLAGS`` already chooses.
 
 The same settings ask LLVM for 512-bit vectors (``xla_cpu_prefer_vector_width``,
 XLA's default 256): on a CPU with AVX-512 every batched kernel then works on 8
-float64 or 16 float32 lanes at a time, the same results bit for bit, a GSMC
-Monte-Carlo study 25-50 % and its gradient 22-28 % faster per CPU-second
-(docs/performance.md); on a CPU without it the preference has no effect.
+float64 or 16 float32 lanes at a time, the same results bit for bit, for
+fewer instructions per batched op (docs/performance.md#how-to-read-it measures
+the study and the gradient); on a CPU without it the preference has no effect.
 
 Hoisted loops run on one thread each: at B = 10 000 a study on one device is
 slower on the wall clock than on thunks (which spread a kernel over cores), and

@@ -2,10 +2,10 @@
 
 - x64 is switched on here, by the test harness, never by importing jgsmc.
 - XLA:CPU runs the in-process tests' step loops fused (jgsmc.xla_cpu), as the
-  ``jgsmc`` command runs them. The suite is bound by compile time, and a
-  fused loop compiles in 16 % less time over the suite (1 101 s against
-  920 s of backend compilation, summed over the workers of one run on a
-  2-core runner). XLA's default thunks, what a library caller gets without
+  ``jgsmc`` command runs them. The suite is bound by compile time, and over
+  the suite fused loops take less backend compilation than thunks
+  (docs/performance.md#design-notes, ``benchmarks/suite_compile.py``). XLA's
+  default thunks, what a library caller gets without
   :func:`jgsmc.xla_cpu.enable_fused_loops`, give the same rollouts, studies
   and gradients (tests/test_xla_cpu.py, in fresh processes on each);
   ``JGSMC_XLA_LOOPS=thunks pytest`` runs the whole suite on them.

@@ -4,9 +4,9 @@ Why not Python's default ``KeyboardInterrupt``: it is raised at whatever
 bytecode runs when the signal lands, which includes JAX's own callbacks (one
 landed in ``_xla_gc_callback`` and was swallowed as "Exception ignored"), and
 the interpreter then tears down with XLA's threads still running, which
-crashed it (exit 139) in up to 15 of 21 tries. And a signal is only handled
-between bytecodes of the main thread, so a long XLA call (a compile, a 2e6-step
-rollout) delayed it by up to 18 s.
+crashed it (exit 139) in most tries. And a signal is only handled between
+bytecodes of the main thread, so a long XLA call (a compile, a 2e6-step
+rollout) delayed it until the call returned.
 
 So ``handling()`` installs a flag-setting handler first thing (before the
 command's module is imported), and ``run(fn)`` runs the command in a worker

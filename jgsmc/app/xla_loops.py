@@ -4,13 +4,14 @@ XLA reads the choice once, when JAX starts, and loading a config starts JAX; so
 this reads the config's TOML itself, before anything else, for
 ``[simulation] xla_loops``:
 
-- ``"fused"``: every step loop compiled as one function (jgsmc.xla_cpu), several
-  times faster at small batches and for the 2-D tuning gradients;
+- ``"fused"``: every step loop compiled as one function (jgsmc.xla_cpu), faster
+  at small batches and for the 2-D tuning gradients
+  (docs/performance.md#fused-step-loops);
 - ``"thunks"``: XLA's default, a kernel launch per op;
 - ``"auto"`` (the default): fused, except where a command differentiates a 3-D
   chain (``tune``, ``compare``, ``pareto`` with ``model`` one of CHAIN_MODELS):
   its gradient's loop body is too large to compile whole in reasonable time
-  (the Panda's took 11 x longer to compile, docs/performance.md).
+  (docs/performance.md#where-fused-loops-do-not-pay).
 
 Fused loops come with 512-bit vectors (``xla_cpu.VECTOR_WIDTH``), except for
 the gradient commands on an arm of more than two joints: the 4-link tuning
@@ -19,7 +20,7 @@ loss runs faster, so those keep XLA's default width. A planar arm whose
 stages run as a loop (``solver = "rk4-loop"``, what configs/tune-4link.toml
 uses) gets them: that gradient is faster at 512 bits too
 (``benchmarks/gradient.py --config configs/tune-4link.toml``,
-docs/performance.md).
+docs/performance.md#design-notes).
 
 ``jgsmc montecarlo`` with fused loops also splits the CPU into one JAX device
 per core (``xla_cpu.enable_host_devices``), over which ``simulate`` shards each
@@ -88,7 +89,7 @@ def vector_width(command: str, config: Path | None) -> int | None:
     """The SIMD width fused loops ask for: ``xla_cpu.VECTOR_WIDTH``, or None (XLA's
     default) for a gradient command on an arm of more than two joints, unless
     it is a planar arm whose RK4 stages run as a loop (``solver = "rk4-loop"``,
-    the one such case measured faster at 512 bits).
+    the one such case faster at 512 bits, docs/performance.md#design-notes).
 
     Args:
       command, config: as in :func:`choose`.

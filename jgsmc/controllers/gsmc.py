@@ -70,9 +70,9 @@ class GSMC:
         ideal = IdealGains(gamma=gains.gamma, kappa=gains.kappa)
         u_ideal, ddq_nominal, _ = tracking_torque(self.plant, ideal, nominal, q, dq, ref)
         eps, deps = q - state.q_a, dq - state.dq_a
-        # sigma feeds the switching term through its norm and each component:
-        # its cotangent once (fence_tangents), the gradient's backward sweep
-        # 9 % fewer ops (benchmarks/kernels.py --gradient).
+        # sigma feeds the switching term (Eq. 18) through its norm and each
+        # component: its cotangent is computed once (fence_tangents), not in every
+        # kernel of the backward sweep that reads it (docs/performance.md#gradient).
         sigma = fence_tangents(deps + gains.l * eps)
         tau = u_ideal + self.switching(gains, sigma)
         # tau feeds several loops of the RK4 step (the solve, the integrands, the

@@ -47,9 +47,9 @@ if TYPE_CHECKING:
 #
 # XLA:CPU fuses every elementwise op it deems cheap (add, multiply, sin, cos, ...) into
 # each of its consumers, duplicating it, and emits one loop per materialised value.
-# Unfenced, a random 7-joint chain's ABA traces to 5 400 ops but compiles to ~46 000
-# fused ones in fusions of up to 4 500, and the Panda's ABA runs ~400x slower than
-# fenced (387 ms against 0.9 ms at B = 1000; benchmarks/spatial.py --no-fences). XLA
+# Unfenced, a chain's ABA compiles to many times the ops it traces to, since each
+# link's values are recomputed inside every later link's fusions, and runs far
+# slower (docs/arms.md#design-notes; benchmarks/spatial.py --no-fences). XLA
 # never duplicates a division (an "expensive" op), so ``x / one`` with an exact 1 it
 # cannot see through (0 x + 1: not folded for floats, unless fast-math is switched on)
 # materialises x once, for one division. The algorithms fence sin/cos and their
