@@ -81,10 +81,11 @@ def pytest_addoption(parser):
 
 @pytest.hookimpl(tryfirst=True)  # before xdist reads -n (conftest hooks run first)
 def pytest_cmdline_main(config):
-    if config.option.all_tiers and getattr(config.option, "numprocesses", None) is None:
-        if not hasattr(config, "workerinput"):  # an xdist worker runs as it is told
-            config.option.numprocesses = "auto"
-            config.option.maxprocesses = config.option.maxprocesses or 4
+    if not (config.option.all_tiers and config.pluginmanager.hasplugin("xdist")):
+        return  # -p no:xdist: --all in this process
+    if config.option.numprocesses is None and not hasattr(config, "workerinput"):
+        config.option.numprocesses = "auto"  # (an xdist worker runs as it is told)
+        config.option.maxprocesses = config.option.maxprocesses or 4
 
 
 def pytest_collection_modifyitems(config, items):
