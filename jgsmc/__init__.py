@@ -36,8 +36,7 @@ _HOMES = {
     ),
     **dict.fromkeys(("Quintic", "RefPoint", "Sinusoid", "paper_reference"), "jgsmc.reference"),
     **dict.fromkeys(
-        ("Result", "RolloutState", "SimState", "Trajectory", "rollout", "rollout_finish",
-         "rollout_init", "rollout_update"),
+        ("Result", "RolloutState", "Segments", "SimState", "Trajectory", "rollout", "segments"),
         "jgsmc.rollout",
     ),
     **dict.fromkeys(

@@ -8,6 +8,7 @@ tuning, through the same function.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import partial
 from typing import Any, NamedTuple
 
@@ -241,34 +242,58 @@ def rollout(plant: Plant, controller, gains, scenario: Scenario, sim: Sim) -> Re
     if sim.steps > INT32_MAX:
         raise ValueError(
             f"Sim.steps: {sim.steps} is past rollout's int32 step index; run it in "
-            "segments (rollout_init, rollout_update, rollout_finish) with x64 enabled"
+            "segments (jgsmc.segments) with x64 enabled"
         )
     static, traced = _split(sim)
     return _rollout(plant, controller, static, gains, scenario, *traced)
 
 
 class RolloutState(NamedTuple):
-    """A rollout part-way (``rollout_init``/``rollout_update``): the scan carry
+    """A rollout part-way (``Segments.init``/``Segments.update``): the scan carry
     (per-scalar ``SimState`` and ``StepStats``) after ``k`` steps."""
 
     carry: Any
     k: Array
 
 
-def rollout_init(plant: Plant, controller, gains, scenario: Scenario, sim: Sim) -> RolloutState:
-    """The state at t = 0 of a rollout run in segments, for progress reports and
-    interruption between them, and for horizons past 2**31 steps.
+class Segments(NamedTuple):
+    """A rollout run in segments, for progress reports and interruption between
+    them, and for horizons past 2**31 steps. Built once by ``segments`` with
+    what it simulates, then used as optax's (init, update) pair is::
 
-    ``rollout_init``, then ``rollout_update`` until ``sim.steps`` steps are done,
-    then ``rollout_finish`` gives the ``Result`` that ``rollout`` gives (the same
-    step function; forward only, ``Sim.checkpoint`` is ignored). The step index
-    is int64 where x64 is enabled, else int32.
+        seg = segments(plant, controller, gains, scenario, sim)
+        state, saved = seg.init(), []
+        while int(state.k) < sim.steps:
+            state, part = seg.update(state, 1000)
+            saved.append(part)
+        result = seg.finish(state, saved)  # the Result that rollout gives
+
+    The same step function as ``rollout``; forward only (``Sim.checkpoint`` is
+    ignored). The step index is int64 where x64 is enabled, else int32.
+
+    Attributes:
+        init: ``() -> RolloutState``, the state at t = 0 (``k = 0``).
+        update: ``(state, steps) -> (state, saved)``: ``steps`` more steps (a
+            multiple of ``sim.save.every``, at most those left; one compiled
+            program per distinct count), and the segment's saved step-start
+            values (None with ``SaveAt(every=None)``).
+        finish: ``(state, saved) -> Result`` once all ``sim.steps`` are done,
+            ``saved`` being every ``update``'s, in order.
+    """
+
+    init: Callable[[], RolloutState]
+    update: Callable[[RolloutState, int], tuple[RolloutState, Any]]
+    finish: Callable[[RolloutState, list], Result]
+
+
+def segments(plant: Plant, controller, gains, scenario: Scenario, sim: Sim) -> Segments:
+    """The rollout of ``rollout``'s arguments as ``Segments`` (init, update, finish).
 
     Args:
         plant, controller, gains, scenario, sim: as for ``rollout``.
 
     Returns:
-        A ``RolloutState`` with ``k = 0``.
+        A ``Segments`` holding them.
     """
     check_sim(sim)
     index = jax.dtypes.canonicalize_dtype(jnp.int64)
@@ -278,55 +303,29 @@ def rollout_init(plant: Plant, controller, gains, scenario: Scenario, sim: Sim) 
             "(jax.config.update('jax_enable_x64', True)) for int64 step indices"
         )
     static, traced = _split(sim)
-    return _init(plant, controller, static, gains, scenario, *traced)
+    args = (plant, controller, static)
 
+    def init() -> RolloutState:
+        return _init(*args, gains, scenario, *traced)
 
-def rollout_update(
-    plant: Plant, controller, gains, scenario: Scenario, sim: Sim, state: RolloutState, steps: int
-):
-    """Advance ``state`` by ``steps`` steps (one compiled program per distinct
-    ``steps``; waits for the previous segment to check the count).
+    def update(state: RolloutState, steps: int):
+        every, done = sim.save.every, int(state.k)
+        if not isinstance(steps, int) or steps < 1 or (every and steps % every):
+            raise ValueError(f"steps: {steps!r} must be an integer >= 1 and a multiple of {every}")
+        if done + steps > sim.steps:
+            raise ValueError(f"steps: {steps} would pass Sim.steps={sim.steps} ({done} done)")
+        return _update(*args, steps, gains, scenario, *traced, state)
 
-    Args:
-        plant, controller, gains, scenario, sim: as given to ``rollout_init``.
-        state: the ``RolloutState`` so far.
-        steps: steps to take, a multiple of ``sim.save.every``, at most those left.
+    def finish(state: RolloutState, saved) -> Result:
+        if int(state.k) != sim.steps:
+            raise ValueError(f"state: {int(state.k)} of Sim.steps={sim.steps} steps done")
+        if sim.save.every is None:
+            saved = None
+        else:
+            saved = jax.tree.map(lambda *parts: jnp.concatenate(parts), *saved)
+        return _finish(*args, gains, scenario, *traced, state.carry, saved)
 
-    Returns:
-        ``(state, saved)``: the new state, and the segment's saved step-start
-        values (stacked arrays, for ``rollout_finish``; None with
-        ``SaveAt(every=None)``).
-    """
-    every, done = sim.save.every, int(state.k)
-    if not isinstance(steps, int) or steps < 1 or (every and steps % every):
-        raise ValueError(f"steps: {steps!r} must be an integer >= 1 and a multiple of {every}")
-    if done + steps > sim.steps:
-        raise ValueError(f"steps: {steps} would pass Sim.steps={sim.steps} ({done} done)")
-    static, traced = _split(sim)
-    return _update(plant, controller, static, steps, gains, scenario, *traced, state)
-
-
-def rollout_finish(
-    plant: Plant, controller, gains, scenario: Scenario, sim: Sim, state: RolloutState, saved
-) -> Result:
-    """The ``Result`` of a rollout run in segments.
-
-    Args:
-        plant, controller, gains, scenario, sim: as given to ``rollout_init``.
-        state: the ``RolloutState`` after all ``sim.steps`` steps.
-        saved: the ``saved`` values of every ``rollout_update``, in order.
-
-    Returns:
-        The ``Result`` that ``rollout`` gives for the same arguments.
-    """
-    if int(state.k) != sim.steps:
-        raise ValueError(f"state: {int(state.k)} of Sim.steps={sim.steps} steps done")
-    if sim.save.every is None:
-        saved = None
-    else:
-        saved = jax.tree.map(lambda *parts: jnp.concatenate(parts), *saved)
-    static, traced = _split(sim)
-    return _finish(plant, controller, static, gains, scenario, *traced, state.carry, saved)
+    return Segments(init, update, finish)
 
 
 def _split(sim: Sim):
@@ -539,8 +538,7 @@ __all__ = [
     "SimState",
     "StepStats",
     "Trajectory",
+    "Segments",
     "rollout",
-    "rollout_finish",
-    "rollout_init",
-    "rollout_update",
+    "segments",
 ]

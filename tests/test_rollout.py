@@ -399,12 +399,13 @@ def test_rollout_in_segments_equals_one_call():
     sim = J.Sim(dt=2e-3, steps=600, t_window=0.5, save=J.SaveAt(5), solver=LOOP)
     args = (J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), sim)
     whole = J.rollout(*args)
-    state, saved = J.rollout_init(*args), []
+    seg = J.segments(*args)
+    state, saved = seg.init(), []
     assert state.k.dtype == jnp.int64
     for length in (250, 250, 100):
-        state, part = J.rollout_update(*args, state, length)
+        state, part = seg.update(state, length)
         saved.append(part)
-    parts = J.rollout_finish(*args, state, saved)
+    parts = seg.finish(state, saved)
     for a, b in zip(jax.tree.leaves(whole), jax.tree.leaves(parts), strict=True):
         np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=0, atol=1e-12)
     assert parts.traj.q.shape == (600 // 5 + 1, 2)
@@ -413,14 +414,15 @@ def test_rollout_in_segments_equals_one_call():
 def test_rollout_segments_refuse_a_wrong_count():
     sim = J.Sim(dt=1e-3, steps=100, save=J.SaveAt(10))
     args = (J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), sim)
-    state = J.rollout_init(*args)
+    seg = J.segments(*args)
+    state = seg.init()
     with pytest.raises(ValueError, match="multiple of 10"):
-        J.rollout_update(*args, state, 15)
+        seg.update(state, 15)
     with pytest.raises(ValueError, match="would pass Sim.steps=100"):
-        J.rollout_update(*args, state, 110)
-    state, part = J.rollout_update(*args, state, 50)
+        seg.update(state, 110)
+    state, part = seg.update(state, 50)
     with pytest.raises(ValueError, match="50 of Sim.steps=100"):
-        J.rollout_finish(*args, state, [part])
+        seg.finish(state, [part])
     with pytest.raises(ValueError, match="int32 step index"):
         J.rollout(*args[:-1], sim._replace(steps=2**31, save=J.SaveAt(None)))
 

@@ -2,7 +2,7 @@
 
 Sizes: ``jgsmc.rollout`` indexes its steps with int32, so Monte-Carlo and
 tuning horizons past 2**31 - 1 steps are refused; ``simulate`` runs in
-segments (``rollout_init``/``rollout_update``) with int64 step indices in
+segments (``jgsmc.segments``) with int64 step indices in
 float64 (float32 keeps int32), up to 2**53 steps, where t = k dt stays exact.
 And what a run holds in memory (its step index, trajectories, sampled
 scenarios, chunk results) is estimated from the config and compared with the

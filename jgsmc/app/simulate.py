@@ -113,20 +113,21 @@ def _rollout_in_segments(args, progress):
     """``rollout(*args)``, in segments of about ``SEGMENT_STEPS`` for a long run:
     progress after each, and a stop between them."""
     from jgsmc.app import interrupt
-    from jgsmc.rollout import rollout, rollout_finish, rollout_init, rollout_update
+    from jgsmc.rollout import rollout, segments
 
     sim = args[-1]
     if sim.steps <= SEGMENT_STEPS:
         result = rollout(*args)
         progress.update(sim.steps)
         return result
-    state, saved = rollout_init(*args), []
+    seg = segments(*args)
+    state, saved = seg.init(), []
     for length in segment_lengths(sim.steps, sim.save.every, SEGMENT_STEPS):
         interrupt.check()
-        state, part = rollout_update(*args, state, length)
+        state, part = seg.update(state, length)
         saved.append(part)
         progress.update(length)
-    return rollout_finish(*args, state, saved)
+    return seg.finish(state, saved)
 
 
 def segment_lengths(steps: int, every: int | None, target: int):
