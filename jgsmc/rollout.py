@@ -116,11 +116,9 @@ def _fence_cotangents(x: SimState) -> SimState:
     Each RK4 stage's state feeds the field and the next stage's state, so its
     cotangent is a sum that XLA:CPU copies into every loop that reads it, and
     the copies multiply through the four stages. Fenced
-    (``fastmath.fence_tangents``), the backward sweep of configs/tune.toml's
-    gradient executes 6 797 ops per step and sample instead of 8 434 (with
-    GSMC's sigma fenced too; ``benchmarks/kernels.py --gradient --batch 64
-    --steps 1000 --remats forward 1 --shared-leaves``). The forward pass is
-    unchanged.
+    (``fastmath.fence_tangents``), each cotangent is computed once and the
+    backward sweep runs fewer ops per step (docs/performance.md#gradient counts
+    them). The forward pass is unchanged.
     """
     q, dq, ctrl, act = fence_tangents((x.q, x.dq, x.ctrl, x.act))
     return x._replace(q=q, dq=dq, ctrl=ctrl, act=act)

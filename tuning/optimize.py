@@ -73,7 +73,8 @@ class OptimSpec(NamedTuple):
     rejected as exploding (inf: never); max_rejects: consecutive rejections
     before giving up; remat: reverse-mode checkpointing of the rollout (an int
     K: segments of K steps under ``jax.checkpoint``, 1 = each step, the default
-    and the fastest measured; true: segments of about sqrt(steps) steps; false: none, every step's
+    and the fastest at tuning's batches, docs/performance.md#gradient; true: segments of
+    about sqrt(steps) steps; false: none, every step's
     intermediates kept, a memory that grows with batch x steps;
     docs/performance.md, ## Gradient); remat_memory: GiB of intermediates
     the checkpointed gradient may keep anyway, to skip recomputing the last
@@ -81,7 +82,8 @@ class OptimSpec(NamedTuple):
     at tuning's batches: storing the per-scalar step's intermediates costs
     more than recomputing them, docs/performance.md); remat_stages: with the
     solver 'rk4-loop', each RK4 stage checkpointed too (``jgsmc.Checkpoint.stages``:
-    the 4-link gradient 4.2 x its forward loss instead of 8.4 x); max_step: the largest
+    faster where the field is large,
+    docs/performance.md#checkpointed-stages-the-4-link-gradient); max_step: the largest
     change of any entry of theta in one step (inf: no limit), ``advance``'s
     trust region."""
 
@@ -169,8 +171,8 @@ def log_norm(tree) -> Array:
     """log ||tree||_2 of a tree of arrays, finite wherever every entry is.
 
     The plain norm sums squares, which overflow to inf once an entry passes
-    sqrt(max float) (1.3e154 in float64): a finite gradient of entries ~1e199
-    (``jgsmc tune configs/tune.toml`` step 351, past RK4's limit) then read as
+    sqrt(max float) (1.3e154 in float64): a finite gradient of huge entries
+    (past RK4's stability limit, docs/tuning.md#rejected-steps) then read as
     non-finite instead of exploding. Only there the entries are divided by the
     largest one first; elsewhere it is the plain norm (the same bits as before),
     plus the smallest normal float so that 0 has a finite log.
@@ -236,7 +238,8 @@ def make_gradient(
 
     reverse: ``jax.value_and_grad`` through the rollout, checkpointed as
     ``remat`` says (``loss.remat_segment``; 1, the default: the carry of every
-    step, each step recomputed once, the fastest measured; true: the carry every
+    step, each step recomputed once, the fastest at tuning's batches
+    (docs/performance.md#gradient); true: the carry every
     ~sqrt(steps) steps and one segment's intermediates), except the last
     steps whose intermediates fit in ``memory`` bytes (``loss.make_loss``;
     None: none kept); forward:
@@ -528,10 +531,8 @@ def _norm(grad) -> float:
     """||grad|| for the history and the warnings: the plain norm, or where that
     overflows with every entry finite, ``log_norm``'s (inf only past the largest float).
 
-    On the host in NumPy: an eager ``optax.tree.norm`` compiled six small XLA
-    programs on the first step, inside the search's clock (``jgsmc compare
-    configs/tune.toml``'s ``gradient.curve[0].wall``: 0.42 s with it, 0.026 s
-    without)."""
+    On the host in NumPy: an eager ``optax.tree.norm`` would compile small XLA
+    programs on the first step, inside the search's clock."""
     leaves = [np.asarray(x, np.float64).ravel() for x in jax.tree.leaves(grad)]
     with np.errstate(over="ignore", invalid="ignore"):
         plain = math.sqrt(sum(float(np.dot(x, x)) for x in leaves))
