@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from jgsmc.boundary import per_scalar_law, per_scalar_plant
 from jgsmc.controllers.base import ControlOutput, HasDiagnostics
 from jgsmc.fastmath import fence_tangents
 from jgsmc.integrators import STEPPERS, tied
@@ -388,6 +389,8 @@ def _closed_loop(plant, controller, static: Sim, gains, scenario, dt, t_window, 
     dtype = jnp.result_type(scenario.q0)
     n = scenario.q0.shape[-1]
     dt = jnp.asarray(dt, dtype)
+    # A law or arm written on plain arrays gets arrays (jgsmc.boundary).
+    plant, controller = per_scalar_plant(plant), per_scalar_law(controller)
     # Per scalar from here on (jgsmc.jointvec): each joint quantity is its own
     # scalar, so under vmap every intermediate of a step is one [B] array.
     p_static = split_leaves(static_true_params(scenario), n)

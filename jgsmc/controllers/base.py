@@ -42,9 +42,13 @@ class Controller(Protocol):
     def output(self, gains, state, t, q, dq, ref, nominal) -> ControlOutput:
         """The torque, the state's time derivative and the logged surface.
 
-        q, dq, ref's fields and the gains' per-joint leaves are (n,) arrays, or
-        ``jgsmc.jointvec.JV``s inside ``rollout``; write the law with arithmetic
-        and the helpers of ``jgsmc.jointvec``/``jgsmc.linalg`` and it serves both.
+        q, dq, ref's fields and the gains' per-joint leaves are (n,) arrays,
+        ``state`` is what ``init`` returned (its derivative ``dstate`` has the
+        same structure and shapes), ``nominal`` the scenario's nominal
+        parameters; write the law in plain ``jax.numpy``. ``tau`` and
+        ``surface`` are (n,) arrays. (The built-in laws set ``per_scalar =
+        True``: they also take the rollout's internal per-scalar form,
+        ``jgsmc.boundary``; leave it unset.)
         """
 
 

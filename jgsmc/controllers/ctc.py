@@ -25,6 +25,7 @@ class PDGains(NamedTuple):
 
 @dataclass(frozen=True)
 class ComputedTorquePD(Stateless):
+    per_scalar = True  # takes the rollout's per-scalar joint vectors (jgsmc.boundary)
     plant: Plant = TWO_LINK
 
     def output(self, gains: PDGains, state, t, q, dq, ref, nominal) -> ControlOutput:

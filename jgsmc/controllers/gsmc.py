@@ -53,6 +53,8 @@ class GSMC:
     """smoothing: 'linear' (Eq. 18 as printed), 'sat' (boundary layer on
     ||sigma||) or 'tanh'. Inside ||sigma|| <= zeta, 'linear' and 'sat' agree."""
 
+    per_scalar = True  # takes the rollout's per-scalar joint vectors (jgsmc.boundary)
+
     plant: Plant = TWO_LINK
     smoothing: str = "sat"
 

@@ -75,6 +75,8 @@ class Ideal(Stateless):
     constraint (fast closed form); any other ``Constraint`` (a module-level
     function, so the controller stays hashable) uses the general UK force."""
 
+    per_scalar = True  # takes the rollout's per-scalar joint vectors (jgsmc.boundary)
+
     plant: Plant = TWO_LINK
     constraint: Constraint | None = None
 

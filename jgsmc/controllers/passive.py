@@ -15,5 +15,7 @@ class NoGains(NamedTuple):
 
 @dataclass(frozen=True)
 class Passive(Stateless):
+    per_scalar = True  # takes the rollout's per-scalar joint vectors (jgsmc.boundary)
+
     def output(self, gains, state, t, q, dq, ref, nominal) -> ControlOutput:
         return ControlOutput(tau=zeros_like(q), dstate=(), surface=zeros_like(q))

@@ -31,6 +31,7 @@ class RobustGains(NamedTuple):
 
 @dataclass(frozen=True)
 class Robust(Stateless):
+    per_scalar = True  # takes the rollout's per-scalar joint vectors (jgsmc.boundary)
     plant: Plant = TWO_LINK
     form: str = "textbook"
 

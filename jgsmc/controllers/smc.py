@@ -34,6 +34,7 @@ FORMS = ("textbook", "printed")
 
 @dataclass(frozen=True)
 class SMC(Stateless):
+    per_scalar = True  # takes the rollout's per-scalar joint vectors (jgsmc.boundary)
     plant: Plant = TWO_LINK
     form: str = "textbook"
 

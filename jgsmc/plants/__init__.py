@@ -13,6 +13,7 @@ TWO_LINK = Plant(
     gravity=two_link.gravity,
     bias=two_link.bias,
     potential_energy=two_link.potential_energy,
+    per_scalar=True,
 )
 
 PLANAR = Plant(
@@ -22,6 +23,7 @@ PLANAR = Plant(
     gravity=planar.gravity,
     bias=planar.bias,
     potential_energy=planar.potential_energy,
+    per_scalar=True,
 )
 
 PLANTS = {TWO_LINK.name: TWO_LINK, PLANAR.name: PLANAR}

@@ -25,6 +25,11 @@ class Plant(NamedTuple):
     gravity(p, q) -> (n,)             G = dP/dq
     bias(p, q, dq) -> (n,)            V dq + G (a plant may compute it faster)
     potential_energy(p, q) -> ()      P
+
+    Each function takes q, dq as (n,) arrays and the parameters pytree ``p``
+    (``ArmParams``); write them in plain ``jax.numpy``. ``per_scalar``: leave
+    it False; the built-in arms set it, for functions that also take the
+    rollout's internal per-scalar form (``jgsmc.boundary``).
     """
 
     name: str
@@ -33,6 +38,7 @@ class Plant(NamedTuple):
     gravity: Callable[[ArmParams, Array], Array]
     bias: Callable[[ArmParams, Array, Array], Array]
     potential_energy: Callable[[ArmParams, Array], Array]
+    per_scalar: bool = False
 
 
 @runtime_checkable
@@ -40,7 +46,9 @@ class PlantModel(Protocol):
     """What the rollout and the laws need of an arm model: ``Plant`` records the
     functions of the planar arms; ``jgsmc.plants.chain.ChainPlant`` (3-D serial
     chains) has them as methods. Each takes the parameters pytree ``p`` and
-    q, dq as (n,) arrays or ``jgsmc.jointvec.JV``s and answers in that form."""
+    q, dq as (n,) arrays and answers in arrays: (n, n) matrices, (n,) vectors,
+    () energies. ``rollout``, ``montecarlo`` and the tuning loss call a model
+    with arrays unless it has ``per_scalar = True`` (``jgsmc.boundary``)."""
 
     name: str
 

@@ -344,6 +344,7 @@ class ChainPlant:
     """
 
     model: ChainModel
+    per_scalar = True  # takes the rollout's per-scalar joint vectors (jgsmc.boundary)
 
     @property
     def name(self) -> str:
