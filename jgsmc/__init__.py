@@ -46,6 +46,7 @@ _HOMES = {
         "jgsmc.scenario",
     ),
     **dict.fromkeys(("Checkpoint", "Control", "SaveAt", "Sim", "Solver"), "jgsmc.sim"),
+    **dict.fromkeys(("LoopState", "closed_loop", "initial_loop_state"), "jgsmc.vector_field"),
 }  # fmt: skip
 
 __all__ = sorted(_HOMES)

@@ -17,6 +17,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from jgsmc.app import usercode
 from jgsmc.app.errors import ConfigError
 from jgsmc.app.fields import (
     Field,
@@ -64,7 +65,7 @@ class Config:
     @property
     def is_chain(self) -> bool:
         """A 3-D serial chain (``jgsmc.plants.chain``), not a planar arm."""
-        return self.raw["plant"]["model"] in CHAIN_MODELS
+        return _is_chain(self.raw["plant"])
 
 
 class ControllerSpec(NamedTuple):
@@ -247,14 +248,14 @@ def config_from_dict(doc: dict, path: str | Path | None = None) -> Config:
     precision = choice(doc.get("precision", "float64"), "precision", PRECISIONS)
     sim_raw, sim = _simulation(table(doc, "simulation", required=False), "simulation")
     plant = _plant(table(doc, "plant"), "plant", path)
-    chain = plant["model"] in CHAIN_MODELS
+    chain = _is_chain(plant)
     n = len(plant["gear"]) if chain else len(plant["mass"])
     raw = {
         "precision": precision,
         "simulation": sim_raw,
         "plant": plant,
         "scenario": _scenario(table(doc, "scenario"), "scenario", n, chain),
-        "controller": _controllers(doc.get("controller"), n),
+        "controller": _controllers(doc.get("controller"), n, path),
     }
     sections = {k: doc[k] for k in PASS_THROUGH if k in doc}
     raw.update(sections)
@@ -388,6 +389,8 @@ def divisor_near(steps: int, target: int) -> int:
 
 def _plant(t: dict, where: str, path=None) -> dict:
     check_keys(t, PLANT_KEYS, where)
+    if usercode.is_spec(t.get("model")):
+        return _user_plant(t, where, path)
     model = choice(t.get("model", "two_link"), f"{where}.model", MODELS)
     if model in CHAIN_MODELS:
         return _chain_plant(t, where, model, path)
@@ -416,9 +419,41 @@ def _plant(t: dict, where: str, path=None) -> dict:
     return {"model": model, **_fields(t, _PLANT, where, n)}
 
 
+def _is_chain(plant: dict) -> bool:
+    """A resolved [plant] of a 3-D chain: a chain model's, or a user chain's (gears)."""
+    return plant["model"] in CHAIN_MODELS or (usercode.is_spec(plant["model"]) and "gear" in plant)
+
+
+def _user_plant(t: dict, where: str, path) -> dict:
+    """[plant] model = "package.module:factory" (jgsmc.app.usercode): a chain's
+    actuators as for the shipped chains; a planar arm's keys default to the
+    factory's ArmParams."""
+    from jgsmc.plants import ChainModel
+
+    folder = usercode.folder_of(t, where, path)
+    model, params = usercode.factory_result(t["model"], f"{where}.model", folder)
+    if isinstance(model, ChainModel):
+        return _chain_plant({**t, "path": folder}, where, t["model"], path)
+    schema = {k: f._replace(default=usercode._plain(getattr(params, k))) for k, f in _PLANT.items()}
+    check_keys(t, ("model", "path") + tuple(_PLANT), where, "a user model")
+    n = len(as_list(t.get("mass", schema["mass"].default), f"{where}.mass"))
+    values = _fields({k: v for k, v in t.items() if k in _PLANT}, schema, where, n)
+    usercode.check_plant_shapes(model, _arm_params(values), n, t["model"], f"{where}.model")
+    return {"model": t["model"], "path": folder, **values}
+
+
+def _arm_params(values: dict):
+    import numpy as np
+
+    from jgsmc.plants import ArmParams
+
+    return ArmParams(**{k: np.asarray(values[k], dtype=float) for k in ArmParams._fields})
+
+
 def _chain_plant(t: dict, where: str, model: str, path) -> dict:
     """A 3-D chain's [plant]: the model's source, checked by loading it, and its actuators."""
     allowed = {"urdf": _URDF_KEYS, "dh": _DH_KEYS}.get(model, ())
+    allowed = ("path",) if usercode.is_spec(model) else allowed
     allowed = ("model",) + allowed + tuple(_CHAIN_PLANT)
     for key in t:
         if key not in allowed:
@@ -428,7 +463,9 @@ def _chain_plant(t: dict, where: str, model: str, path) -> dict:
                 f"allowed keys: {', '.join(allowed)}",
             )
     out: dict = {"model": model}
-    if model == "urdf":
+    if usercode.is_spec(model):
+        out["path"] = t["path"]
+    elif model == "urdf":
         for key in ("path", "tip"):
             if key not in t:
                 raise ConfigError(
@@ -503,8 +540,22 @@ def _load_chain(plant: dict, where: str = "plant"):
 def _load_chain_uncached(plant: dict, where: str):
     import jax
 
+    if usercode.is_spec(plant["model"]):
+        return _user_chain(plant, where)
     with jax.enable_x64(True):  # the loaders build float64 arrays whatever the precision
         return _load_chain_x64(plant, where)
+
+
+def _user_chain(plant: dict, where: str):
+    """``_load_chain``'s answer for a user chain's factory, its shapes checked."""
+    import numpy as np
+
+    from jgsmc.plants.chain import ChainPlant
+
+    model, p = usercode.factory_result(plant["model"], f"{where}.model", plant["path"])
+    usercode.check_plant_shapes(ChainPlant(model), p, model.n, plant["model"], f"{where}.model")
+    arrays = tuple(np.asarray(x, dtype=np.float64) for x in (p.mass, p.com, p.inertia, p.armature))
+    return model, arrays
 
 
 def _load_chain_x64(plant: dict, where: str):
@@ -586,7 +637,7 @@ def _reference(t: dict, where: str, n: int) -> dict:
     return {"kind": kind, **_fields({k: v for k, v in t.items() if k != "kind"}, fields, where, n)}
 
 
-def _controllers(items, n: int) -> list[dict]:
+def _controllers(items, n: int, path=None) -> list[dict]:
     if items is None:
         raise ConfigError(
             "controller", "no [[controller]] table", "add at least one [[controller]]"
@@ -601,7 +652,7 @@ def _controllers(items, n: int) -> list[dict]:
         raise ConfigError("controller", "is empty", "add at least one [[controller]]")
     out, seen = [], {}
     for i, item in enumerate(items):
-        c = controller_table(item, f"controller[{i}]", n)
+        c = controller_table(item, f"controller[{i}]", n, path)
         if c["name"] in seen:
             raise ConfigError(
                 f"controller[{i}].name",
@@ -613,10 +664,13 @@ def _controllers(items, n: int) -> list[dict]:
     return out
 
 
-def controller_table(t: dict, where: str, n: int) -> dict:
-    """Validate one ``[[controller]]`` table; returns it resolved (defaults filled in)."""
+def controller_table(t: dict, where: str, n: int, path=None) -> dict:
+    """Validate one ``[[controller]]`` table; returns it resolved (defaults filled in).
+    ``path``: the config's file, where a user law's module is looked for first."""
     if "law" not in t:
         raise ConfigError(f"{where}.law", "is required", f"add law = one of {sorted(LAWS)}")
+    if usercode.is_spec(t["law"]):
+        return usercode.law_table(t, where, n, path)
     law = choice(t["law"], f"{where}.law", tuple(LAWS))
     options = _law_options(law)
     check_keys(t, ("name", "law", "gains") + tuple(options), where, f"law '{law}'")
@@ -639,6 +693,8 @@ def controller_table(t: dict, where: str, n: int) -> dict:
 
 
 def _law_options(law: str) -> list[str]:
+    if usercode.is_spec(law):
+        return []
     cls = LAWS[law][0]
     return [f.name for f in dataclasses.fields(cls) if f.name in _OPTIONS]
 
@@ -707,7 +763,10 @@ def build_plant(cfg: Config):
         from jgsmc.plants.chain import ChainPlant
 
         return ChainPlant(_load_chain(cfg.raw["plant"])[0])
-    return PLANTS[cfg.raw["plant"]["model"]]
+    plant = cfg.raw["plant"]
+    if usercode.is_spec(plant["model"]):
+        return usercode.factory_result(plant["model"], "plant.model", plant["path"])[0]
+    return PLANTS[plant["model"]]
 
 
 def _chain_scenario(cfg: Config, arr):
@@ -777,6 +836,11 @@ def build_controllers(cfg: Config) -> list[ControllerSpec]:
     plant, arr = build_plant(cfg), _array_maker(cfg)
     specs = []
     for c in cfg.raw["controller"]:
+        if usercode.is_spec(c["law"]):
+            law, gains_cls = usercode.build_law(c, plant)
+            gains = gains_cls(**{k: arr(v) for k, v in c["gains"].items()})
+            specs.append(ControllerSpec(c["name"], c["law"], law, gains))
+            continue
         cls, gains_cls = LAWS[c["law"]]
         names = {f.name for f in dataclasses.fields(cls)}
         kwargs = {k: c[k] for k in _OPTIONS if k in names}
@@ -817,6 +881,8 @@ def gains_to_dict(gains) -> dict:
 def controller_to_dict(spec: ControllerSpec) -> dict:
     """The ``[[controller]]`` table of a spec (the inverse of ``controller_table``)."""
     out = {"name": spec.label, "law": spec.law}
+    if usercode.is_spec(spec.law):
+        out["path"] = usercode.import_folder(type(spec.controller))
     for key in _law_options(spec.law):
         out[key] = getattr(spec.controller, key)
     out["gains"] = gains_to_dict(spec.gains)
