@@ -69,6 +69,7 @@ nav:
   - Command line: cli.md
   - Architecture: architecture.md
   - Any serial arm: arms.md
+  - Your own laws and arms: extending.md
   - Paper notes: paper-notes.md
   - Results:
       - Reproduction: reproduction.md
@@ -82,6 +83,7 @@ nav:
       - Plants: api/plants.md
       - 3-D chains: api/chains.md
       - Controllers: api/controllers.md
+      - "Protocols: laws and arms": api/protocols.md
       - Scenario: api/scenario.md
       - Monte-Carlo: api/montecarlo.md
       - Distributions: api/distributions.md

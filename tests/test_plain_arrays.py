@@ -5,8 +5,8 @@ montecarlo.evaluate."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+import importlib.util
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -15,63 +15,23 @@ import pytest
 
 import jgsmc as J
 from jgsmc import montecarlo
-from jgsmc.controllers.base import ControlOutput
-from jgsmc.controllers.gsmc import GSMCState
-from jgsmc.plants import Plant
 
 SIM = J.Sim(dt=1e-3, steps=200, save=J.SaveAt(10))
 # Eq. 16's diagnostics need HasDiagnostics, which PlainGSMC leaves out (NaN there).
 DIAGNOSTICS = ("sigma_in_zeta", "eq16_held", "eq16_margin")
 
 
-@dataclass(frozen=True)
-class PlainGSMC:
-    """Eqs. 10-18 in plain jnp, with the built-in's 'sat' boundary layer."""
-
-    plant: Any = J.TWO_LINK
-
-    def init(self, gains, nominal, t0, q0, dq0):
-        return GSMCState(q_a=q0, dq_a=dq0)
-
-    def output(self, gains, state, t, q, dq, ref, nominal):
-        e, de = q - ref.q, dq - ref.dq
-        b = ref.ddq - gains.gamma * de - gains.kappa * (de + gains.gamma * e)
-        d = self.plant.mass_matrix(nominal, q)
-        u_ideal = d @ b + self.plant.bias(nominal, q, dq)
-        sigma = (dq - state.dq_a) + gains.l * (q - state.q_a)
-        sq = jnp.sum(sigma**2)  # ||sigma||, with gradient 0 (not NaN) at sigma = 0
-        norm = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
-        tau = u_ideal - gains.rho * sigma / jnp.maximum(norm, gains.zeta)
-        return ControlOutput(tau=tau, dstate=GSMCState(state.dq_a, b), surface=sigma)
+def _example(name: str):
+    """A module of examples/, loaded by its path."""
+    path = Path(__file__).resolve().parents[1] / "examples" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"examples_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
-def _d(p, q):
-    m1, m2, l1, c1, c2 = p.mass[0], p.mass[1], p.length[0], p.com[0], p.com[1]
-    i1, i2 = p.inertia[0], p.inertia[1]
-    k = jnp.cos(q[1])
-    d11 = i1 + i2 + m1 * c1**2 + m2 * (l1**2 + c2**2 + 2 * l1 * c2 * k)
-    d12 = i2 + m2 * (c2**2 + l1 * c2 * k)
-    return jnp.array([[d11, d12], [d12, i2 + m2 * c2**2]])
-
-
-def _v(p, q, dq):
-    h = p.mass[1] * p.length[0] * p.com[1] * jnp.sin(q[1])
-    return jnp.array([[-h * dq[1], -h * (dq[0] + dq[1])], [h * dq[0], 0.0]])
-
-
-def _g(p, q):
-    m1, m2, l1, c1, c2 = p.mass[0], p.mass[1], p.length[0], p.com[0], p.com[1]
-    g2 = m2 * c2 * p.gravity * jnp.cos(q[0] + q[1])
-    return jnp.array([(m1 * c1 + m2 * l1) * p.gravity * jnp.cos(q[0]) + g2, g2])
-
-
-def _p(p, q):
-    y1 = p.com[0] * jnp.sin(q[0])
-    y2 = p.length[0] * jnp.sin(q[0]) + p.com[1] * jnp.sin(q[0] + q[1])
-    return p.gravity * (p.mass[0] * y1 + p.mass[1] * y2)
-
-
-PLAIN_ARM = Plant("plain_two_link", _d, _v, _g, lambda p, q, dq: _v(p, q, dq) @ dq + _g(p, q), _p)
+PlainGSMC = _example("plain_gsmc").PlainGSMC
+PLAIN_ARM = _example("two_link_arm").ARM
 
 CASES = {
     "plain law": (J.TWO_LINK, PlainGSMC()),

@@ -1,6 +1,6 @@
 """The ``jgsmc`` command: one entry, one subcommand per job.
 
-    jgsmc simulate | montecarlo | tune | compare | pareto | report | plot
+    jgsmc simulate | montecarlo | tune | compare | pareto | report | plot | export
 
 Each subcommand lives in its own module of ``jgsmc.app`` with
 ``add_arguments(parser)`` and ``run(args) -> int``; a module is imported only
@@ -28,6 +28,7 @@ COMMANDS = {
     "pareto": ("jgsmc.app.pareto", "Pareto front of tracking against effort"),
     "report": ("jgsmc.app.report", "print a finished simulate run's tables"),
     "plot": ("jgsmc.app.plots", "redraw a finished simulate run's figures"),
+    "export": ("jgsmc.app.export", "serialize a (tuned) controller with jax.export"),
 }
 DESCRIPTION = "Simulate, stress-test and tune sliding-mode controllers of robot manipulators."
 EPILOG = """exit status:
