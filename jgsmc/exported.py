@@ -52,13 +52,12 @@ def read_header(data: bytes) -> tuple[dict, int]:
     return header, start + size
 
 
-def load(path) -> tuple[dict, dict]:
-    """(the header, ``{name: callable}``) of an export file, refused in one
-    ``ValueError`` line if it is not one or was compiled for another platform."""
+def load(data: bytes) -> tuple[dict, dict]:
+    """(the header, ``{name: callable}``) of an export file's bytes
+    (``open(path, "rb").read()``), refused in one ``ValueError`` line if it is
+    not one or was compiled for another platform."""
     import jax
 
-    with open(path, "rb") as f:
-        data = f.read()
     header, body = read_header(data)
     here = jax.default_backend()
     if header["platform"] != here:

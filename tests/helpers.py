@@ -178,3 +178,14 @@ def paper_pair():
     same = {k: getattr(u, k) for k in ChainUncertainty._fields if k in u._fields}
     cu = no_chain_uncertainty(model)._replace(payload_mass=u.payload, **same)
     return scn, ChainPlant(model), scn._replace(nominal=p, uncertainty=cu)
+
+
+def example(name: str):
+    """A module of examples/ (a user's own code), loaded by its path."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "examples" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"examples_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

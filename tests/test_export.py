@@ -9,6 +9,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import flatbuffers  # noqa: F401 - jax.export's serialization needs it
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -31,7 +32,7 @@ FRESH = textwrap.dedent(
     import numpy as np
     jax.config.update("jax_enable_x64", True)
     load = runpy.run_path(sys.argv[1])["load"]
-    header, f = load(sys.argv[2])
+    header, f = load(open(sys.argv[2], "rb").read())
     d = np.load(sys.argv[3])
     rows = zip(d["t"], d["q"], d["dq"], d["s"])
     taus, ds = zip(*(f["controller"](t, q, dq, s) for t, q, dq, s in rows))
@@ -102,7 +103,7 @@ def test_a_wrong_file_and_another_platforms_file_are_refused(artifact, tmp_path)
     wrong = tmp_path / "wrong.bin"
     wrong.write_bytes(b"not an export")
     with pytest.raises(ValueError, match="^not a jgsmc export file"):
-        exported.load(wrong)
+        exported.load(wrong.read_bytes())
     data = artifact.read_bytes()
     header, body = exported.read_header(data)
     blobs = {
@@ -114,11 +115,11 @@ def test_a_wrong_file_and_another_platforms_file_are_refused(artifact, tmp_path)
     with pytest.raises(
         ValueError, match=f"^compiled for tpu, this process runs on {jax.default_backend()}$"
     ):
-        exported.load(other)
+        exported.load(other.read_bytes())
     newer = tmp_path / "newer.jgsmc"
     newer.write_bytes(data.replace(b'"format": 1', b'"format": 9', 1))
     with pytest.raises(ValueError, match="format 9"):
-        exported.load(newer)
+        exported.load(newer.read_bytes())
 
 
 def test_an_existing_file_is_kept_without_force(artifact, tmp_path, capsys):

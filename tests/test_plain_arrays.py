@@ -5,13 +5,11 @@ montecarlo.evaluate."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import example
 
 import jgsmc as J
 from jgsmc import montecarlo
@@ -21,17 +19,8 @@ SIM = J.Sim(dt=1e-3, steps=200, save=J.SaveAt(10))
 DIAGNOSTICS = ("sigma_in_zeta", "eq16_held", "eq16_margin")
 
 
-def _example(name: str):
-    """A module of examples/, loaded by its path."""
-    path = Path(__file__).resolve().parents[1] / "examples" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"examples_{name}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-PlainGSMC = _example("plain_gsmc").PlainGSMC
-PLAIN_ARM = _example("two_link_arm").ARM
+PlainGSMC = example("plain_gsmc").PlainGSMC
+PLAIN_ARM = example("two_link_arm").ARM
 
 CASES = {
     "plain law": (J.TWO_LINK, PlainGSMC()),

@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import example
 
 from jgsmc.app import cli
 from jgsmc.app import config as C
@@ -173,16 +174,10 @@ def test_the_example_runs_through_simulate_montecarlo_and_tune(tmp_path):
 
 @pytest.mark.slow
 def test_the_example_laws_gradient_matches_finite_differences():
-    import sys
-
     import jgsmc as J
 
-    sys.path.insert(0, str(EXAMPLES))
-    try:
-        from super_twisting import SuperTwisting, SuperTwistingGains
-        from two_link_arm import ARM
-    finally:
-        sys.path.remove(str(EXAMPLES))
+    sta, ARM = example("super_twisting"), example("two_link_arm").ARM
+    SuperTwisting, SuperTwistingGains = sta.SuperTwisting, sta.SuperTwistingGains
     law, scn = SuperTwisting(plant=ARM), J.paper_scenario()
     sim = J.Sim(dt=2e-3, steps=100, t_window=0.0, save=J.SaveAt(None))
     gains = SuperTwistingGains(**{k: jnp.asarray(v) for k, v in STA_GAINS.items()})

@@ -33,6 +33,12 @@ def run(args) -> int:
     from jgsmc.app.fields import choice
     from jgsmc.app.runs import atomic_write
 
+    try:
+        import flatbuffers  # noqa: F401 - jax.export's serialization needs it
+    except ImportError:
+        raise ConfigError(
+            "export", "needs the flatbuffers package", "pip install 'jgsmc[export]'"
+        ) from None
     cfg, default = _source(Path(args.source))
     out = Path(args.out)
     if out.is_dir():
