@@ -19,6 +19,7 @@ from jgsmc.app import config as C
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 CONFIG = EXAMPLES / "extending.toml"
+ROOT_CONFIGS = EXAMPLES.parent / "configs"
 STA = "super_twisting:SuperTwisting"
 STA_GAINS = {"lam": [5.0, 10.0], "k1": [10.0, 20.0], "k2": [50.0, 200.0], "phi": 0.05}
 
@@ -166,10 +167,24 @@ def test_the_example_runs_through_simulate_montecarlo_and_tune(tmp_path):
         out = tmp_path / command
         assert cli.main([command, str(cfg), "--out", str(out)]) == 0, command
         assert (out / "manifest.json").is_file()
-    metrics = (tmp_path / "simulate" / "metrics.csv").read_text()
-    assert "STA" in metrics and "nan" not in metrics.lower()
+    import csv
+
+    with open(tmp_path / "simulate" / "metrics.csv") as f:
+        sta = next(r for r in csv.DictReader(f) if r["name"] == "STA")
+    assert sta["law"] == STA and sta["diverged"] == "False"
+    assert all(np.isfinite(float(sta[k])) for k in ("rms_window_j1", "rms_window_j2", "effort"))
     tuned = C.load_config(tmp_path / "tune" / "config.tuned.toml")  # it loads back
     assert [c["law"] for c in tuned.raw["controller"]] == [STA, STA]
+    # The tune run's tuned law exports (a stateful user law: s is its integral v).
+    from jgsmc import exported
+
+    artifact = tmp_path / "sta.jgsmc"
+    assert cli.main(["export", str(tmp_path / "tune"), "--out", str(artifact)]) == 0
+    header, f = exported.load(artifact.read_bytes())
+    assert (header["controller"], header["law"], header["m"]) == ("STA tuned", STA, 2)
+    q = jnp.array([0.1, -0.2])
+    tau, dv = f["controller"](0.0, q, jnp.zeros(2), f["init"](q, jnp.zeros(2)))
+    assert tau.shape == dv.shape == (2,) and bool(jnp.all(jnp.isfinite(tau)))
 
 
 @pytest.mark.slow
@@ -200,3 +215,20 @@ def test_the_example_laws_gradient_matches_finite_differences():
             fd = (at(base[i] + h) - at(base[i] - h)) / (2 * h)
             g = float(np.asarray(getattr(grad, name))[i])
             assert abs(g - fd) <= 1e-5 * max(abs(fd), 1e-3), (name, i, g, fd)
+
+
+def test_a_chain_factory_is_a_3d_arm(tmp_path):
+    (tmp_path / "my_chain.py").write_text(
+        "from jgsmc.plants import library\n\n\ndef arm():\n    return library.panda()\n"
+    )
+    with open(ROOT_CONFIGS / "panda.toml", "rb") as f:
+        doc = tomllib.load(f)
+    shipped = C.config_from_dict(doc)
+    doc["plant"]["model"] = "my_chain:arm"
+    ours = C.config_from_dict(doc, tmp_path / "config.toml")
+    assert ours.is_chain and ours.n_joints == shipped.n_joints == 7
+    assert ours.raw["plant"]["armature"] == shipped.raw["plant"]["armature"]
+    assert C.build_plant(ours).model == C.build_plant(shipped).model
+    # The written-back config loads back as the same chain.
+    again = C.config_from_dict(tomllib.loads(C.to_toml(ours.raw)), None)
+    assert again.raw["plant"] == ours.raw["plant"]
