@@ -13,11 +13,13 @@ variants are timed alternately, ``--rounds`` times after a warm-up call, in
 this one process; the table gives the median ns per sample-step and the
 ratio to the built-in.
 
-``--baseline TREE``: the built-in kernels against another checkout: the
-``jgsmc f64`` row of benchmarks/montecarlo.py (its worker, in fresh
-processes), this tree and TREE alternately, ``--rounds`` times each, with
-PYTHONPATH set to the tree measured; the median throughput of each and their
-ratio.
+``--baseline TREE``: the built-in kernels against another checkout. First
+whether the programs are the same: the StableHLO (without debug locations) of
+the built-in GSMC's rollout, its ``montecarlo.evaluate`` at B = 1000 and its
+gradient, lowered in each tree (a fresh process with PYTHONPATH set to it),
+compared by hash. Then the ``jgsmc f64`` row of benchmarks/montecarlo.py (its
+worker, in fresh processes), this tree and TREE alternately, ``--rounds``
+times each; the median throughput of each and their ratio.
 """
 
 from __future__ import annotations
@@ -97,6 +99,38 @@ def compare_laws(batches, rounds: int, arm: bool) -> list[dict]:
     return rows
 
 
+PROGRAMS = """
+import hashlib, jax
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp
+import jgsmc as J
+from jgsmc import montecarlo
+scn, g = J.paper_scenario(), J.paper_gsmc_gains()
+sim = J.Sim(dt=1e-3, steps=100, save=J.SaveAt(None))
+b = jax.tree.map(lambda a: jnp.broadcast_to(a, (1000,) + a.shape), scn)
+programs = {
+    "rollout": (lambda s: J.rollout(J.TWO_LINK, J.GSMC(), g, s, sim), scn),
+    "evaluate, B = 1000": (lambda s: montecarlo.evaluate(J.TWO_LINK, J.GSMC(), g, s, sim), b),
+    "gradient": (jax.grad(lambda g: J.rollout(J.TWO_LINK, J.GSMC(), g, scn, sim).final.q[0]), g),
+}
+for name, (f, x) in programs.items():
+    text = jax.jit(f).lower(x).as_text(debug_info=False)
+    print(name + "|" + hashlib.sha256(text.encode()).hexdigest())
+"""
+
+
+def same_programs(baseline: Path) -> dict:
+    """{program: whether this tree and ``baseline`` lower it to the same StableHLO}."""
+    hashes = []
+    for tree in (ROOT, baseline.resolve()):
+        env = dict(os.environ, PYTHONPATH=str(tree), JAX_PLATFORMS="cpu")
+        out = subprocess.run(
+            [sys.executable, "-c", PROGRAMS], env=env, capture_output=True, text=True, check=True
+        )
+        hashes.append(dict(ln.split("|") for ln in out.stdout.splitlines() if "|" in ln))
+    return {name: h == hashes[1].get(name) for name, h in hashes[0].items()}
+
+
 def compare_trees(baseline: Path, batches, rounds: int) -> list[dict]:
     cases = [[b, STEPS.get(b, 100)] for b in batches]
     trees = {"this tree": ROOT, "baseline": baseline.resolve()}
@@ -131,6 +165,8 @@ def main() -> None:
     p.add_argument("--baseline", type=Path, help="a checkout to compare the built-ins with")
     args = p.parse_args()
     if args.baseline:
+        for name, same in same_programs(args.baseline).items():
+            print(f"{name}: {'the same' if same else 'a different'} program")
         print("| B | steps | this tree [M sample-steps/s] | baseline | ratio |")
         print("|---:|---:|---:|---:|---:|")
         for r in compare_trees(args.baseline, args.batch, args.rounds):
