@@ -6,7 +6,8 @@
 Needs the test extra as well as the bench one (``pip install -e '.[test,bench]'``).
 Runs ``pytest`` with this file as a plugin in every xdist worker (its child gets
 ``PYTHONPATH`` set to this folder, so that ``-p suite_compile`` finds it). Each
-test call appends one JSON line to the log: its wall time, its CPU time (the
+test appends one JSON line to the log, over its setup, call and teardown (so a
+shared fixture counts in the first test that uses it): its wall time, its CPU time (the
 worker's and that of the subprocesses it waited for), the seconds JAX spent
 tracing, lowering and compiling in it, with the compilation cache's hits and
 misses, and each compile of over half a second with its program's name. Then it
@@ -60,8 +61,10 @@ if LOG_ENV in os.environ and __name__ != "__main__":
         )
         return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
+    # The whole protocol (setup, call, teardown): a module's shared fixture compiles
+    # in its first test's setup, and that cost is the file's too.
     @pytest.hookimpl(hookwrapper=True)
-    def pytest_runtest_call(item):
+    def pytest_runtest_protocol(item, nextitem):
         _acc.clear()
         t0, c0 = time.perf_counter(), _cpu()
         yield

@@ -169,7 +169,7 @@ def paper_pair():
         mass_offset=jnp.array([0.1, -0.2]),
         com_offset=jnp.array([0.05, -0.1]),
         inertia_offset=jnp.array([-0.1, 0.2]),
-        payload=jnp.array(0.3),
+        payload=jnp.array(0.3, dtype=float),  # not weakly typed: paper_scenario's programs
         viscous=jnp.array([0.5, 0.2]),
         coulomb=jnp.array([0.3, 0.1]),
     )

@@ -4,6 +4,7 @@ against scipy, its vanishing as T -> 0, its start, and derivatives in T."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from helpers import paper_pair
 from jax.flatten_util import ravel_pytree
 from scipy.integrate import solve_ivp
@@ -11,6 +12,9 @@ from scipy.integrate import solve_ivp
 import jgsmc as J
 from jgsmc.rollout import SimState, _vector_field
 from jgsmc.scenario import static_true_params
+
+# The slow tier (docs/architecture.md#tests): every test compiles closed-loop rollouts.
+pytestmark = pytest.mark.slow
 
 LAW = J.GSMC(smoothing="tanh")
 # RK4's stages looped (the same method to rounding, tests/test_rollout.py): each
@@ -57,7 +61,7 @@ def test_lagged_closed_loop_agrees_with_scipy_dop853():
         return ravel_pytree(dx)[0]
 
     sol = solve_ivp(
-        lambda t, y: np.asarray(f(t, y)),
+        lambda t, y: np.asarray(f(np.float64(t), y)),  # one type of t: one program
         (0, SIM.horizon),
         np.asarray(flat0),
         method="DOP853",
@@ -85,9 +89,8 @@ def test_lag_vanishes_at_first_order():
 def test_derivative_in_the_time_constant_matches_finite_differences():
     # d ISE / dT by forward mode against a central difference (T is traced:
     # one compiled forward program for all three).
-    def ise(T):
-        sim = SIM._replace(save=J.SaveAt(None))
-        return jnp.sum(run(lagged(T), sim).metrics.ise)
+    def ise(T):  # SIM as the other tests run it: the differences reuse their program
+        return jnp.sum(run(lagged(T)).metrics.ise)
 
     T, h = 0.01, 1e-5
     _, d_ad = jax.jvp(ise, (T,), (1.0,))
@@ -98,9 +101,9 @@ def test_derivative_in_the_time_constant_matches_finite_differences():
 
 def test_vmap_over_time_constants_equals_single_runs():
     lags = jnp.array([0.005, 0.02])
-    batch = jax.vmap(lambda T: run(lagged(T), SIM._replace(save=J.SaveAt(None))).final.q)(lags)
+    batch = jax.vmap(lambda T: run(lagged(T)).final.q)(lags)
     for i, T in enumerate(np.asarray(lags)):
-        one = run(lagged(float(T)), SIM._replace(save=J.SaveAt(None))).final.q
+        one = run(lagged(float(T))).final.q
         assert np.max(np.abs(np.asarray(batch[i] - one))) < 1e-12
 
 
@@ -113,12 +116,13 @@ def test_a_lagged_chain_equals_the_lagged_planar_arm():
     lag = jnp.array([0.004, 0.008])
     built = chain_scenario(plant.model, cscn.nominal, cscn.reference, cscn.q0, torque_lag=lag)
     np.testing.assert_array_equal(np.asarray(built.torque_lag), np.asarray(lag))
-    sim = J.Sim(dt=0.002, steps=100, save=J.SaveAt(10), solver=LOOP)
-    gains = J.paper_gsmc_gains()
-    ours = J.rollout(plant, J.GSMC(plant=plant), gains, cscn._replace(torque_lag=lag), sim)
-    ref = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn._replace(torque_lag=lag), sim)
+    # LAW and SIM, as the other tests run the planar arm: its two rollouts reuse their
+    # programs, and only the chain's is compiled here.
+    law, gains = J.GSMC(plant=plant, smoothing=LAW.smoothing), J.paper_gsmc_gains()
+    ours = J.rollout(plant, law, gains, cscn._replace(torque_lag=lag), SIM)
+    ref = run(scn._replace(torque_lag=lag))
     assert isinstance(plant, ChainPlant)
     np.testing.assert_allclose(ours.traj.q, ref.traj.q, rtol=0, atol=1e-10)
     np.testing.assert_allclose(ours.traj.tau, ref.traj.tau, rtol=1e-9, atol=1e-9)
-    unlagged = J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, sim)
+    unlagged = run(scn)
     assert float(jnp.max(jnp.abs(ref.traj.tau - unlagged.traj.tau))) > 0.1

@@ -395,6 +395,7 @@ def chain_doc(plant: dict, n: int) -> dict:
     }
 
 
+@pytest.mark.slow
 def test_urdf_model_loads_relative_to_the_config_and_builds_a_chain(tmp_path):
     (tmp_path / "two.urdf").write_text(TWO_JOINT_URDF.format(j2="revolute"))
     doc = chain_doc(

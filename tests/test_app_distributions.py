@@ -62,6 +62,7 @@ def test_bad_distribution_is_refused_naming_the_field(table, field, problem):
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.slow
 def test_a_chains_bad_distributions_are_refused():
     # A support leaving the physical range, and a planar field on a chain.
     from pathlib import Path

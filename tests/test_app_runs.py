@@ -145,6 +145,7 @@ def test_a_finished_tune_run_survives_a_refused_config(old, new, field, tmp_path
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "run"]
 
 
+@pytest.mark.slow
 def test_force_replaces_a_run_only_when_the_new_one_is_complete(tmp_path, capsys):
     """Ctrl-C (here the test hook) during a --force run leaves the old results whole;
     the work done is kept beside them for --resume, which then replaces them."""
@@ -367,6 +368,7 @@ def test_a_long_float64_horizon_with_sparse_saving_is_accepted(tmp_path, capsys,
     assert "3,000,000,000 steps" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_long_run_goes_in_segments_with_progress(tmp_path, capsys, monkeypatch):
     # 300 steps in five segments of 60: progress lines (not a terminal), and
     # the metrics of one rollout call.
@@ -405,6 +407,7 @@ def test_a_billion_samples_are_refused_and_nothing_is_left_behind(tmp_path, caps
 # 7. Nonsense is flagged
 
 
+@pytest.mark.slow
 def test_an_arm_spinning_far_from_its_reference_is_flagged_diverged(tmp_path, capsys):
     # rho = 1e6 at dt = 10 ms: the arm spins to hundreds of rad, under the kernel's
     # 1e6 default bound but far past the run's (100 x (1 + 0.349) = 134.9).
@@ -423,6 +426,7 @@ def test_an_arm_spinning_far_from_its_reference_is_flagged_diverged(tmp_path, ca
     assert json.loads((out / "metrics.json").read_text())["controllers"]["GSMC"]["diverged"]
 
 
+@pytest.mark.slow
 def test_an_infinite_metric_is_flagged_and_large_numbers_print_short(tmp_path, capsys):
     text = short_paper("0.2").replace("mass = [4.8152, 0.7134]", "mass = [1e300, 1e300]")
     assert "1e300" in text
@@ -477,6 +481,7 @@ def test_help_lists_the_exit_codes(capsys):
     assert all(f"  {code} " in out for code in (0, 1, 2, 130))
 
 
+@pytest.mark.slow
 def test_a_diverging_monte_carlo_controller_is_counted_without_numpy_warnings(tmp_path, capfd):
     # Computed torque with kd = 1e4 at dt = 1 ms: dt * lambda = -10, outside RK4's
     # stability region, so every sample diverges within a few steps.

@@ -40,6 +40,9 @@ from jgsmc.scenario import (
     true_params,
 )
 
+# The slow tier (docs/architecture.md#tests): every test compiles a chain's programs.
+pytestmark = pytest.mark.slow
+
 LAWS = {
     "gsmc": (J.GSMC, paper_gsmc_gains),
     "ideal": (J.Ideal, paper_ideal_gains),
@@ -52,9 +55,7 @@ LAWS = {
 SIM = J.Sim(dt=0.002, steps=100, t_window=0.1, save=J.SaveAt(10), solver=J.Solver("rk4-loop"))
 
 
-@pytest.mark.parametrize(
-    "law", ["gsmc"] + [pytest.param(k, marks=pytest.mark.slow) for k in LAWS if k != "gsmc"]
-)
+@pytest.mark.parametrize("law", list(LAWS))
 def test_every_law_runs_unchanged_on_a_chain_and_equals_the_planar_arm(law):
     scn, plant, cscn = paper_pair()
     cls, gains = LAWS[law]
@@ -236,7 +237,6 @@ def _ise(gains_scale, stribeck, steps=60):
     return jnp.sum(J.rollout(plant, J.GSMC(plant=plant), gains, scn, sim).metrics.ise)
 
 
-@pytest.mark.slow
 def test_gradient_through_a_chain_rollout_matches_finite_differences():
     scale, stribeck = jnp.array(1.0), jnp.array([0.3, 0.2, 0.5])
     f = jax.jit(_ise)
@@ -250,7 +250,6 @@ def test_gradient_through_a_chain_rollout_matches_finite_differences():
     assert np.isfinite(np.asarray(g_str)).all() and abs(float(g_scale)) > 0
 
 
-@pytest.mark.slow
 def test_montecarlo_on_a_chain_equals_one_rollout_per_sample():
     model, scn = spatial_scenario()
     plant = ChainPlant(model)

@@ -69,6 +69,7 @@ def run(tmp_path_factory):
     return cfg, out
 
 
+@pytest.mark.slow
 def test_simulate_writes_every_file(run):
     _, out = run
     assert sorted(p.name for p in out.iterdir()) == sorted(FILES)
@@ -148,6 +149,7 @@ def test_existing_out_is_refused_and_untouched(run, capsys):
     assert snapshot(out) == before
 
 
+@pytest.mark.slow
 def test_force_replaces_the_run_and_prints_the_table(run, capsys):
     cfg, out = run
     before = snapshot(out)
@@ -226,6 +228,7 @@ def test_interrupt_exits_130_and_leaves_nothing(where, run, tmp_path, monkeypatc
     assert "interrupted" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_diverged_controller_is_reported_not_summarised(tmp_path, capsys):
     # Computed torque with kd = 1e4 at dt = 10 ms: dt * lambda = -100, far outside
     # RK4's stability region, so the state blows up within a few steps.
@@ -247,6 +250,7 @@ def test_diverged_controller_is_reported_not_summarised(tmp_path, capsys):
     assert md.count("| unstable | **DIVERGED at t = ") == 2  # both tables
 
 
+@pytest.mark.slow
 def test_module_runs_as_a_subprocess(run, tmp_path):
     cfg = write(tmp_path / "one.toml", short_paper(1))
     out = tmp_path / "out"
@@ -261,6 +265,7 @@ def test_module_runs_as_a_subprocess(run, tmp_path):
     assert got["rms_window"] == pytest.approx(want["rms_window"], rel=1e-12)
 
 
+@pytest.mark.slow
 def test_figures_redraw_from_a_run_for_chosen_controllers(run, tmp_path):
 
     _, out = run

@@ -30,6 +30,7 @@ def c0(scn, gamma):
 
 
 @pytest.mark.parametrize("kappa", [0.0, 5.0])
+@pytest.mark.slow
 def test_ideal_controller_satisfies_its_constraint_on_the_nominal_arm(kappa):
     # Eq. 7 (+ Baumgarte): c = de + gamma e obeys c' = -kappa c, so c(t) = c0 e^{-kappa t}.
     r = run(J.Ideal(), J.paper_ideal_gains(kappa=kappa))
@@ -52,6 +53,7 @@ def test_kappa_zero_settles_at_the_offset_note_6_predicts():
     assert np.all(np.asarray(g5.metrics.max_window) < 0.1)
 
 
+@pytest.mark.slow
 def test_gsmc_keeps_sigma_inside_the_boundary_layer_under_paper_uncertainty():
     r = run(J.GSMC(), J.paper_gsmc_gains(), scn=J.paper_scenario())
     sigma_norm = np.linalg.norm(np.asarray(r.traj.surface), axis=1)
@@ -74,6 +76,7 @@ def test_unknown_smoothing_is_refused():
         J.GSMC(smoothing="sign")
 
 
+@pytest.mark.slow
 def test_uk_force_general_form_equals_closed_form_for_identity_constraint():
     p, q, dq = J.paper_arm(), jnp.array([0.3, -0.2]), jnp.array([0.5, 1.0])
     ref = J.paper_reference()(0.7)
@@ -84,6 +87,7 @@ def test_uk_force_general_form_equals_closed_form_for_identity_constraint():
     assert float(jnp.max(jnp.abs(general - tau))) < 1e-12
 
 
+@pytest.mark.slow
 def test_uk_force_satisfies_a_general_constraint_and_minimises_its_cost():
     p, q, dq = J.paper_arm(), jnp.array([0.3, -0.2]), jnp.array([0.5, 1.0])
     d, bias = two_link.mass_matrix(p, q), J.TWO_LINK.bias(p, q, dq)
@@ -138,6 +142,7 @@ def test_robust_forms_differ_by_twice_the_reference_velocity_term():
     assert float(jnp.max(jnp.abs(v))) > 1e-3
 
 
+@pytest.mark.slow
 def test_torque_limits_are_respected():
     scn = J.paper_scenario()._replace(tau_max=jnp.array([20.0, 2.0]))
     r = run(J.SMC(), J.paper_smc_gains(), scn=scn, steps=2000, save_every=1)
@@ -169,6 +174,7 @@ def test_held_control_converges_to_continuous_at_first_order():
     assert 1.7 < gaps[0] / gaps[1] < 2.3 and gaps[1] < 1e-3
 
 
+@pytest.mark.slow
 def test_eq16_margin_matches_a_direct_evaluation_of_eqs_14_to_16():
     scn, gains, ctrl = J.paper_scenario(), J.paper_gsmc_gains(), J.GSMC()
     t, q, dq = 0.8, jnp.array([0.2, 0.1]), jnp.array([0.3, -0.4])

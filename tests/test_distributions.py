@@ -9,6 +9,10 @@ from jgsmc.app.distributions import parse_distributions
 from jgsmc.distributions import FIELDS, sample
 from jgsmc.scenario import paper_scenario
 
+# The slow tier (docs/architecture.md#tests): the shared draw of N samples compiles
+# every field's sampler, op by op.
+pytestmark = pytest.mark.slow
+
 TWO_PI = 2 * np.pi
 SPEC = {
     "mass_offset": {"dist": "uniform", "low": -0.3, "high": 0.3},

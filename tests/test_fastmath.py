@@ -53,6 +53,7 @@ def near_multiples_of_pi_over_2(dtype) -> np.ndarray:
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.slow
 def test_within_one_ulp_on_a_dense_grid_up_to_the_limit(dtype):
     rng = np.random.default_rng(0)
     x = np.concatenate(
@@ -125,6 +126,7 @@ def test_nan_beyond_the_domain_and_for_nan_and_inf(dtype):
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.slow
 def test_branches_on_cpu(dtype):
     x = jnp.asarray(np.random.default_rng(3).uniform(-100, 100, 10_001).astype(dtype))
     sx, cx = jax.jit(fm.sincos_xla)(x)
@@ -139,6 +141,7 @@ def test_branches_on_cpu(dtype):
     assert max(ulps(s, sx).max(), ulps(c, cx).max()) == 1  # not secretly the same
 
 
+@pytest.mark.slow
 def test_dtypes_kept_and_promoted():
     sincos = jax.jit(fm.sincos)
     for dtype in (jnp.float16, jnp.bfloat16, jnp.float32, jnp.float64):
@@ -153,6 +156,7 @@ def test_dtypes_kept_and_promoted():
 
 
 @pytest.mark.parametrize("f", [fm.sincos, fm.sincos_poly, fm.sincos_xla])
+@pytest.mark.slow
 def test_jvp_is_the_analytic_derivative_and_matches_finite_differences(f):
     x = jnp.asarray(np.random.default_rng(4).uniform(-20, 20, 101))
     t = jnp.asarray(np.random.default_rng(5).normal(size=101))
@@ -166,6 +170,7 @@ def test_jvp_is_the_analytic_derivative_and_matches_finite_differences(f):
     np.testing.assert_allclose(dc, (cp - cm) / (2 * h), atol=1e-8)
 
 
+@pytest.mark.slow
 def test_higher_derivatives_vmap_jacfwd_jacrev():
     x = jnp.linspace(-9.0, 9.0, 37)
     g = jax.grad
@@ -196,6 +201,7 @@ def hlo_ops(f, x) -> list[str]:
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.slow
 def test_compiled_cpu_code_has_no_scalar_sin_or_cos(dtype):
     x = jnp.ones(4096, dtype)
     for f in (fm.sincos, fm.sincos_poly):
@@ -253,6 +259,7 @@ def test_a_fence_keeps_a_shared_value_out_of_its_consumers_loops():
     np.testing.assert_array_equal(fm.fence((jnp.array([0.5]),), fm.opaque_one(jnp.nan))[0], np.nan)
 
 
+@pytest.mark.slow
 def test_fence_tangents_leaves_values_and_derivatives_and_fences_only_the_tangents():
     # The values pass through with no division (nothing added to a forward pass);
     # the tangent, and so reverse mode's cotangent, is divided by the opaque 1

@@ -37,6 +37,7 @@ def compiled_step(law, gains, batch=64) -> str:
     return jax.jit(run).lower(batched).compile().as_text()
 
 
+@pytest.mark.slow
 def test_an_rk4_step_of_batched_gsmc_stays_under_its_ceilings():
     hlo = compiled_step(J.GSMC(), J.paper_gsmc_gains())
     kernels, ops = loop_body_kernels(hlo), loop_body_ops(hlo)
@@ -48,6 +49,7 @@ def test_an_rk4_step_of_batched_gsmc_stays_under_its_ceilings():
     assert shapes == {"f64[64]"}, shapes
 
 
+@pytest.mark.slow
 def test_the_arm_and_metrics_alone_stay_under_theirs():
     hlo = compiled_step(J.controllers.Passive(), ())
     kernels, ops = loop_body_kernels(hlo), loop_body_ops(hlo)
@@ -55,6 +57,7 @@ def test_the_arm_and_metrics_alone_stay_under_theirs():
     assert sum(ops.values()) <= OPS_CEILING["passive"], ops.most_common(10)
 
 
+@pytest.mark.slow
 def test_each_loop_bodys_ops_are_counted_and_the_first_is_the_step():
     hlo = compiled_step(J.controllers.Passive(), ())
     every, batched = while_body_ops(hlo), loop_body_ops(hlo)
@@ -92,6 +95,7 @@ def gsmc_loss_census():
     return forward, grad_loops
 
 
+@pytest.mark.slow
 def test_the_gradients_forward_loop_does_no_more_work_than_the_rollout(gsmc_loss_census):
     # Reverse mode with a checkpoint per step: its forward loop should run the
     # rollout's step and store the carry. A constant that JAX hoists out of the
@@ -102,6 +106,7 @@ def test_the_gradients_forward_loop_does_no_more_work_than_the_rollout(gsmc_loss
     assert sum(grad_loops[0].values()) <= 1.1 * sum(forward.values()), grad_loops[0].most_common(5)
 
 
+@pytest.mark.slow
 def test_the_gradients_backward_sweep_does_at_most_1_7_times_the_rollouts_work(gsmc_loss_census):
     # Each RK4 stage's state and GSMC's sigma feed several loops; their
     # cotangents are sums that XLA copied into every loop that read them

@@ -72,6 +72,7 @@ def test_the_kernel_is_every_module_outside_the_app():
     assert not any(m.startswith("jgsmc.app") or m == "jgsmc.__main__" for m in KERNEL)
 
 
+@pytest.mark.slow
 def test_importing_the_kernel_imports_no_application_module():
     code = PROBE.format(forbidden=FORBIDDEN, modules=KERNEL)
     out = subprocess.run(

@@ -29,6 +29,7 @@ def test_spd_solve_matches_lapack_in_value_and_derivatives(n, rhs):
             np.testing.assert_allclose(o, r, rtol=1e-11, atol=1e-14)
 
 
+@pytest.mark.slow
 def test_spd_solve_derivative_matches_finite_differences_along_a_symmetric_path():
     a, b = spd(2, 0), jnp.array([0.3, -1.2])
     da = jnp.array([[0.4, -0.1], [-0.1, 0.7]])  # symmetric, as a mass matrix's change is
@@ -38,6 +39,7 @@ def test_spd_solve_derivative_matches_finite_differences_along_a_symmetric_path(
     np.testing.assert_allclose(jax.jvp(f, (0.0,), (1.0,))[1], fd, rtol=1e-8)
 
 
+@pytest.mark.slow
 def test_matvec_is_the_matrix_product():
     a, x = spd(3, 1), jnp.array([1.0, -2.0, 0.5])
     np.testing.assert_allclose(matvec(a, x), a @ x, rtol=1e-14)
@@ -51,6 +53,7 @@ def _spd(rng, n, cond):
 
 
 @pytest.mark.parametrize("n", range(3, linalg.JACOBI_MAX_N + 1))
+@pytest.mark.slow
 def test_largest_eigenvalue_by_jacobi_matches_lapack_with_its_derivative(n):
     # Every size the sweeps serve (above JACOBI_MAX_N the law calls eigvalsh), so
     # the sweep count is checked where it is tightest, at the largest.
@@ -73,6 +76,7 @@ def test_largest_eigenvalue_by_jacobi_matches_lapack_with_its_derivative(n):
             np.testing.assert_allclose(sym, np.outer(v[:, -1], v[:, -1]), atol=1e-9)
 
 
+@pytest.mark.slow
 def test_largest_eigenvalue_is_differentiable_where_it_repeats():
     for a in (np.eye(4), np.diag([3.0, 3.0, 1.0]), np.diag([2.0, 5.0, 5.0, 1.0])):
         g = np.asarray(jax.grad(lambda m: max_eigenvalue_sym(m))(jnp.asarray(a)))

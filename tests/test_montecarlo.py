@@ -81,6 +81,7 @@ def metrics(gsmc, batch):
     return jax.device_get(_evaluate(gsmc, batch))
 
 
+@pytest.mark.slow
 def test_chunked_inside_a_user_jit_equals_one_vmap(gsmc, batch, metrics):
     # 4 samples in chunks of 2 (lax.map over vmapped chunks), inside the user's jit.
     chunked = jax.jit(lambda s: _evaluate(gsmc, s, chunk_size=2))(batch)
@@ -88,6 +89,7 @@ def test_chunked_inside_a_user_jit_equals_one_vmap(gsmc, batch, metrics):
     assert np.ptp(metrics.rms[:, 0]) > 0  # the samples do differ
 
 
+@pytest.mark.slow
 def test_sampling_and_evaluating_inside_a_user_jit_equals_the_eager_study(gsmc, metrics):
     sampler, spec = parse_distributions(DISTS, gsmc[0]), gsmc[1]
 
@@ -106,12 +108,14 @@ def test_sampling_and_evaluating_inside_a_user_jit_equals_the_eager_study(gsmc, 
     assert _max_rel_diff(study(jax.random.key(0)), metrics) <= 1e-12
 
 
+@pytest.mark.slow
 def test_same_samples_give_identical_metrics(gsmc, batch, metrics):
     again = jax.device_get(_evaluate(gsmc, batch))
     for x, y in zip(again, metrics, strict=True):
         np.testing.assert_array_equal(x, y)
 
 
+@pytest.mark.slow
 def test_a_diverging_sample_is_counted_listed_and_never_averaged_in(gsmc, batch, metrics):
     u = batch.uncertainty
     broken = batch._replace(uncertainty=u._replace(dist_amp=u.dist_amp.at[2].set(1e9)))
@@ -154,6 +158,7 @@ SHARDED = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_sharded_over_4_host_devices_equals_one_device():
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     out = subprocess.run(
@@ -206,6 +211,7 @@ def uninterrupted(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_study_writes_every_result_for_every_controller(uninterrupted):
     out = uninterrupted
     for name in (
@@ -231,6 +237,7 @@ def test_study_writes_every_result_for_every_controller(uninterrupted):
         assert z["uncertainty.payload"].shape == (10,) and z["key"].shape == (10, 2)
 
 
+@pytest.mark.slow
 def test_resume_after_an_interruption_equals_an_uninterrupted_run(uninterrupted, tmp_path):
     cfg, out = _config(tmp_path), tmp_path / "resumed"
     # Stop after 2 of the 6 chunks, as Ctrl-C would: exit 130, finished chunks kept.
@@ -246,12 +253,14 @@ def test_resume_after_an_interruption_equals_an_uninterrupted_run(uninterrupted,
     assert a["controllers"] == b["controllers"] and a["paired"] == b["paired"]
 
 
+@pytest.mark.slow
 def test_resume_refuses_a_folder_of_another_study(uninterrupted, tmp_path, capsys):
     cfg = _config(tmp_path, samples=12)
     assert main(["montecarlo", str(cfg), "--out", str(uninterrupted), "--resume"]) == 2
     assert "finished run" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_existing_results_are_refused_without_force(uninterrupted, tmp_path, capsys):
     assert main(["montecarlo", str(_config(tmp_path)), "--out", str(uninterrupted)]) == 2
     assert "--force" in capsys.readouterr().err

@@ -78,6 +78,7 @@ def test_tracking_term_gradient_is_finite_at_zero_error():
     assert float(jax.grad(f)(jnp.array([3.0, 4.0]))[0]) == pytest.approx(3.0 / 5.0 / np.sqrt(2))
 
 
+@pytest.mark.slow
 def test_the_nan_steps_of_tune_toml_lie_past_rk4s_limit_and_the_margin_sees_it():
     from jgsmc.app import config as C
     from jgsmc.app.config import builtin_config_path

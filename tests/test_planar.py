@@ -59,6 +59,7 @@ def test_x64_is_on():
 
 
 @pytest.mark.parametrize("arm", ["paper", "random"])
+@pytest.mark.slow
 def test_two_links_match_closed_form(arm):
     rng = np.random.default_rng(1)
     p = paper_arm() if arm == "paper" else random_arm(rng, 2)
@@ -73,6 +74,7 @@ def test_two_links_match_closed_form(arm):
         close(potential_energy(p, q), two_link.potential_energy(p, q), 1e-12)
 
 
+@pytest.mark.slow
 def test_one_link_pendulum():
     # A single link is a compound pendulum: D = I + m c^2, G = m g c cos q.
     p = ArmParams(*(jnp.array([x]) for x in (2.0, 0.5, 0.2, 0.03)), gravity=jnp.asarray(9.81))
@@ -81,6 +83,7 @@ def test_one_link_pendulum():
     close(bias(p, q, dq), [2.0 * 9.81 * 0.2 * np.cos(0.4)], 1e-14)
 
 
+@pytest.mark.slow
 def test_forward_kinematics_tip():
     rng = np.random.default_rng(2)
     p = random_arm(rng, 3)
@@ -113,6 +116,7 @@ def test_dynamics_identities(n):
         close(tau, d @ ddq + bias(p, q, dq), 1e-11)
 
 
+@pytest.mark.slow
 def test_kinetic_energy_from_link_velocities():
     n = 4
     rng = np.random.default_rng(4)

@@ -93,6 +93,7 @@ def T(p, q, dq):
 
 @CHECKS
 @given(arms_and_states())
+@pytest.mark.slow
 def test_mass_matrix_is_symmetric_positive_definite(arm):
     p, q, dq = arm
     d = np.asarray(matrices(p, q, dq)[0])

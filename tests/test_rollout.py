@@ -41,6 +41,7 @@ def q_at_one_second(n, method="rk4"):
     return np.asarray(r.traj.q[n])
 
 
+@pytest.mark.slow
 def test_rk4_global_error_is_fourth_order():
     # Paper closed loop over 1 s; successive differences q(h) - q(h/2) shrink by
     # 2^4 per halving. Steps coarser than 1/400 s are pre-asymptotic (the
@@ -51,6 +52,7 @@ def test_rk4_global_error_is_fourth_order():
     assert all(14.0 < r < 19.0 for r in ratios), (diffs, ratios)
 
 
+@pytest.mark.slow
 def test_euler_is_first_order():
     q = [q_at_one_second(n, "euler") for n in (800, 1600, 3200)]
     diffs = [np.max(np.abs(a - b)) for a, b in zip(q, q[1:], strict=False)]
@@ -75,7 +77,7 @@ def _scipy_reference(scn, controller, gains, t_end):
         return ravel_pytree(dx)[0]
 
     sol = solve_ivp(
-        lambda t, y: np.asarray(f(t, y)),
+        lambda t, y: np.asarray(f(np.float64(t), y)),  # one type of t: one program
         (0, t_end),
         np.asarray(flat0),
         method="DOP853",
@@ -98,6 +100,7 @@ def test_agrees_with_scipy_dop853_on_closed_loop():
     assert np.max(np.abs(ise_ref - np.asarray(r.final.cost.ise))) < 1e-9
 
 
+@pytest.mark.slow
 def test_energy_conserved_without_input():
     scn = J.paper_scenario()._replace(uncertainty=no_uncertainty(2), q0=jnp.array([0.3, 0.5]))
     r = J.rollout(J.TWO_LINK, Passive(), (), scn, J.Sim(dt=1e-3, steps=10_000, save=J.SaveAt(10)))
@@ -134,6 +137,7 @@ def test_save_every_must_divide_steps():
         )
 
 
+@pytest.mark.slow
 def test_metrics_integrals_match_trajectory_quadrature():
     r = J.rollout(
         J.TWO_LINK,
@@ -391,6 +395,7 @@ def test_looped_rk4_stages_give_the_unrolled_trajectory():
         np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-11)
 
 
+@pytest.mark.slow
 def test_rollout_in_segments_equals_one_call():
     # 600 steps as 250 + 250 + 100 (two compiled segment lengths): the same
     # step function from the same carry, so metrics, final state, divergence
@@ -410,6 +415,7 @@ def test_rollout_in_segments_equals_one_call():
     assert parts.traj.q.shape == (600 // 5 + 1, 2)
 
 
+@pytest.mark.slow
 def test_rollout_segments_refuse_a_wrong_count():
     sim = J.Sim(dt=1e-3, steps=100, save=J.SaveAt(10))
     args = (J.TWO_LINK, J.GSMC(), J.paper_gsmc_gains(), J.paper_scenario(), sim)
@@ -425,6 +431,7 @@ def test_rollout_segments_refuse_a_wrong_count():
         J.rollout(*args[:-1], sim._replace(steps=2**31, save=J.SaveAt(None)))
 
 
+@pytest.mark.slow
 def test_a_control_period_and_delay_hold_and_delay_the_laws_torque():
     # A stateless law (computed torque) sampled every 3 steps, its torque
     # applied 2 samples late: over step k the arm gets the law's output at

@@ -144,6 +144,7 @@ def _panda_pin(hand=True):
 
 
 @pytest.mark.parametrize("hand", [True, False])
+@pytest.mark.slow
 def test_panda_matches_pinocchio(hand):
     model, p = library.panda(hand=hand)
     assert model.n == 7 and model.link_names[-1] == "panda_link7"
@@ -155,6 +156,7 @@ def test_panda_matches_pinocchio(hand):
     assert model.flange_translation == (0.0, 0.0, 0.107)
 
 
+@pytest.mark.slow
 def test_gear_and_rotor_inertia_are_pinocchios_armature():
     """Reflected rotor inertia G^2 J_m on D's diagonal: Pinocchio's model.armature."""
     model, p = library.ur5()
@@ -178,6 +180,7 @@ def test_gear_and_rotor_inertia_are_pinocchios_armature():
     assert np.isinf(np.asarray(joint_torque_limits(n=6))).all()
 
 
+@pytest.mark.slow
 def test_aba_derivatives_match_pinocchio():
     """d ddq / d(q, dq, tau) by jacfwd and jacrev (through the ABA's RNEA-based JVP)
     against pinocchio.computeABADerivatives, Panda with armature."""
@@ -199,6 +202,7 @@ def test_aba_derivatives_match_pinocchio():
             assert np.abs(np.asarray(mine) - ref).max() < 1e-9 * max(1.0, np.abs(ref).max())
 
 
+@pytest.mark.slow
 def test_ur5_matches_pinocchio():
     model, p = library.ur5()
     pm = pin.buildModelFromUrdf(_urdf(*UR5))
@@ -215,6 +219,7 @@ def test_ur5_matches_pinocchio():
     np.testing.assert_allclose(pos[-1], ref.translation, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_puma560_matches_the_robotics_toolbox():
     """Corke's Robotics Toolbox prints, for p560 at qn = (0, pi/4, pi, 0, pi/4, 0),
     inertia(qn) and gravload(qn) to 4 decimals (Robotics, Vision and Control, Ch. 9)."""
@@ -313,6 +318,7 @@ def _dh_tip(rows, convention, q):
 @pytest.mark.parametrize(
     "n, convention, seed", [(3, "standard", 0), (5, "modified", 1), (7, "standard", 2)]
 )
+@pytest.mark.slow
 def test_random_dh_arm_matches_pinocchio(n, convention, seed):
     rng = np.random.default_rng(seed)
     rows, mass, com, inertia = _random_dh(rng, n)
@@ -345,12 +351,14 @@ def _random_chain(rng, n):
     return model, p
 
 
+@pytest.mark.slow
 def test_arbitrary_axes_match_pinocchio():
     model, p = _random_chain(np.random.default_rng(5), 6)
     states = _states(6, seed=6)
     _assert_close(_ours(model, p, states), _theirs(_to_pin_model(model, p), states))
 
 
+@pytest.mark.slow
 def test_add_payload_matches_a_body_fixed_at_the_flange():
     rng = np.random.default_rng(7)
     rows, mass, com, inertia = _random_dh(rng, 4)
@@ -408,6 +416,7 @@ _URDF = """<?xml version="1.0"?>
 """
 
 
+@pytest.mark.slow
 def test_urdf_fixed_joints_and_continuous_match_pinocchio():
     model, p = load_urdf(_URDF, "tool")
     assert model.joint_names == ("j1", "j2", "j3")
@@ -432,6 +441,7 @@ def test_urdf_fixed_joints_and_continuous_match_pinocchio():
 
 
 @pytest.mark.parametrize("plane", ["xz", "xy"])
+@pytest.mark.slow
 def test_two_link_special_case(plane):
     arm = paper_arm()
     model, p = planar_chain(arm, plane)
@@ -451,6 +461,7 @@ def test_two_link_special_case(plane):
 # --- structure: symmetry, positive definiteness, skew symmetry ----------------------
 
 
+@pytest.mark.slow
 def test_mass_matrix_symmetric_positive_definite():
     for model, p in (
         library.puma560(),
@@ -463,6 +474,7 @@ def test_mass_matrix_symmetric_positive_definite():
         assert (np.linalg.eigvalsh(d) > 0).all(), model.name
 
 
+@pytest.mark.slow
 def test_coriolis_makes_ddot_minus_2c_skew():
     model, p = _random_chain(np.random.default_rng(14), 5)
     plant = ChainPlant(model)
@@ -476,6 +488,7 @@ def test_coriolis_makes_ddot_minus_2c_skew():
     np.testing.assert_allclose(bias, plant.bias(p, q, dq), rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_plant_interface_is_static_and_consistent():
     model, p = library.panda()
     plant = ChainPlant(model)
@@ -487,6 +500,7 @@ def test_plant_interface_is_static_and_consistent():
     np.testing.assert_allclose(dynamics.forward_dynamics(plant, p, q, dq, tau), fd, rtol=1e-10)
 
 
+@pytest.mark.slow
 def test_energy_of_a_passive_7_axis_arm_is_conserved():
     """The Panda (hand merged, armature) falling freely for 2 s, RK4 at 1 ms."""
     model, p = library.panda()

@@ -65,6 +65,7 @@ def _gradient_jaxpr():
     return jax.make_jaxpr(jax.grad(loss))(J.paper_gsmc_gains())
 
 
+@pytest.mark.slow
 def test_the_vector_field_is_batched_once_and_differentiated_once(passes):
     _gradient_jaxpr()
     field = max(passes["batch_jaxpr"])  # the largest body: one field evaluation
@@ -73,6 +74,7 @@ def test_the_vector_field_is_batched_once_and_differentiated_once(passes):
     assert sum(n >= field for n in passes["jvp_jaxpr"]) == 1, sorted(passes["jvp_jaxpr"])[-6:]
 
 
+@pytest.mark.slow
 def test_without_the_tied_carries_the_field_is_traced_again(passes, monkeypatch):
     # The same count with ``tied`` switched off: what the test above guards against.
     untied = lambda carry, *inputs: carry  # noqa: E731

@@ -40,6 +40,7 @@ def resumed_after_stop(vg, evaluate, theta0, opts, at: int, **args):
     return saved.text, tune(vg, evaluate, theta0, opts, resume_from=saved.text, **args)
 
 
+@pytest.mark.slow
 def test_loss_falls_on_a_small_problem(pd):
     gm, _, spec, vg, evaluate = pd
     train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
@@ -57,6 +58,7 @@ def test_loss_falls_on_a_small_problem(pd):
     assert r.tests[-1]["loss"] < 0.8 * r.tests[0]["loss"]  # and on held-out samples
 
 
+@pytest.mark.slow
 def test_lbfgs_loss_falls_and_resumes_to_the_same_point(pd):
     gm, _, spec, vg, evaluate = pd
     opts = OptimSpec(optimizer="lbfgs", learning_rate=1.0, steps=6, checkpoint_every=2)
@@ -68,6 +70,7 @@ def test_lbfgs_loss_falls_and_resumes_to_the_same_point(pd):
     np.testing.assert_array_equal(resumed.state.theta, full.state.theta)
 
 
+@pytest.mark.slow
 def test_advance_rejects_a_non_finite_gradient_without_applying_it():
     opt = make_optimizer(OptimSpec())
     s0 = init_state(opt, jnp.array([1.0, 2.0]))
@@ -137,6 +140,7 @@ def test_nan_in_a_rollout_is_reported_and_the_step_not_applied(pd):
     assert r.history[3]["scale"] == 0.5 and r.history[4]["scale"] == pytest.approx(0.55)
 
 
+@pytest.mark.slow
 def test_resume_equals_uninterrupted(pd):
     gm, _, spec, vg, evaluate = pd
     opts = OptimSpec(
@@ -153,6 +157,7 @@ def test_resume_equals_uninterrupted(pd):
     assert [t["loss"] for t in resumed.tests] == [t["loss"] for t in full.tests]
 
 
+@pytest.mark.slow
 def test_resume_refuses_other_settings(pd):
     gm, _, spec, vg, evaluate = pd
     train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
@@ -171,6 +176,7 @@ def test_resume_refuses_other_settings(pd):
     assert again.best_loss == first.best_loss and len(again.history) == len(first.history)
 
 
+@pytest.mark.slow
 def test_validation_picks_the_lowest_scored_check_and_resumes_to_it(pd):
     # Every test_every evaluations the best training point so far is scored on the
     # validation arms; the point returned is the lowest score's, and a resumed run

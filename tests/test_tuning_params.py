@@ -20,6 +20,7 @@ LAW_GAINS = [
 
 @pytest.mark.parametrize("transform", ["log", "softplus"])
 @pytest.mark.parametrize("gains", LAW_GAINS, ids=lambda g: type(g).__name__)
+@pytest.mark.slow
 def test_constrain_inverts_unconstrain_for_every_law(gains, transform):
     names = gains._fields
     bounds = {names[0]: (0.5, 200.0), f"{names[-1]}": (0.01, 100.0)}
@@ -32,6 +33,7 @@ def test_constrain_inverts_unconstrain_for_every_law(gains, transform):
     assert gm.size == len(gm.names) - np.size(getattr(gains, names[1]))
 
 
+@pytest.mark.slow
 def test_constrained_gains_respect_bounds_for_any_theta():
     gm = gain_map(J.paper_gsmc_gains(), bounds={"zeta": (0.1, 2.0), "rho[1]": (1.0, 50.0)})
     for theta in (np.full(gm.size, -40.0), np.full(gm.size, 40.0)):
@@ -40,6 +42,7 @@ def test_constrained_gains_respect_bounds_for_any_theta():
         assert np.all(np.asarray(g.l) >= 0) and np.all(np.isfinite(np.asarray(g.rho)))
 
 
+@pytest.mark.slow
 def test_frozen_entries_unchanged_after_an_optimiser_step():
     start = J.paper_gsmc_gains()
     gm = gain_map(start, frozen=["kappa", "rho[1]"])

@@ -36,6 +36,7 @@ def test_mass_matrix_symmetric_positive_definite(p):
 
 
 @pytest.mark.parametrize("p", ARMS)
+@pytest.mark.slow
 def test_ddot_minus_2v_is_skew_symmetric(p):
     for q, dq in STATES:
         q, dq = jnp.asarray(q), jnp.asarray(dq)
@@ -45,6 +46,7 @@ def test_ddot_minus_2v_is_skew_symmetric(p):
 
 
 @pytest.mark.parametrize("p", ARMS)
+@pytest.mark.slow
 def test_gravity_is_gradient_of_potential(p):
     for q, _ in STATES:
         q = jnp.asarray(q)
@@ -72,6 +74,7 @@ def test_paper_mass_matrix_matches_printed_eq30():
     np.testing.assert_allclose(d, [[d11, d12], [d12, d22]], rtol=0, atol=1e-14)
 
 
+@pytest.mark.slow
 def test_forward_and_inverse_dynamics_are_inverse():
     p = paper_arm()
     for q, dq in STATES[:10]:
@@ -82,6 +85,7 @@ def test_forward_and_inverse_dynamics_are_inverse():
         assert np.max(np.abs(back - tau)) < 1e-12
 
 
+@pytest.mark.slow
 def test_payload_adds_point_mass_inertia():
     # D with a tip payload equals D of the bare arm plus m_p J^T J (tip Jacobian).
     p, mp = paper_arm(), 0.8
@@ -108,6 +112,7 @@ def test_payload_adds_point_mass_inertia():
     assert abs(float(ke - ke_expected)) < 1e-13
 
 
+@pytest.mark.slow
 def test_vmap_over_parameter_samples():
     arms = [random_arm(np.random.default_rng(s)) for s in range(6)]
     ps = jax.tree.map(lambda *xs: jnp.stack(xs), *arms)

@@ -158,6 +158,7 @@ def test_host_devices_are_added_once_and_a_count_of_one_changes_nothing(monkeypa
     assert xla_cpu.usable_cores() >= 1
 
 
+@pytest.mark.slow
 def test_a_fresh_command_process_sets_the_flag_and_a_bad_choice_is_one_line(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", xla_cpu.ENV)}
     code = "import os; from jgsmc.app import xla_loops; xla_loops.apply('simulate', None); "
