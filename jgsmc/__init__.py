@@ -41,9 +41,11 @@ _HOMES = {
         "jgsmc.rollout",
     ),
     **dict.fromkeys(
-        ("ChainUncertainty", "Scenario", "Uncertainty", "chain_scenario", "no_chain_uncertainty",
-         "no_uncertainty", "paper_scenario", "paper_uncertainty"),
-        "jgsmc.scenario",
+        ("Scenario", "chain_scenario", "paper_scenario", "paper_uncertainty"), "jgsmc.scenario"
+    ),
+    **dict.fromkeys(
+        ("ChainUncertainty", "Uncertainty", "no_chain_uncertainty", "no_uncertainty"),
+        "jgsmc.uncertainty",
     ),
     **dict.fromkeys(("Checkpoint", "Control", "SaveAt", "Sim", "Solver"), "jgsmc.sim"),
 }  # fmt: skip

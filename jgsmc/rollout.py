@@ -1,3 +1,6 @@
+# Longer than 500 lines: the closed-loop field, the scan and its segmented form (rollout_init /
+# update / finish) share private helpers; the segmented rollout becomes its own object with
+# issue 35's item 3.
 """The closed-loop vector field and the jitted fixed-step RK4 rollout (``lax.scan``).
 
 ``rollout`` is pure: plant and controller are static (hashable) structure;

@@ -21,24 +21,11 @@ from jgsmc.controllers import (
     paper_smc_gains,
 )
 from jgsmc.plants import TWO_LINK
-from jgsmc.plants.chain import (
-    IDENTITY,
-    ChainModel,
-    ChainPlant,
-    add_payload,
-    chain_params,
-    disturbance,
-    joint_friction,
-    perturbed_params,
-)
+from jgsmc.plants.chain import IDENTITY, ChainModel, ChainPlant, chain_params
+from jgsmc.plants.params import add_payload
 from jgsmc.reference import Sinusoid
-from jgsmc.scenario import (
-    chain_scenario,
-    external_torque,
-    no_chain_uncertainty,
-    static_true_params,
-    true_params,
-)
+from jgsmc.scenario import chain_scenario, external_torque, static_true_params, true_params
+from jgsmc.uncertainty import disturbance, joint_friction, no_chain_uncertainty, perturbed_params
 
 LAWS = {
     "gsmc": (J.GSMC, paper_gsmc_gains),
@@ -160,7 +147,7 @@ def test_perturbed_params_apply_each_offset_and_the_payload_at_the_flange():
         inertia=p.inertia * (1 + u.inertia_offset[:, None]),
         armature=p.armature * (1 + u.armature_offset),
     )
-    expected = add_payload(scaled, model, u.payload_mass, u.payload_com, u.payload_inertia)
+    expected = add_payload(scaled, u.payload_mass, u.payload_com, u.payload_inertia, model.flange)
     for a, b in zip(jax.tree.leaves(true), jax.tree.leaves(expected), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
     # The merged link keeps the total mass and the first moment of link + payload.

@@ -28,13 +28,12 @@ from jgsmc.plants.chain import (  # noqa: E402
     IDENTITY,
     ChainModel,
     ChainPlant,
-    add_payload,
     chain_params,
     joint_torque_limits,
     with_actuators,
 )
 from jgsmc.plants.dh import DH, chain_from_dh, params_from_dh  # noqa: E402
-from jgsmc.plants.params import paper_arm  # noqa: E402
+from jgsmc.plants.params import add_payload, paper_arm  # noqa: E402
 from jgsmc.plants.urdf import load_urdf  # noqa: E402
 
 TOL = 1e-10
@@ -357,7 +356,7 @@ def test_add_payload_matches_a_body_fixed_at_the_flange():
     model = chain_from_dh(rows, "standard", tool=(np.eye(3)[[1, 2, 0]], (0.1, -0.05, 0.2)))
     p = params_from_dh(rows, mass, com, inertia)
     pay_m, pay_c, pay_i = 1.3, np.array([0.02, 0.05, -0.1]), np.array(_random_inertia(rng))
-    loaded = add_payload(p, model, pay_m, pay_c, pay_i)
+    loaded = add_payload(p, pay_m, pay_c, pay_i, frame=model.flange)
     pm = _to_pin_model(model, p)
     flange = pin.SE3(
         np.array(model.flange_rotation).reshape(3, 3), np.array(model.flange_translation)
@@ -365,7 +364,7 @@ def test_add_payload_matches_a_body_fixed_at_the_flange():
     pm.appendBodyToJoint(pm.njoints - 1, pin.Inertia(pay_m, pay_c, _full(pay_i)), flange)
     states = _states(4, seed=8)
     _assert_close(_ours(model, loaded, states), _theirs(pm, states))
-    point = add_payload(p, model, 0.0)
+    point = add_payload(p, 0.0, frame=model.flange)
     np.testing.assert_allclose(point.inertia, p.inertia, atol=1e-15)
 
 

@@ -1,3 +1,5 @@
+# Longer than 500 lines: the spec, the guarded step rule and the loop are one piece until issue
+# 35's item 3 makes the guard and the step limit optax wrappers and the loop spec small.
 """The gradient-descent loop: optax steps on theta, guarded, checkpointed, resumable.
 
 One step evaluates the loss and its gradient at the proposed point. A finite

@@ -1,3 +1,5 @@
+# Longer than 500 lines: schemas, loading, building and the TOML writer; its split by job is
+# issue 35's item 1, the step after the parallel branches merge (they all edit this file).
 """TOML run configurations: read, validate, fill in defaults, build the kernels' inputs.
 
 ``load_config`` is pure Python (no JAX array is built, no JAX flag flipped) and

@@ -1,3 +1,5 @@
+# Longer than 500 lines: the study's run folder, resumable chunks, summaries and report in one
+# command; other branches edit it now, so its split waits for their merge.
 """``jgsmc montecarlo [CONFIG] [--out DIR] [--resume] [--force]``: a robustness study.
 
 Every configured controller runs on the same sampled scenarios (a paired

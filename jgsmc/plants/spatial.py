@@ -1,3 +1,6 @@
+# Longer than 500 lines: three algorithms of RBDA (CRBA, RNEA, ABA) on one private per-scalar
+# algebra with constant folding and fences; split apart, that algebra would become an API with
+# this one caller.
 """Featherstone's rigid-body algorithms for a fixed-base serial chain, written per scalar.
 
 Names follow Pinocchio: ``crba`` (D(q)), ``rnea`` (inverse dynamics), ``aba``
@@ -30,7 +33,6 @@ zero velocities (``gravity``) remove the velocity terms of the RNEA entirely.
 from __future__ import annotations
 
 import functools
-from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -38,10 +40,7 @@ from jax import Array
 
 from jgsmc.fastmath import sincos
 from jgsmc.linalg import spd_solve
-
-if TYPE_CHECKING:
-    from jgsmc.plants.chain import ChainModel, ChainParams
-
+from jgsmc.plants.types import ChainModel, ChainParams
 
 # --- fusion fences ----------------------------------------------------------------------
 #
@@ -346,8 +345,10 @@ def _vadd2(x, y):
     return _vadd(x[0], y[0]), _vadd(x[1], y[1])
 
 
-def _rnea(model: ChainModel, p: ChainParams, q, dq, ddq) -> list:
-    """RNEA, RBDA Sec. 5.3, in link coordinates; dq or ddq None means zero (folded away).
+def rnea_scalars(model: ChainModel, p: ChainParams, q, dq, ddq) -> list:
+    """tau as n scalars (the per-scalar entry point of ``rnea``, ``bias``, ``gravity``; q,
+    dq, ddq index per joint: (n,) arrays or ``JV``s). RNEA, RBDA Sec. 5.3, in link
+    coordinates; dq or ddq None means zero (folded away).
     Outward: v_i = X_i v_{i-1} + S_i dq_i, a_i = X_i a_{i-1} + S_i ddq_i + v_i x S_i dq_i
     from a_0 = -g (gravity as a fictitious base acceleration); f_i = I_i a_i + v_i x* I_i v_i.
     Inward: tau_i = S_i^T f_i (+ armature_i ddq_i), f_{i-1} += X_i^T f_i."""
@@ -381,8 +382,9 @@ def _rnea(model: ChainModel, p: ChainParams, q, dq, ddq) -> list:
     return tau
 
 
-def _crba(model: ChainModel, p: ChainParams, q) -> list[list]:
-    """CRBA, RBDA Sec. 6.2: composite inertias I^c_{i-1} += X_i^T I^c_i X_i inward,
+def crba_scalars(model: ChainModel, p: ChainParams, q) -> list[list]:
+    """D(q) as n rows of n scalars (the per-scalar entry point of ``crba``).
+    CRBA, RBDA Sec. 6.2: composite inertias I^c_{i-1} += X_i^T I^c_i X_i inward,
     then per column F = I^c_i S_i, H_ii = S_i^T F (+ armature_i) and, walking to the
     base, F = X_j^T F, H_ij = H_ji = S_{j-1}^T F."""
     one = _opaque_one(q[0])
@@ -483,8 +485,9 @@ def _aba_inward(model, p, steps, tau, cs, ia, pa, one):
     return us, dinv, uu
 
 
-def _aba(model: ChainModel, p: ChainParams, q, dq, tau) -> list:
-    """ABA, RBDA Table 7.1; pass 3 outward from a_0 = -g: a'_i = X_i a_{i-1} + c_i,
+def aba_scalars(model: ChainModel, p: ChainParams, q, dq, tau) -> list:
+    """ddq as n scalars (the per-scalar entry point of ``aba``, no custom JVP).
+    ABA, RBDA Table 7.1; pass 3 outward from a_0 = -g: a'_i = X_i a_{i-1} + c_i,
     ddq_i = (u_i - U_i^T a'_i) / D_i, a_i = a'_i + S_i ddq_i."""
     one = _opaque_one(q[0])
     steps, bodies = _joint_steps(model, q), _rigid_bodies(p)
@@ -499,29 +502,30 @@ def _aba(model: ChainModel, p: ChainParams, q, dq, tau) -> list:
     return ddq
 
 
-def _stack(xs, like):
-    """Stack scalars (folded Python floats become arrays of ``like``'s dtype)."""
+def stack_scalars(xs, like):
+    """Stack the scalars of a ``*_scalars`` answer into one array (folded Python floats
+    become arrays of ``like``'s dtype)."""
     return jnp.stack([jnp.asarray(x, like.dtype) if isinstance(x, float) else x for x in xs])
 
 
 def crba(model: ChainModel, p: ChainParams, q: Array) -> Array:
     """D(q), shape (n, n), with the armature on the diagonal (pinocchio.crba, symmetric)."""
-    return jnp.stack([_stack(row, q) for row in _crba(model, p, q)])
+    return jnp.stack([stack_scalars(row, q) for row in crba_scalars(model, p, q)])
 
 
 def rnea(model: ChainModel, p: ChainParams, q: Array, dq: Array, ddq: Array) -> Array:
     """tau = D ddq + V dq + G, shape (n,) (pinocchio.rnea, armature included)."""
-    return _stack(_rnea(model, p, q, dq, ddq), q)
+    return stack_scalars(rnea_scalars(model, p, q, dq, ddq), q)
 
 
 def bias(model: ChainModel, p: ChainParams, q: Array, dq: Array) -> Array:
     """V(q, dq) dq + G(q), shape (n,): the RNEA with ddq = 0 (pinocchio.nonLinearEffects)."""
-    return _stack(_rnea(model, p, q, dq, None), q)
+    return stack_scalars(rnea_scalars(model, p, q, dq, None), q)
 
 
 def gravity(model: ChainModel, p: ChainParams, q: Array) -> Array:
     """G(q), shape (n,): the RNEA with dq = ddq = 0 (pinocchio.computeGeneralizedGravity)."""
-    return _stack(_rnea(model, p, q, None, None), q)
+    return stack_scalars(rnea_scalars(model, p, q, None, None), q)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
@@ -532,7 +536,7 @@ def aba(model: ChainModel, p: ChainParams, q: Array, dq: Array, tau: Array) -> A
     rnea(p, q, dq, ddq) = tau, d ddq = D^-1 (d tau - d rnea|_ddq (dp, dq, d dq)). The
     reverse pass of the ABA itself would store and revisit every articulated inertia
     (and XLA:CPU compiles it to duplicated, slow code)."""
-    return _stack(_aba(model, p, q, dq, tau), q)
+    return stack_scalars(aba_scalars(model, p, q, dq, tau), q)
 
 
 @aba.defjvp
@@ -552,8 +556,8 @@ def forward_kinematics(model: ChainModel, q: Array) -> tuple[Array, Array]:
     poses.append(
         (_matmul(r, (rf[0:3], rf[3:6], rf[6:9])), _vadd(t, _rot(r, model.flange_translation)))
     )
-    rot = jnp.stack([jnp.stack([_stack(row, q) for row in r]) for r, _ in poses])
-    return rot, jnp.stack([_stack(t, q) for _, t in poses])
+    rot = jnp.stack([jnp.stack([stack_scalars(row, q) for row in r]) for r, _ in poses])
+    return rot, jnp.stack([stack_scalars(t, q) for _, t in poses])
 
 
 def _poses(model: ChainModel, q) -> list[tuple]:
@@ -582,10 +586,14 @@ def potential_energy(model: ChainModel, p: ChainParams, q: Array) -> Array:
 
 __all__ = (
     "aba",
+    "aba_scalars",
     "bias",
     "crba",
+    "crba_scalars",
     "forward_kinematics",
     "gravity",
     "potential_energy",
     "rnea",
+    "rnea_scalars",
+    "stack_scalars",
 )
