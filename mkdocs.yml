@@ -88,3 +88,4 @@ nav:
       - "Tuning: loss": api/tuning-loss.md
       - "Tuning: optimiser loop": api/tuning-optimize.md
       - "Tuning: parameters": api/tuning-params.md
+      - "Tuning: problem and comparison": api/tuning-problem.md

@@ -71,17 +71,16 @@ gains = {{ gamma = 5.0, kappa = 5.0, l = 5.0, rho = 5.0, zeta = 0.5 }}
 def child(n: int, solver: str) -> dict:
     import jax
 
+    import configs  # benchmarks/configs.py: this script's folder is on sys.path
     from jgsmc import rollout
-    from jgsmc.app import config as C
     from jgsmc.sim import SaveAt
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"arm{n}.toml"
         path.write_text(config_text(n, solver))
-        cfg = C.load_config(path)
-    C.apply_precision(cfg)
-    plant, scn = C.build_plant(cfg), C.build_scenario(cfg)
-    spec = C.build_controllers(cfg)[0]
+        cfg = configs.load(path)
+    plant, scn, specs = configs.parts(cfg)
+    spec = specs[0]
     sim = cfg.simulation._replace(save=SaveAt(None))
     fn = jax.jit(lambda g, s: rollout(plant, spec.controller, g, s, sim))
     t0 = time.perf_counter()

@@ -61,15 +61,14 @@ def measure(
     import jax
     import jax.numpy as jnp
 
-    from jgsmc.app import config as C
-    from jgsmc.app.tuning import build_problem, parse_tuning, varying, with_solver
+    import configs  # benchmarks/configs.py: this script's folder is on sys.path
     from tuning.loss import make_loss, planned_checkpoint
     from tuning.optimize import make_gradient
     from tuning.params import unconstrain
+    from tuning.problem import varying, with_solver
 
-    cfg = C.load_config(config)
-    C.apply_precision(cfg)
-    settings = parse_tuning(cfg)
+    cfg = configs.load(config)
+    settings = configs.settings(cfg)
     settings = settings._replace(
         dt=dt,
         steps=steps,
@@ -77,7 +76,7 @@ def measure(
     )
     if sigma_weight is not None:  # the sliding surface's penalty on or off (--sigma-weight)
         settings = settings._replace(loss=settings.loss._replace(sigma_weight=sigma_weight))
-    problem = build_problem(cfg, settings)
+    problem = configs.problem(cfg, settings)
     if solver:  # the config's RK4 with its stages unrolled ('rk4') or looped ('rk4-loop')
         problem = with_solver(problem, solver)
     scn = problem.sampler.sample(jax.random.key(0), batch)

@@ -5,7 +5,7 @@
 
 The config's tuning loss (its training batch, seed and settings) and its
 reverse-mode gradient at one point, the starting gains or a method's final
-gains from a ``jgsmc.app.compare`` run, re-evaluated at dt, dt/2 and dt/4 and at
+gains from a ``jgsmc compare`` run, re-evaluated at dt, dt/2 and dt/4 and at
 horizons of 1 s, half and all of the configured one. A gradient that grows
 with the horizon at dt but not at dt/2, where dt/2 and dt/4 agree, comes from
 RK4 at dt being near its stability limit for these gains (the discrete loop,
@@ -48,8 +48,9 @@ def gradient_table(cfg, base, args) -> None:
     import jax.numpy as jnp
     import numpy as np
 
-    from jgsmc.app.tuning import build_problem, datasets
+    import configs  # benchmarks/configs.py: this script's folder is on sys.path
     from tuning.optimize import make_gradient
+    from tuning.problem import datasets
 
     dt0 = args.dt or base.dt
     horizon = base.dt * base.steps
@@ -59,7 +60,7 @@ def gradient_table(cfg, base, args) -> None:
         for t_end in sorted({1.0, horizon / 2, horizon}):
             loss = base.loss._replace(t_window=min(base.loss.t_window, t_end / 2))
             settings = base._replace(dt=dt, steps=int(round(t_end / dt)), loss=loss)
-            problem = build_problem(cfg, settings)
+            problem = configs.problem(cfg, settings)
             theta = jnp.asarray(point(problem, args.compare, args.method))
             train = datasets(problem, settings.data)[0](0)  # the tuning run's first batch
             fn = make_gradient(problem.task, problem.gm, loss, "reverse", True)
@@ -79,13 +80,14 @@ def rates_report(cfg, base, args) -> None:
     import jax.numpy as jnp
     import numpy as np
 
-    from jgsmc.app.tuning import build_problem, datasets
+    import configs  # benchmarks/configs.py: this script's folder is on sys.path
     from tuning.loss import make_loss, start_rates
     from tuning.params import constrain
+    from tuning.problem import datasets
 
     dt = args.dt or base.dt
     settings = base._replace(dt=dt, steps=int(round(base.dt * base.steps / dt)))
-    problem = build_problem(cfg, settings)
+    problem = configs.problem(cfg, settings)
     theta = jnp.asarray(point(problem, args.compare, args.method))
     gains = constrain(problem.gm, theta)
     train, test = datasets(problem, settings.data)
@@ -108,7 +110,7 @@ def rates_report(cfg, base, args) -> None:
     arms = jax.tree.map(lambda a: a[worst], test)
     for k in (2, 4):
         finer = settings._replace(dt=dt / k, steps=settings.steps * k)
-        fine = build_problem(cfg, finer)
+        fine = configs.problem(cfg, finer)
         _, aux = jax.jit(make_loss(fine.task, fine.gm, finer.loss))(
             theta, arms, jnp.asarray(settings.loss.effort_weight)
         )
@@ -164,12 +166,10 @@ def main() -> None:
     )
     args = parser.parse_args()
 
-    from jgsmc.app import config as C
-    from jgsmc.app.tuning import parse_tuning
+    import configs  # benchmarks/configs.py: this script's folder is on sys.path
 
-    cfg = C.load_config(Path(args.config))
-    C.apply_precision(cfg)
-    base = parse_tuning(cfg)
+    cfg = configs.load(args.config)
+    base = configs.settings(cfg)
     (rates_report if args.rates else gradient_table)(cfg, base, args)
 
 

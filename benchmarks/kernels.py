@@ -52,18 +52,17 @@ def gradient_census(
     import jax
     import jax.numpy as jnp
 
-    from jgsmc.app import config as C
-    from jgsmc.app.tuning import build_problem, parse_tuning, varying, with_solver
+    import configs  # benchmarks/configs.py: this script's folder is on sys.path
     from tuning.loss import make_loss, remat_segment
     from tuning.params import unconstrain
+    from tuning.problem import varying, with_solver
 
-    cfg = C.load_config(config or ROOT / "configs" / "tune.toml")
-    C.apply_precision(cfg)
-    st = parse_tuning(cfg)
+    cfg = configs.load(config or ROOT / "configs" / "tune.toml")
+    st = configs.settings(cfg)
     st = st._replace(dt=dt, steps=steps, loss=st.loss._replace(t_window=0.5 * dt * steps))
     if sigma_weight is not None:  # the sliding surface's penalty on or off (--sigma-weight)
         st = st._replace(loss=st.loss._replace(sigma_weight=sigma_weight))
-    problem = build_problem(cfg, st)
+    problem = configs.problem(cfg, st)
     if solver:  # the config's RK4 with its stages unrolled ('rk4') or looped ('rk4-loop')
         problem = with_solver(problem, solver)
     args = (

@@ -33,8 +33,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 
-from jgsmc.app import config as C  # noqa: E402
-from jgsmc.app.distributions import parse_distributions  # noqa: E402
+import configs  # noqa: E402  benchmarks/configs.py: this script's folder is on sys.path
 from jgsmc.rollout import rollout  # noqa: E402
 from jgsmc.sim import METHODS, SaveAt, Sim, Solver  # noqa: E402
 
@@ -65,12 +64,11 @@ def main() -> None:
 
         xla_cpu.enable_fused_loops()  # before JAX starts: XLA reads it once
 
-    cfg = C.load_config(args.config)
-    C.apply_precision(cfg)
-    plant, scenario = C.build_plant(cfg), C.build_scenario(cfg)
-    spec = next(s for s in C.build_controllers(cfg) if s.law == "gsmc")
+    cfg = configs.load(args.config)
+    plant, scenario, specs = configs.parts(cfg)
+    spec = next(s for s in specs if s.law == "gsmc")
     dists = cfg.sections.get("montecarlo", {}).get("distributions", {})
-    sampler = parse_distributions(dists, scenario)
+    sampler = configs.sampler(dists, scenario)
     batch = sampler.sample(jax.random.key(0), args.batch)
     dt = cfg.simulation.dt
     steps = round(args.horizon / dt)

@@ -5,7 +5,7 @@
 
 Traces (``jax.make_jaxpr``: no XLA compile, nothing run) the config's forward
 loss and its loss-and-gradient over ``--arms`` training arms, as ``jgsmc tune``
-builds them (``jgsmc.app.tuning.objective``: mode, checkpoint plan, shared
+builds them (``tuning.problem.objective``: mode, checkpoint plan, shared
 leaves), once with ``jgsmc.integrators.tied`` as shipped and once with it
 switched off (every carry as its constant start). Without the tie,
 ``lax.scan``'s vmap and jvp rules trace the step body again on a second
@@ -37,16 +37,16 @@ def main() -> None:
     jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
 
+    import configs  # benchmarks/configs.py: this script's folder is on sys.path
     from jgsmc import integrators
-    from jgsmc.app import config as C
-    from jgsmc.app.tuning import build_problem, datasets, objective, parse_tuning
     from tuning.optimize import as_weight
     from tuning.params import unconstrain
+    from tuning.problem import datasets, objective
 
     rollout_module = importlib.import_module("jgsmc.rollout")
-    cfg = C.load_config(Path(args.config))
-    settings = parse_tuning(cfg)
-    problem = build_problem(cfg, settings)
+    cfg = configs.load(args.config, precision=False)
+    settings = configs.settings(cfg)
+    problem = configs.problem(cfg, settings)
     arms = jax.tree.map(lambda a: a[: args.arms], datasets(problem, settings.data)[0](0))
     theta = jnp.asarray(unconstrain(problem.gm))
     lam = as_weight(settings.loss.effort_weight)

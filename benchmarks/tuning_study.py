@@ -1,6 +1,6 @@
 """The tuning studies behind docs/tuning.md, run one after another.
 
-Each named run is ``jgsmc compare`` (``jgsmc.app.compare.run_comparison``) on a
+Each named run is ``jgsmc compare`` (``tuning.compare.run_comparison``) on a
 shipped config, as it is or with a few ``[tuning]`` keys changed (the VARIANTS
 table below: the risk measure, the number of training arms, the budget), and
 writes runs/study/NAME/compare.json and ecdf.png. A variant with
@@ -301,7 +301,7 @@ def load(config: str, overrides: dict):
     keys, which replace the tuned controller's starting gain NAME."""
     import tomllib
 
-    from jgsmc.app import config as C
+    import configs  # benchmarks/configs.py: this script's folder is on sys.path
 
     path = ROOT / config
     doc = tomllib.loads(path.read_text())
@@ -311,7 +311,7 @@ def load(config: str, overrides: dict):
         label = doc["tuning"]["controller"]
         (tuned,) = [c for c in doc["controller"] if c["name"] == label]
         tuned["gains"] |= starts
-    cfg = C.config_from_dict(doc, path)
+    cfg = configs.from_dict(doc, path)
     tuning = copy.deepcopy(cfg.sections["tuning"])
     for key, value in overrides.items():
         *path, last = key.split(".")
@@ -330,9 +330,9 @@ def fresh_gradient(problem, settings) -> dict:
     import jax.numpy as jnp
     import numpy as np
 
-    from jgsmc.app.tuning import datasets, objective
     from tuning.optimize import as_weight, tune
     from tuning.params import unconstrain
+    from tuning.problem import datasets, objective
 
     vg, evaluate = objective(problem, settings.loss, settings.optim)
     train, test = datasets(problem, settings.data)
@@ -365,16 +365,12 @@ def fresh_gradient(problem, settings) -> dict:
 def prepared(name: str, **extra):
     """(settings, problem) of a named run, checked as ``jgsmc compare`` checks them;
     ``extra``: more [tuning] keys (``dt``, say)."""
-    from jgsmc.app import config as C
-    from jgsmc.app import guards
-    from jgsmc.app.tuning import build_problem, parse_tuning
+    import configs  # benchmarks/configs.py: this script's folder is on sys.path
 
     config, overrides = VARIANTS[name][:2]
     cfg = load(config, overrides | extra)
-    settings = parse_tuning(cfg)
-    guards.check_tune(cfg, settings)
-    C.apply_precision(cfg)
-    return settings, build_problem(cfg, settings)
+    settings = configs.settings(cfg, check=True)
+    return settings, configs.problem(cfg, settings)
 
 
 def worst_arm(name: str, steps: int) -> None:
@@ -383,11 +379,11 @@ def worst_arm(name: str, steps: int) -> None:
     import jax.numpy as jnp
     import numpy as np
 
-    from jgsmc.app.tuning import datasets, held_out_draws, objective, validation_set
     from jgsmc.integrators import REAL_AXIS_LIMIT
     from tuning.loss import start_rates
     from tuning.optimize import as_weight, tune
     from tuning.params import constrain, unconstrain
+    from tuning.problem import datasets, held_out_draws, objective, validation_set
 
     settings, problem = prepared(name)
     optim = settings.optim._replace(steps=steps, fresh_samples=False)
@@ -462,10 +458,10 @@ def held_out_path(name: str, steps: int) -> None:
     import jax.numpy as jnp
     import numpy as np
 
-    from jgsmc.app.compare import _best_prefix
-    from jgsmc.app.tuning import datasets, held_out_draws, objective
+    from tuning.compare import best_prefix
     from tuning.optimize import as_weight, tune
     from tuning.params import unconstrain
+    from tuning.problem import datasets, held_out_draws, objective
 
     settings, problem = prepared(name)
     optim = settings.optim._replace(steps=steps, fresh_samples=False)
@@ -497,7 +493,7 @@ def held_out_path(name: str, steps: int) -> None:
     for n in range(1, len(points) + 1):
         if n % optim.test_every and n != len(points):
             continue
-        best, theta = _best_prefix(result, points, n)  # as jgsmc compare takes it
+        best, theta = best_prefix(result, points, n)  # as jgsmc compare takes it
         x = jnp.asarray(theta)
         per = [np.asarray(evaluate(x, d, lam)[1].per_sample) for d in draws]
         worst, mean = [float(np.max(p)) for p in per], float(np.mean(per[0]))
@@ -534,9 +530,9 @@ def redraw(name: str, seeds: list[int]) -> None:
     import jax.numpy as jnp
     import numpy as np
 
-    from jgsmc.app.tuning import objective
     from tuning.optimize import as_weight
     from tuning.params import unconstrain
+    from tuning.problem import objective
 
     doc = json.loads((OUT / name / "compare.json").read_text())
     settings, problem = prepared(name)
@@ -561,9 +557,8 @@ def redraw(name: str, seeds: list[int]) -> None:
 
 
 def run_one(name: str, force: bool) -> None:
-    from jgsmc.app.compare import ecdf_figure, run_comparison
-    from jgsmc.app.mc_plots import save
-    from jgsmc.app.runs import write_json
+    import configs  # benchmarks/configs.py: this script's folder is on sys.path
+    from tuning.compare import run_comparison
 
     config, overrides, what = VARIANTS[name]
     out = OUT / name
@@ -579,15 +574,12 @@ def run_one(name: str, force: bool) -> None:
         doc = run_comparison(problem, settings, log=lambda s: print(f"  {s}", file=sys.stderr))
     doc["study"] = {"name": name, "config": config, "overrides": overrides, "what": what}
     doc["study"]["wall_s"] = time.perf_counter() - t
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "compare.json", doc)
-    save(ecdf_figure(doc, f"{name}: {config}"), out / "ecdf.png")
+    configs.write_compare(out, doc, f"{name}: {config}")
     print(f"{name}: {summary_line(doc)}", file=sys.stderr)
 
 
 def figures(names: list[str], out: Path) -> None:
-    from jgsmc.app.compare import comparison_figure, ecdf_figure
-    from jgsmc.app.mc_plots import save
+    import configs  # benchmarks/configs.py: this script's folder is on sys.path
 
     out.mkdir(parents=True, exist_ok=True)
     for name in names:
@@ -597,9 +589,8 @@ def figures(names: list[str], out: Path) -> None:
         changed = {k.split(".")[-1]: v for k, v in doc["study"]["overrides"].items()}
         changed = ", ".join(f"{k} = {v}" for k, v in changed.items() if k in keys)
         title = f"{name}: {config}" + (f" with {changed}" if changed else "")
-        save(ecdf_figure(doc, title), out / f"ecdf-{name}.png")
-        if "cma-es" in doc:
-            save(comparison_figure(doc), out / f"compare-{name}.png")
+        curves = out / f"compare-{name}.png" if "cma-es" in doc else None
+        configs.figures(doc, title, out / f"ecdf-{name}.png", curves)
         print(f"{name}: {out / f'ecdf-{name}.png'}", file=sys.stderr)
 
 
@@ -652,9 +643,9 @@ def main(argv=None) -> int:
         figures(args.names, Path(args.figures))
         return 0
     if args.names:  # XLA:CPU's loops as jgsmc compare runs them, set before JAX starts
-        from jgsmc.app import xla_loops
+        import configs  # benchmarks/configs.py: this script's folder is on sys.path
 
-        xla_loops.apply("compare", ROOT / VARIANTS[args.names[0]][0])
+        configs.xla_loops("compare", ROOT / VARIANTS[args.names[0]][0])
     for name in args.names:
         if args.worst_arm:
             worst_arm(name, args.worst_arm)

@@ -74,10 +74,10 @@ def no_compute(monkeypatch):
 
     monkeypatch.setattr(simulate, "run_controllers", boom)
     import jgsmc.app.montecarlo as mc
-    import jgsmc.app.tuning as tuning
+    import tuning.problem
 
     monkeypatch.setattr(mc, "run_chunks", boom)
-    monkeypatch.setattr(tuning, "solve", boom)
+    monkeypatch.setattr(tuning.problem, "solve", boom)
     import jgsmc.app.tune as tune
 
     monkeypatch.setattr(tune, "solve", boom, raising=False)

@@ -81,7 +81,8 @@ def test_validation_arms_need_their_own_seed(tmp_path, data, field):
 def test_a_start_on_gamma_equals_kappa_is_noted_per_joint(tmp_path, capsys):
     # From gamma = kappa the gradient along gamma - kappa is zero (the error loop depends
     # on their sum and product only): the tuned gains agree there to ~1e-11.
-    from jgsmc.app.tuning import build_problem, diagonal_start_note
+    from jgsmc.app.tuning import build_problem
+    from tuning.problem import diagonal_start_note
 
     def note(path):
         cfg = C.load_config(path)
@@ -191,7 +192,8 @@ def test_four_link_study_tunes_17_gains_from_a_start_inside_rk4s_limit():
     """configs/tune-4link.toml: every GSMC gain of the 4 joints free (17), and the
     starting loops inside RK4's stability limit at 2 ms on every training arm (the
     boundary layer's at most 0.97 of 2.785, as its comment says); a short loss is finite."""
-    from jgsmc.app.tuning import build_problem, datasets
+    from jgsmc.app.tuning import build_problem
+    from tuning.problem import datasets
 
     cfg = C.load_config(ROOT / "configs" / "tune-4link.toml")
     settings = parse_tuning(cfg)
@@ -278,8 +280,9 @@ def looped_stages(path):
 
 @pytest.mark.slow
 def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tmp_path):
-    from jgsmc.app.compare import budget_lines, run_comparison, worst_lower
+    from jgsmc.app.compare import budget_lines, worst_lower
     from jgsmc.app.tuning import build_problem
+    from tuning.compare import run_comparison
 
     baselines = {"random_popsize": 16, "budgets": [10, 15, 40], "cma_seeds": 3}
     data = {"validation_batch": 3}
@@ -288,7 +291,7 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
     settings = parse_tuning(cfg)
     problem = build_problem(cfg, settings)
     # Two gradients do not buy one population of 16 random-search candidates x 2 arms.
-    with pytest.raises(ConfigError, match="tuning.optimizer.steps: the gradient run's budget"):
+    with pytest.raises(ValueError, match="tuning.optimizer.steps: the gradient run.s budget"):
         run_comparison(problem, settings, log=lambda s: None)
     settings = settings._replace(optim=settings.optim._replace(steps=20))
     doc = run_comparison(problem, settings, log=lambda s: None)
@@ -381,8 +384,9 @@ def test_searches_run_rk4s_stages_unrolled_where_the_config_loops_them(tmp_path)
     """jgsmc compare's CMA-ES and random search get the unrolled stages (their faster
     forward loss) when the config asks for solver = "rk4-loop": the same method, so
     the same losses to rounding; any other solver is left as it is."""
-    from jgsmc.app.compare import unrolled
-    from jgsmc.app.tuning import build_problem, datasets, forward_loss, with_solver
+    from jgsmc.app.tuning import build_problem
+    from tuning.compare import unrolled
+    from tuning.problem import datasets, forward_loss, with_solver
 
     cfg = C.load_config(looped_stages(small_config(tmp_path)))
     C.apply_precision(cfg)
@@ -401,7 +405,7 @@ def test_searches_run_rk4s_stages_unrolled_where_the_config_loops_them(tmp_path)
 
 
 def test_within_of_best_times_each_method_against_the_lowest_loss_found():
-    from jgsmc.app.compare import within_of_best
+    from tuning.compare import within_of_best
 
     def curve(*points):
         return [{"wall": w, "rollouts": 10 * w, "best": b} for w, b in points]

@@ -160,10 +160,16 @@ def app_imports(path: Path) -> list[str]:
     return hits
 
 
+# The benchmarks' one door into the application: shipped configs are read by the loader
+# the command uses (jgsmc.app.config) until the config split moves that loader out of
+# jgsmc/app; every other benchmark goes through it or the library.
+BENCHMARK_SEAM = ROOT / "benchmarks" / "configs.py"
+
+
 def layered_files() -> list[Path]:
     """The files that must not import the application: the kernel and benchmarks/."""
     kernel = [p for p in modules().values() if is_kernel(p)]
-    return kernel + sorted(ROOT.glob("benchmarks/*.py"))
+    return kernel + [p for p in sorted(ROOT.glob("benchmarks/*.py")) if p != BENCHMARK_SEAM]
 
 
 def test_no_app_import_from_the_kernel_tuning_or_benchmarks():

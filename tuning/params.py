@@ -204,6 +204,15 @@ def describe(gm: GainMap) -> list[str]:
     return lines
 
 
+def gains_to_dict(gains) -> dict:
+    """A gains NamedTuple as plain numbers: scalars stay scalars, arrays become lists."""
+    out = {}
+    for k, v in gains._asdict().items():
+        a = np.asarray(v, dtype=float)
+        out[k] = float(a) if a.ndim == 0 else [float(x) for x in a.ravel()]
+    return out
+
+
 __all__ = [
     "TRANSFORMS",
     "GainMap",
@@ -211,5 +220,6 @@ __all__ = [
     "describe",
     "entry_names",
     "gain_map",
+    "gains_to_dict",
     "unconstrain",
 ]

@@ -806,14 +806,11 @@ def _array_maker(cfg: Config):
 
 
 def gains_to_dict(gains) -> dict:
-    """A gains NamedTuple as plain numbers: scalars stay scalars, arrays become lists."""
-    import numpy as np
+    """A gains NamedTuple as plain numbers (``tuning.params.gains_to_dict``; imported
+    here when called, so that loading a config does not load JAX)."""
+    from tuning.params import gains_to_dict as plain
 
-    out = {}
-    for k, v in gains._asdict().items():
-        a = np.asarray(v, dtype=float)
-        out[k] = float(a) if a.ndim == 0 else [float(x) for x in a.ravel()]
-    return out
+    return plain(gains)
 
 
 def controller_to_dict(spec: ControllerSpec) -> dict:

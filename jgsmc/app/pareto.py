@@ -63,8 +63,9 @@ def study(config: str | None, out: Path, mode: str | None = None, force: bool = 
     from jgsmc.app import guards, interrupt
     from jgsmc.app.mc_plots import save
     from jgsmc.app.runs import RunFolder, fingerprint, write_json
-    from jgsmc.app.tuning import build_problem, datasets, objective, parse_tuning
+    from jgsmc.app.tuning import build_problem, parse_tuning
     from tuning.params import unconstrain
+    from tuning.problem import datasets, objective
 
     folder = RunFolder("pareto", out, force=force, config=config)
     folder.check()

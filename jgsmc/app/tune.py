@@ -40,7 +40,8 @@ def run(args) -> int:
     from jgsmc.app import config as C
     from jgsmc.app import guards, interrupt
     from jgsmc.app.runs import RESOLVED_CONFIG, atomic_write, fingerprint, resumable_folder
-    from jgsmc.app.tuning import build_problem, parse_tuning, say_diagonal_start, solve
+    from jgsmc.app.tuning import build_problem, parse_tuning, say_diagonal_start
+    from tuning.problem import solve
 
     folder = resumable_folder("tune", args, lambda work: (work / CHECKPOINT).is_file())
     out = folder.out
@@ -251,9 +252,9 @@ def _report_window(cfg, settings) -> float:
 def _test_metrics(problem, settings, spec, t_window):
     """Per-sample columns on the test set: the start, the tuned gains, and the tuned
     gains at half the step (a check that they do not rely on the integrator)."""
-    from jgsmc.app.tuning import datasets
     from jgsmc.app.tuning_report import columns
     from jgsmc.montecarlo import evaluate
+    from tuning.problem import datasets
 
     _, test = datasets(problem, settings.data)
     task = problem.task

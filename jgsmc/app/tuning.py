@@ -2,98 +2,36 @@
 
 ``parse_tuning`` is pure Python (no JAX arrays) and raises ``ConfigError`` naming
 the dotted field; ``build_problem`` turns it, with the config's plant, scenario
-and ``[[controller]]`` tables, into what the optimisers take. The keys, their
+and ``[[controller]]`` tables, into the library's ``tuning.problem.Problem``
+(``make_problem``), which ``tuning.problem.solve`` tunes. The keys, their
 defaults and meanings are shown, commented, in configs/tune.toml.
 """
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
-
 from jgsmc.app.errors import ConfigError, config_errors
 from jgsmc.app.fields import Field, check_keys, choice, integer, number, table
 from jgsmc.controllers.base import HasLoopRates
 from jgsmc.sim import Sim
-from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec, Task, remat_segment
+from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec, remat_segment
 from tuning.optimize import MODES, OPTIMIZERS, SCHEDULES, OptimSpec
 from tuning.params import TRANSFORMS
+from tuning.problem import (
+    BaselineSpec,
+    DataSpec,
+    ParetoSpec,
+    Problem,
+    TuningSettings,
+    bounds_for,
+    diagonal_start_note,
+    make_problem,
+)
 
 _POS, _NONNEG = Field(False, bound="> 0"), Field(False, bound=">= 0")
 _ANY_POS = Field(False, bound="> 0", finite=False)  # may be inf
 
 
-class DataSpec(NamedTuple):
-    """train_batch: samples per step; test_batch: held-out samples; seeds of each draw;
-    test_draws: how many held-out draws of test_batch arms ``jgsmc compare`` judges
-    each method's worst arm on (the first is the test set); validation_batch: arms
-    (of their own seed, validation_seed) the tuned point is picked on (0: the
-    lowest training loss's point)."""
-
-    train_batch: int = 16
-    test_batch: int = 256
-    fresh: bool = False
-    seed: int = 0
-    test_seed: int = 1
-    test_draws: int = 1
-    validation_batch: int = 0
-    validation_seed: int = 2
-
-
 MAX_TEST_DRAWS = 100
-
-
-class BaselineSpec(NamedTuple):
-    """CMA-ES's initial step size and population (0: cma's default); random search's
-    spread and population (0: no random search); all in theta units (log-gains for the
-    'log' map). budgets: the optimiser step counts (each <= steps) at which ``jgsmc
-    compare`` also reports the comparison as if the run had stopped there (those
-    below the steps the gradient ran; empty: only at its end). cma_seeds: how many
-    CMA-ES runs, from seeds ``data.seed``, ``data.seed + 1``, ...: the first is the
-    comparison's; with more, each budget also gets every run's held-out results
-    and their median (CMA-ES is random: one run is one draw of its result)."""
-
-    sigma0: float = 0.5
-    popsize: int = 0
-    random_scale: float = 1.0
-    random_popsize: int = 16
-    budgets: tuple = ()
-    cma_seeds: int = 1
-
-
-class ParetoSpec(NamedTuple):
-    """lambdas: effort weights swept; controllers: [[controller]] names; mode: how."""
-
-    lambdas: tuple = (0.0, 1e-4, 1e-3, 1e-2)
-    controllers: tuple = ()
-    mode: str = "vmap"
-    steps: int = 0  # 0: the optimizer's steps
-
-
-class TuningSettings(NamedTuple):
-    controller: str
-    dt: float
-    horizon: float
-    steps: int
-    transform: str
-    frozen: tuple
-    bounds: dict
-    loss: LossSpec
-    optim: OptimSpec
-    data: DataSpec
-    distributions: dict
-    baselines: BaselineSpec
-    pareto: ParetoSpec
-
-
-class Problem(NamedTuple):
-    """One controller's tuning problem: spec (``ControllerSpec``, the start), its
-    ``GainMap``, the ``tuning.loss.Task`` (plant, law, simulation), and the sampler
-    of uncertain scenarios."""
-
-    spec: Any
-    gm: Any
-    task: Task
-    sampler: Any
 
 
 def parse_tuning(cfg) -> TuningSettings:
@@ -447,17 +385,41 @@ def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Pr
     """The problem for ``label`` (default: ``settings.controller``); JAX from here on."""
     from jgsmc.app import config as C
     from jgsmc.app.distributions import parse_distributions
-    from tuning.params import gain_map
+    from jgsmc.app.guards import blowup_bound
 
     label = label or settings.controller
     spec = next(s for s in C.build_controllers(cfg) if s.label == label)
+    sampler = parse_distributions(
+        settings.distributions, C.build_scenario(cfg), "tuning.distributions"
+    )
+    noisy = C.uses_measurement_noise(cfg) or any(
+        d.field in ("noise_q", "noise_dq") for d in sampler.dists
+    )
+    control = cfg.simulation.control._replace(measurement_noise=noisy)
+    sim = Sim(
+        settings.dt,
+        settings.steps,
+        solver=cfg.simulation.solver,
+        control=control,
+        blowup=blowup_bound(cfg.raw),
+    )
     with config_errors():
-        gm = gain_map(
-            spec.gains,
+        problem = make_problem(
+            spec,
+            C.build_plant(cfg),
+            sampler,
+            sim,
             frozen=settings.frozen if label == settings.controller else (),
-            bounds=_bounds_for(settings, spec),
+            bounds=bounds_for(settings, spec),
             transform=settings.transform,
         )
+    _check_problem(problem, settings, label)
+    return problem
+
+
+def _check_problem(problem: Problem, settings: TuningSettings, label: str) -> None:
+    """Each law's gains and the loss terms that need what the law has."""
+    spec, gm = problem.spec, problem.gm
     if not gm.names:
         raise ConfigError(
             "tuning.pareto.controllers" if label != settings.controller else "tuning.controller",
@@ -470,23 +432,6 @@ def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Pr
             f"freezes every gain of {label} ({', '.join(gm.names)}): there is nothing to tune",
             "leave at least one gain out of frozen",
         )
-    sampler = parse_distributions(
-        settings.distributions, C.build_scenario(cfg), "tuning.distributions"
-    )
-    noisy = C.uses_measurement_noise(cfg) or any(
-        d.field in ("noise_q", "noise_dq") for d in sampler.dists
-    )
-    control = cfg.simulation.control._replace(measurement_noise=noisy)
-    from jgsmc.app.guards import blowup_bound
-
-    sim = Sim(
-        settings.dt,
-        settings.steps,
-        solver=cfg.simulation.solver,
-        control=control,
-        blowup=blowup_bound(cfg.raw),
-    )
-    task = Task(C.build_plant(cfg), spec.controller, sim)
     if settings.loss.sigma_weight and "zeta" not in spec.gains._fields:
         raise ConfigError(
             "tuning.loss.sigma_weight",
@@ -499,32 +444,6 @@ def build_problem(cfg, settings: TuningSettings, label: str | None = None) -> Pr
             f"{label}'s law has no loop rates to keep inside RK4's limit",
             "set margin_weight = 0 for laws other than gsmc",
         )
-    return Problem(spec, gm, task, sampler)
-
-
-def diagonal_start_note(problem: Problem) -> str | None:
-    """A line for the user where GSMC's gamma and kappa start equal on a joint and
-    both are free, else None. The ideal controller's error loop e'' + (gamma +
-    kappa) e' + gamma kappa e = 0 (Eq. 6 with Baumgarte's kappa) depends on them only
-    through their sum and product, so the loss is symmetric in them and its gradient
-    along gamma - kappa is zero on gamma = kappa: a gradient tuner never leaves it."""
-    gm = problem.gm
-    entry = dict(zip(gm.names, zip(gm.base, gm.free, strict=True), strict=True))
-    joints = []
-    for name in gm.names:
-        if name.startswith("gamma"):
-            partner = entry.get("kappa" + name[len("gamma") :])
-            if partner and entry[name][1] and partner[1] and entry[name][0] == partner[0]:
-                joints.append(int(name[len("gamma[") : -1]) + 1 if "[" in name else 1)
-    if not joints:
-        return None
-    where = "joint " if len(joints) == 1 else "joints "
-    return (
-        f"gamma = kappa at the start on {where}{', '.join(map(str, joints))}: the loss "
-        "depends on them only through their sum and product, so the gradient keeps them "
-        "equal; to search off that line, start them apart (e.g. gamma = 4, kappa = 6.25; "
-        "docs/tuning.md, 'Where the gradient starts')"
-    )
 
 
 def say_diagonal_start(problem: Problem) -> None:
@@ -536,126 +455,9 @@ def say_diagonal_start(problem: Problem) -> None:
         print(f"jgsmc: note: {note}", file=sys.stderr)
 
 
-def _bounds_for(settings: TuningSettings, spec) -> dict:
-    """The [tuning.bounds] entries that name this law's gains (others are for other laws)."""
-    fields = set(spec.gains._fields)
-    return {k: v for k, v in settings.bounds.items() if k.split("[")[0] in fields}
-
-
-def datasets(problem: Problem, data: DataSpec):
-    """(train, test): step -> training batch (fixed or fresh per ``data.fresh``), and
-    the held-out test batch, drawn from their own seeds."""
-    import jax
-
-    from tuning.optimize import training_batches
-
-    sample = jax.jit(problem.sampler.sample, static_argnums=1)
-    train = training_batches(sample, jax.random.key(data.seed), data.train_batch, data.fresh)
-    return train, sample(jax.random.key(data.test_seed), data.test_batch)
-
-
-def validation_set(problem: Problem, data: DataSpec):
-    """The ``data.validation_batch`` arms the tuned point is picked on, from
-    ``validation_seed``; None without them."""
-    import jax
-
-    if not data.validation_batch:
-        return None
-    sample = jax.jit(problem.sampler.sample, static_argnums=1)
-    return sample(jax.random.key(data.validation_seed), data.validation_batch)
-
-
-def held_out_draws(problem: Problem, data: DataSpec, test) -> list:
-    """``data.test_draws`` held-out batches of ``data.test_batch`` arms: ``test``
-    (``datasets``' test set), then draws from keys folded off ``test_seed`` (never
-    the training key's stream, whatever the seeds)."""
-    import jax
-
-    sample = jax.jit(problem.sampler.sample, static_argnums=1)
-    key = jax.random.key(data.test_seed)
-    return [test] + [
-        sample(jax.random.fold_in(key, k), data.test_batch) for k in range(1, data.test_draws)
-    ]
-
-
-def objective(problem: Problem, loss: LossSpec, optim: OptimSpec | None = None):
-    """(value_and_grad, evaluate): the jitted gradient ``optim`` asks for (its mode,
-    remat, remat_memory and remat_stages; default ``OptimSpec()``'s) and the forward loss, with
-    the leaves the sampler does not draw passed once (``varying``)."""
-    import jax
-
-    from tuning.optimize import make_gradient
-
-    optim = OptimSpec() if optim is None else optim
-    memory = optim.remat_memory * 2**30
-    vg = make_gradient(
-        problem.task,
-        problem.gm,
-        loss,
-        optim.mode,
-        optim.remat,
-        memory,
-        varying(problem),
-        optim.remat_stages,
-    )
-    return vg, jax.jit(forward_loss(problem, loss))
-
-
-def with_solver(problem: Problem, method: str) -> Problem:
-    """``problem`` with its rollouts' RK4 run as ``method`` ('rk4': the stages
-    unrolled, 'rk4-loop': as a loop; the same method, equal to rounding)."""
-    sim = problem.task.sim
-    sim = sim._replace(solver=sim.solver._replace(method=method))
-    return problem._replace(task=problem.task._replace(sim=sim))
-
-
-def varying(problem: Problem):
-    """Which leaves of the problem's batches differ between arms
-    (``jgsmc.distributions.varying`` of its sampler)."""
-    from jgsmc.distributions import varying as varying_leaves
-
-    return varying_leaves(problem.sampler)
-
-
-def forward_loss(problem: Problem, loss: LossSpec):
-    """The (unjitted) batch loss of ``problem``, shared leaves passed once."""
-    from tuning.loss import make_loss
-
-    return make_loss(problem.task, problem.gm, loss, varying=varying(problem))
-
-
-def solve(problem: Problem, settings: TuningSettings, *, lam=None, **options):
-    """Tune ``problem`` as ``settings`` say (effort weight ``lam``, default the
-    config's); options go to ``tuning.optimize.tune`` (resume_from, on_step, ...)."""
-    from tuning.optimize import tune
-    from tuning.params import unconstrain
-
-    vg, evaluate = objective(problem, settings.loss, settings.optim)
-    train, test = datasets(problem, settings.data)
-    lam = settings.loss.effort_weight if lam is None else lam
-    return tune(
-        vg,
-        evaluate,
-        unconstrain(problem.gm),
-        settings.optim,
-        train=train,
-        test=test,
-        validation=validation_set(problem, settings.data),
-        lam=lam,
-        **options,
-    )
-
-
 __all__ = [
-    "BaselineSpec",
-    "DataSpec",
-    "ParetoSpec",
-    "Problem",
-    "TuningSettings",
+    "add_study_arguments",
     "build_problem",
-    "datasets",
-    "objective",
     "parse_tuning",
-    "solve",
-    "validation_set",
+    "say_diagonal_start",
 ]
