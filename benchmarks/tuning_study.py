@@ -458,7 +458,7 @@ def held_out_path(name: str, steps: int) -> None:
     import jax.numpy as jnp
     import numpy as np
 
-    from tuning.compare import best_prefix
+    from tuning.budgets import best_prefix
     from tuning.optimize import as_weight, tune
     from tuning.params import unconstrain
     from tuning.problem import datasets, held_out_draws, objective

@@ -405,7 +405,7 @@ def test_searches_run_rk4s_stages_unrolled_where_the_config_loops_them(tmp_path)
 
 
 def test_within_of_best_times_each_method_against_the_lowest_loss_found():
-    from tuning.compare import within_of_best
+    from tuning.budgets import within_of_best
 
     def curve(*points):
         return [{"wall": w, "rollouts": 10 * w, "best": b} for w, b in points]

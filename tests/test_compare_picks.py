@@ -4,7 +4,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from tuning.compare import Picks, gradient_curve
+from tuning.budgets import Picks, gradient_curve
 
 
 def _problem():

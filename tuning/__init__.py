@@ -5,7 +5,8 @@ unconstrained vector), ``loss`` (the objective and risk measures),
 ``optimize`` (the guarded, resumable optax loop), ``baselines`` (CMA-ES and
 random search at an equal budget), ``pareto`` (sweeps over the effort
 weight), ``problem`` (the tuning problem: its assembly, data, objective and
-``solve``) and ``compare`` (the gradient against CMA-ES and random search).
+``solve``), ``compare`` (the gradient against CMA-ES and random search) and
+``budgets`` (a comparison read at a budget).
 Reading the ``[tuning]`` config section, run folders, reports and the
 ``jgsmc tune | compare | pareto`` commands are the application's
 (``jgsmc.app``). Importing it flips no JAX flag.

@@ -104,7 +104,9 @@ def make_problem(
       plant: the plant its rollouts simulate.
       sampler: the ``jgsmc.distributions.Sampler`` of uncertain scenarios.
       sim: the rollouts' ``Sim`` (dt, steps, solver, control, divergence bound).
-      frozen, bounds, transform: the gain map's (``tuning.params.gain_map``).
+      frozen: gain names or entries held fixed (``tuning.params.gain_map``).
+      bounds: name or entry -> (lower, upper) (``tuning.params.gain_map``).
+      transform: 'log' or 'softplus' (``tuning.params.gain_map``).
 
     Returns:
       A ``Problem``; the gain map raises ``ValueError`` naming a bad entry.
