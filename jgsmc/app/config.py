@@ -1,3 +1,5 @@
+# Longer than 500 lines: schemas, loading, building and the TOML writer; its split by job is
+# issue 35's item 1, the step after the parallel branches merge (they all edit this file).
 """TOML run configurations: read, validate, fill in defaults, build the kernels' inputs.
 
 ``load_config`` is pure Python (no JAX array is built, no JAX flag flipped) and
@@ -868,14 +870,11 @@ def _array_maker(cfg: Config):
 
 
 def gains_to_dict(gains) -> dict:
-    """A gains NamedTuple as plain numbers: scalars stay scalars, arrays become lists."""
-    import numpy as np
+    """A gains NamedTuple as plain numbers (``tuning.params.gains_to_dict``; imported
+    here when called, so that loading a config does not load JAX)."""
+    from tuning.params import gains_to_dict as plain
 
-    out = {}
-    for k, v in gains._asdict().items():
-        a = np.asarray(v, dtype=float)
-        out[k] = float(a) if a.ndim == 0 else [float(x) for x in a.ravel()]
-    return out
+    return plain(gains)
 
 
 def controller_to_dict(spec: ControllerSpec) -> dict:
