@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jgsmc.app import cli, simulate
+from jgsmc.app import cli, progress, simulate
 from jgsmc.app.runs import lock_path, partial_path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -371,7 +371,7 @@ def test_a_long_run_goes_in_segments_with_progress(tmp_path, capsys, monkeypatch
     # 300 steps in five segments of 60: progress lines (not a terminal), and
     # the metrics of one rollout call.
     monkeypatch.setattr(simulate, "SEGMENT_STEPS", 80)
-    monkeypatch.setattr(simulate, "_REPORT_EVERY", 0.0)
+    monkeypatch.setattr(progress, "EVERY", 0.0)
     head = short_paper("0.3").split("[[controller]]")[0]
     text = head.replace("save_every = 10 ", "save_every = 20 ")
     text += '[[controller]]\nname = "PD"\nlaw = "passive"\n'  # the cheapest compile

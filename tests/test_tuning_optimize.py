@@ -227,3 +227,24 @@ def test_fresh_samples_pick_on_the_validation_arms_and_still_test_the_test_set(p
     assert r.tests[-1]["loss"] == pytest.approx(
         float(evaluate(jnp.asarray(r.best_theta), test, lam)[0]), rel=1e-12
     )
+
+
+def test_a_converged_run_rejects_no_gradient_at_rounding_level():
+    # Issue #36: once the loss has converged (1e-3 here) its gradient is noise,
+    # 1.8e-15 one step and 3e-12 the next: no explosion, none rejected. A real
+    # spike (|g| = 1 after a running 1e-4, far above sqrt(eps) |loss|) still is.
+    noise = [1e-4, 1e-9] + [2e-15, 1.8e-15] * 15 + [3e-12, 1e-15, 4e-12, 2e-15]
+
+    def value_and_grad(theta, batch, lam):
+        g = noise[min(batch, len(noise) - 1)]
+        return jnp.asarray(1e-3), jnp.full_like(theta, g / np.sqrt(theta.size)), None
+
+    spec = OptimSpec(steps=len(noise), learning_rate=1e-3, spike=1e3)
+    r = tune(value_and_grad, None, jnp.zeros(2), spec, train=lambda k: k)
+    assert [rec["accepted"] for rec in r.history] == [True] * len(noise)
+    assert float(r.state.scale) == 1.0
+    opt = make_optimizer(spec)
+    s = init_state(opt, jnp.zeros(2))
+    s, _ = advance(opt, s, 1e-3, jnp.array([1e-4, 0.0]), 0.5, spike=1e3)
+    s, ok = advance(opt, s, 1e-3, jnp.array([1.0, 0.0]), 0.5, spike=1e3)
+    assert not bool(ok)

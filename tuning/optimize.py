@@ -184,6 +184,18 @@ def log_norm(tree) -> Array:
     return jnp.where(overflowed, rescaled, jnp.log(plain + jnp.finfo(x.dtype).tiny))
 
 
+def _noise_floor(loss, norm) -> Array:
+    """log of the gradient norm below which no spike is an explosion: sqrt(eps) |loss|.
+
+    Once the loss has converged its gradient is rounding noise, which jumps by
+    orders of magnitude from one step to the next; such a gradient moves no
+    moment of Adam's towards inf (what the spike guard is for), so rejecting it
+    would only halve the step at every jump. Below sqrt(eps) |loss| a unit move
+    of theta changes the loss by less than sqrt(eps) of itself."""
+    eps = jnp.finfo(jnp.result_type(norm)).eps
+    return jnp.log(jnp.sqrt(eps) * jnp.abs(loss))
+
+
 def advance(
     opt, state: StepState, loss, grad, backoff, spike=jnp.inf, regrow=1.0, max_step=jnp.inf
 ):
@@ -195,11 +207,12 @@ def advance(
     scale grows by ``regrow`` towards 1. An update that would move some entry
     of theta by more than ``max_step`` is scaled down to it (a trust region in
     the max norm: a quasi-Newton step from ill-conditioned curvature pairs can
-    otherwise jump e^500 in a log-gain, into rollouts that all diverge).
+    otherwise jump e^500 in a log-gain, into rollouts that all diverge). A norm
+    below ``_noise_floor`` is never a spike.
     """
     norm = log_norm(grad)
     ref = state.log_norm
-    calm = jnp.isnan(ref) | (norm <= ref + jnp.log(spike))
+    calm = jnp.isnan(ref) | (norm <= ref + jnp.log(spike)) | (norm <= _noise_floor(loss, norm))
     ok = jnp.isfinite(loss) & jnp.isfinite(norm) & calm
     update, opt_new = opt.update(jnp.where(ok, grad, 0.0), state.opt_state, state.theta)
     largest = jnp.max(jnp.abs(update))

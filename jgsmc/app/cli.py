@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import warnings
 from pathlib import Path
 
 from jgsmc import __version__
 from jgsmc.app import interrupt
+from jgsmc.app.bounds import DEFAULT_BUDGET_HOURS
 from jgsmc.app.errors import ConfigError
 from jgsmc.app.runs import RESOLVED_CONFIG, partial_path
 
@@ -42,10 +45,83 @@ Run folders are staged beside --out and moved into place only when complete;
 Run 'jgsmc COMMAND --help' for a command's options."""
 
 
+# Commands that run a timed job: they take --budget and need a JAX backend.
+RUNS = ("simulate", "montecarlo", "tune")
+BACKEND = RUNS + ("compare", "pareto")
+
+
+class StdoutError(Exception):
+    """Standard output could not be written (a full disk, /dev/full, a closed pipe)."""
+
+
+class _Stdout:
+    """sys.stdout, with a write error raised as ``StdoutError`` (told apart from
+    the run's own files' errors)."""
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self.stream.write(text)
+        except OSError as e:
+            raise StdoutError(e.strerror or str(e)) from None
+
+    def flush(self) -> None:
+        try:
+            self.stream.flush()
+        except OSError as e:
+            raise StdoutError(e.strerror or str(e)) from None
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    with interrupt.handling():  # Ctrl-C from here on: exit 130, never a traceback
-        return _main(argv)
+    if sys.stdout is None:  # started with stdout closed: nothing it prints would be seen
+        print("jgsmc: error: standard output is closed; redirect it (> FILE)", file=sys.stderr)
+        return 1
+    stream, show = sys.stdout, warnings.showwarning
+    sys.stdout, warnings.showwarning = _Stdout(stream), _warning_line
+    _said.clear()
+    try:
+        with interrupt.handling():  # Ctrl-C from here on: exit 130, never a traceback
+            code = _main(argv)
+            sys.stdout.flush()
+            return code
+    except StdoutError as e:
+        print(f"jgsmc: error: cannot write to standard output ({e})", file=sys.stderr)
+        _silence(stream)
+        return 1
+    finally:
+        sys.stdout, warnings.showwarning = stream, show
+
+
+_said: set[str] = set()
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """A library's warning (matplotlib's, NumPy's) as one line, once, without the
+    source path and line Python's default shows."""
+    text = " ".join(str(message).split())
+    if "missing from" in text and "font" in text:  # matplotlib, one per character
+        text = "some characters of the names are not in matplotlib's font; figures show boxes"
+    if text not in _said:
+        _said.add(text)
+        print(f"jgsmc: warning: {text}", file=sys.stderr)
+
+
+def _silence(stream) -> None:
+    """After a write error on the process's own stdout: point it at /dev/null, so
+    that the interpreter's flush at exit does not fail again with a traceback."""
+    if stream is not sys.__stdout__:
+        return
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, stream.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 def _main(argv: list[str]) -> int:
@@ -76,7 +152,41 @@ def _command(args) -> int:
     from jgsmc.app import xla_loops
 
     xla_loops.apply(args._name, _config_path(args))
+    from jgsmc.app import bounds
+
+    bounds.set_budget(getattr(args, "budget", DEFAULT_BUDGET_HOURS))
+    if args._name in BACKEND:
+        _probe_backend()  # before any lock, staging folder or file is made
     return args._command(args) or 0
+
+
+def _probe_backend() -> None:
+    """Start JAX's backend now, so that a missing one (``JAX_PLATFORMS=gpu`` on a
+    machine without) is one line, and XLA's own abort on bad ``XLA_FLAGS``
+    comes before the run folder's lock and staging folder exist."""
+    import jax
+
+    try:
+        jax.devices()
+    except RuntimeError as e:
+        first = next((line for line in str(e).splitlines() if line.strip()), "")
+        raise ConfigError(
+            "JAX_PLATFORMS",
+            f"is {os.environ.get('JAX_PLATFORMS', '')!r}: JAX could not start a backend "
+            f"({first[:200]})",
+            "unset JAX_PLATFORMS, or name a backend this machine has (e.g. JAX_PLATFORMS=cpu)",
+        ) from None
+
+
+def _hours(text: str) -> float:
+    """--budget's value: hours > 0, or inf."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of hours > 0 (or inf)")
+    return value
 
 
 def _config_path(args) -> Path | None:
@@ -119,6 +229,15 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
         if name == chosen:
             command = importlib.import_module(module)
             command.add_arguments(p)
+            if name in RUNS:
+                p.add_argument(
+                    "--budget",
+                    type=_hours,
+                    default=DEFAULT_BUDGET_HOURS,
+                    metavar="HOURS",
+                    help="refuse a run whose estimate (from its first timed steps) is longer "
+                    f"(default {DEFAULT_BUDGET_HOURS:g}; inf: no limit)",
+                )
             p.set_defaults(_command=command.run, _name=name)
     return parser
 

@@ -17,6 +17,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from jgsmc.app.bounds import check_delay, check_joints, check_seed
 from jgsmc.app.errors import ConfigError
 from jgsmc.app.fields import (
     Field,
@@ -229,16 +230,22 @@ def builtin_config_path(name: str = "paper.toml") -> Path:
 def load_config(path: str | Path | None = None) -> Config:
     """Read and validate a TOML config; None reads the built-in paper.toml."""
     path = builtin_config_path() if path is None else Path(path)
+    return config_from_dict(read_toml(path), path)
+
+
+def read_toml(path: Path) -> dict:
+    """The parsed TOML of ``path``, within ``jgsmc.app.bounds``' file bounds."""
+    from jgsmc.app import bounds
+
+    text = bounds.read_config_text(path)
     try:
-        with open(path, "rb") as f:
-            doc = tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(str(path), "no such file", "check the path") from None
-    except OSError as e:
-        raise ConfigError(str(path), f"cannot be read ({e.strerror})") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
         raise ConfigError(str(path), f"is not valid TOML: {_one_line(e)}") from None
-    return config_from_dict(doc, path)
+    except RecursionError:
+        raise bounds.too_deep(str(path)) from None
+    bounds.check_depth(doc, str(path))
+    return doc
 
 
 def config_from_dict(doc: dict, path: str | Path | None = None) -> Config:
@@ -324,7 +331,7 @@ def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
         )
     solver = choice(t.get("solver", "rk4"), f"{where}.solver", METHODS)
     control = choice(t.get("control", "continuous"), f"{where}.control", CONTROL_MODES)
-    period, delay = _control_timing(t, where, dt, control)
+    period, delay = _control_timing(t, where, dt, horizon, control)
     t_window = number(
         t.get("t_window", horizon / 2), f"{where}.t_window", Field(False, bound=">= 0")
     )
@@ -349,7 +356,9 @@ def _simulation(t: dict, where: str) -> tuple[dict, Sim]:
     return raw, Sim(dt, steps, t_window, save=every, solver=Solver(solver), control=timing)
 
 
-def _control_timing(t: dict, where: str, dt: float, control: str) -> tuple[int, int]:
+def _control_timing(
+    t: dict, where: str, dt: float, horizon: float, control: str
+) -> tuple[int, int]:
     """(steps per control sample, samples of delay) of a sampled-and-held law."""
     given = number(
         t.get("control_period", dt), f"{where}.control_period", Field(False, bound="> 0")
@@ -362,6 +371,7 @@ def _control_timing(t: dict, where: str, dt: float, control: str) -> tuple[int, 
             "make control_period a multiple of dt",
         )
     delay = integer(t.get("control_delay", 0), f"{where}.control_delay", minimum=0)
+    check_delay(delay, period, dt, horizon, f"{where}.control_delay")
     if (period > 1 or delay) and control != "held":
         raise ConfigError(
             f"{where}.control",
@@ -401,6 +411,7 @@ def _plant(t: dict, where: str, path=None) -> dict:
     if "mass" not in t:
         raise ConfigError(f"{where}.mass", "is required", "add mass = [m1, m2, ...] (kg)")
     n = len(as_list(t["mass"], f"{where}.mass"))
+    check_joints(n, f"{where}.mass")
     if model == "two_link" and n != 2:
         raise ConfigError(
             f"{where}.mass",
@@ -448,9 +459,12 @@ def _chain_plant(t: dict, where: str, model: str, path) -> dict:
         out["convention"] = choice(
             t.get("convention", "standard"), f"{where}.convention", ("standard", "modified")
         )
+        links = t.get("links")
+        check_joints(len(links) if isinstance(links, list) else 0, f"{where}.links")
         out["links"] = _dh_links(t.get("links"), f"{where}.links")
     chain_model, params = _load_chain(out, where)
     n = chain_model.n
+    check_joints(n, f"{where}.model")
     for key, f in _CHAIN_PLANT.items():
         if key in t:
             out[key] = vector(t[key], f"{where}.{key}", n, f)
@@ -549,7 +563,7 @@ def _load_chain_x64(plant: dict, where: str):
 def _scenario(t: dict, where: str, n: int, chain: bool = False) -> dict:
     check_keys(t, tuple(_SCENARIO) + ("seed", "reference", "uncertainty"), where)
     out = _fields({k: v for k, v in t.items() if k in _SCENARIO}, _SCENARIO, where, n)
-    out["seed"] = integer(t.get("seed", 0), f"{where}.seed", minimum=0)
+    out["seed"] = check_seed(integer(t.get("seed", 0), f"{where}.seed", minimum=0), f"{where}.seed")
     out["reference"] = _reference(table(t, "reference", where), f"{where}.reference", n)
     unc = table(t, "uncertainty", where, required=False)
     schema = CHAIN_UNCERTAINTY_FIELDS if chain else UNCERTAINTY_FIELDS

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import os
 
+from jgsmc.app import bounds
 from jgsmc.app.errors import ConfigError
 
 INT32_MAX = 2**31 - 1
@@ -146,6 +147,8 @@ def check_simulate(cfg, controllers: int) -> None:
     sim = cfg.simulation
     limit = simulate_step_limit(cfg)
     check_steps(sim.steps, sim.dt, sim.horizon, "simulation.horizon", limit)
+    flops = controllers * sim.steps * bounds.step_flops(cfg.n_joints)
+    bounds.check_time_floor(flops, "simulation.horizon", f"{controllers} x {sim.steps:,} steps")
     traj = trajectory_bytes(cfg, sim.steps, sim.save.every, controllers)
     check_memory(
         2 * traj,
@@ -161,6 +164,9 @@ def check_montecarlo(cfg, samples: int, chunk_size: int, save_every: int, contro
     sim = cfg.simulation
     check_steps(sim.steps, sim.dt, sim.horizon, "simulation.horizon")
     n, saved = cfg.n_joints, sim.steps // save_every + 1
+    runs = f"{samples:,} samples x {controllers} controllers x {sim.steps:,} steps"
+    flops = samples * controllers * sim.steps * bounds.step_flops(n)
+    bounds.check_time_floor(flops, "montecarlo.samples", runs)
     drawn = 2.0 * samples * scenario_floats(cfg) * 8
     chunk = 2 * trajectory_bytes(cfg, sim.steps, save_every, min(chunk_size, samples))
     kept = 3.0 * controllers * samples * saved * 2 * n * 4
@@ -178,6 +184,10 @@ def check_tune(cfg, settings) -> None:
     """``jgsmc tune``: the tuning horizon's step index, the gradient's memory
     budget (remat_memory), and the before/after trajectories on the config's run."""
     check_steps(settings.steps, settings.dt, settings.horizon, "tuning.horizon")
+    o, batch = settings.optim, settings.data.train_batch
+    runs = f"{o.steps:,} steps of {batch} x {settings.steps:,}-step rollouts"
+    flops = o.steps * batch * settings.steps * bounds.step_flops(cfg.n_joints, gradient=True)
+    bounds.check_time_floor(flops, "tuning.optimizer.steps", runs)
     sim = cfg.simulation
     check_steps(sim.steps, sim.dt, sim.horizon, "simulation.horizon")
     batch = max(settings.data.train_batch, min(settings.data.test_batch, 64))

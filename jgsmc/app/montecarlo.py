@@ -28,7 +28,6 @@ import csv
 import hashlib
 import io
 import json
-import re
 import sys
 import warnings
 from pathlib import Path
@@ -36,6 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from jgsmc.app.bounds import check_seed, file_stem
 from jgsmc.app.errors import ConfigError
 from jgsmc.app.fields import check_keys, integer, type_name
 from jgsmc.app.runs import RESOLVED_CONFIG, atomic_write, read_manifest
@@ -88,6 +88,13 @@ def run(args) -> int:
     guards.check_montecarlo(
         cfg, study.samples, study.chunk_size, study.save_every, len(study.controllers)
     )
+    if study.samples > 1 and not study.sampler.dists and not study.noise:
+        print(
+            f"jgsmc: warning: montecarlo.distributions: nothing varies between samples (no "
+            f"distributions, no measurement noise): the {study.samples:,} samples are one "
+            "scenario; add [montecarlo.distributions], or set samples = 1",
+            file=sys.stderr,
+        )
     manifest = {
         "fingerprint": fingerprint(cfg),
         "samples": study.samples,
@@ -195,7 +202,7 @@ def load_study(cfg) -> Study:
         controllers=controllers,
         sampler=sampler,
         samples=integer(t.get("samples", 1000), "montecarlo.samples", 1),
-        seed=integer(t.get("seed", 0), "montecarlo.seed", 0),
+        seed=check_seed(integer(t.get("seed", 0), "montecarlo.seed", 0), "montecarlo.seed"),
         chunk_size=integer(t.get("chunk_size", 500), "montecarlo.chunk_size", 1),
         save_every=save_every,
         headline=_headline(t.get("headline", DEFAULT_HEADLINE)),
@@ -346,8 +353,7 @@ def _npz_bytes(arrays: dict) -> bytes:
 
 
 def chunk_path(out: Path, k: int, label: str, index: int) -> Path:
-    slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", label)
-    return out / "chunks" / f"c{k}-{slug}-{index:05d}.npz"
+    return out / "chunks" / f"c{k}-{file_stem(label)}-{index:05d}.npz"
 
 
 # ---------------------------------------------------------------------------
@@ -359,9 +365,8 @@ def run_chunks(study: Study, out: Path, manifest: dict, *, max_chunks=None, on_c
 
     max_chunks: stop, as Ctrl-C would, after computing that many; on_chunk(k,
     index) is called after each chunk written (a test hook)."""
-    from tqdm import tqdm
-
     from jgsmc.app import interrupt
+    from jgsmc.app.progress import Progress
     from jgsmc.app.runs import atomic_write, write_json
 
     scn = draw_samples(study)
@@ -378,15 +383,8 @@ def run_chunks(study: Study, out: Path, manifest: dict, *, max_chunks=None, on_c
         write_json(out / "manifest.json", manifest)
     todo = [(i, k) for i in range(len(study.chunks)) for k in range(len(study.controllers))]
     missing = [(i, k) for i, k in todo if not chunk_path(out, k, _labels(study)[k], i).is_file()]
-    bar = tqdm(
-        total=len(todo),
-        initial=len(todo) - len(missing),
-        unit="chunk",
-        desc="montecarlo",
-        file=sys.stderr,
-        disable=None,
-    )
-    with bar:
+    done = len(todo) - len(missing)
+    with Progress(len(todo), "montecarlo", "chunk", "montecarlo.samples", initial=done) as bar:
         for count, (i, k) in enumerate(missing):
             if max_chunks is not None and count >= max_chunks:
                 interrupt.request()

@@ -193,14 +193,14 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     """Redraw a run's figures."""
     from jgsmc.app.errors import ConfigError
+    from jgsmc.app.runfiles import read_trajectories
 
     path = args.run / "trajectories.npz"
     if not path.is_file():
         raise ConfigError(
             "RUN", f"{args.run} holds no trajectories.npz", "give a simulate run folder"
         )
-    with np.load(path) as z:
-        arrays = {k: z[k] for k in z.files}
+    arrays = read_trajectories(path)
     if args.only:
         names = [s.strip() for s in args.only.split(",")]
         known = [str(n) for n in arrays["names"]]

@@ -255,19 +255,20 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     """A finished run's tables, printed."""
-    import json
-
     from jgsmc.app.errors import ConfigError
+    from jgsmc.app.runfiles import damaged, read_json
 
     path = args.run / "metrics.json"
     if not path.is_file():
         raise ConfigError("RUN", f"{args.run} holds no metrics.json", "give a simulate run folder")
-    doc = json.loads(path.read_text())
-    rows, t_window = rows_from_document(doc), doc["meta"]["t_window"]
-    if args.format == "terminal":
-        print(terminal_table(rows, t_window))
-    else:
-        print(
-            markdown_report(rows, t_window) if args.format == "markdown" else to_csv(rows), end=""
-        )
+    doc = read_json(path)
+    try:  # a hand-edited file: a missing key, a string for a number, a list for a table
+        rows, t_window = rows_from_document(doc), float(doc["meta"]["t_window"])
+        if args.format == "terminal":
+            text = terminal_table(rows, t_window) + "\n"
+        else:
+            text = markdown_report(rows, t_window) if args.format == "markdown" else to_csv(rows)
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as e:
+        raise damaged(path, f"{type(e).__name__}: {' '.join(str(e).split())[:200]}") from None
+    print(text, end="")
     return 0

@@ -83,7 +83,6 @@ def _bound(cfg) -> float:
 # Steps per rollout segment: a few tenths of a second of a 2-link run, so
 # progress, its ETA and Ctrl-C's check come about every second at most.
 SEGMENT_STEPS = 2**15
-_REPORT_EVERY = 10.0  # s between progress lines when stderr is not a terminal
 
 
 def run_controllers(cfg) -> list:
@@ -93,11 +92,13 @@ def run_controllers(cfg) -> list:
     from jgsmc.app import config as C
     from jgsmc.app import interrupt
     from jgsmc.app.guards import run_sim
+    from jgsmc.app.progress import Progress
 
     plant, scenario, sim = C.build_plant(cfg), C.build_scenario(cfg), run_sim(cfg)
     specs = C.build_controllers(cfg)
     runs = []
-    with Progress(sim.steps * len(specs)) as progress:
+    total = sim.steps * len(specs)
+    with Progress(total, "simulate", "step", "simulation.horizon") as progress:
         for spec in specs:
             interrupt.check()
             start = time.perf_counter()
@@ -141,48 +142,6 @@ def segment_lengths(steps: int, every: int | None, target: int):
     yield from [per * unit] * full
     if rest:
         yield rest * unit
-
-
-class Progress:
-    """Steps done over all controllers: a tqdm bar with its ETA on a terminal;
-    elsewhere (a log) a plain line every ``_REPORT_EVERY`` seconds."""
-
-    def __init__(self, total: int):
-        from tqdm import tqdm
-
-        self.total, self.done, self.start, self.last = total, 0, time.perf_counter(), 0.0
-        self.bar = tqdm(
-            total=total,
-            unit="step",
-            unit_scale=True,
-            desc="simulate",
-            file=sys.stderr,
-            disable=not sys.stderr.isatty(),
-        )
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.bar.close()
-
-    def say(self, line: str) -> None:
-        if self.bar.disable:
-            print(line, file=sys.stderr, flush=True)
-        else:
-            self.bar.write(line, file=sys.stderr)
-
-    def update(self, steps: int) -> None:
-        self.bar.update(steps)
-        self.done += steps
-        now = time.perf_counter() - self.start
-        if self.bar.disable and now - self.last >= _REPORT_EVERY and self.done < self.total:
-            self.last = now
-            eta = now * (self.total - self.done) / self.done
-            self.say(
-                f"  {self.done / self.total:.0%} of {self.total:,} steps, "
-                f"{now:.0f} s so far, about {eta:.0f} s left"
-            )
 
 
 def _row(spec, result):

@@ -142,23 +142,26 @@ def _checkpoint_step(path: Path):
 
 @contextlib.contextmanager
 def progress_bar(steps: int, quiet: bool):
-    """An ``on_step`` callback drawing a tqdm bar on a terminal (none when piped);
+    """An ``on_step`` callback showing progress (``jgsmc.app.progress``: a bar, or lines in a log);
     it also stops the loop between steps once Ctrl-C or SIGTERM asked."""
-    from tqdm import tqdm
-
     from jgsmc.app import interrupt
+    from jgsmc.app.progress import Progress
 
-    bar = tqdm(total=steps, desc="tune", file=sys.stderr, disable=quiet or not sys.stderr.isatty())
+    bar = None
 
     def on_step(rec: dict) -> None:
-        bar.n = rec["step"] + 1
+        nonlocal bar
+        if bar is None:  # a resumed run starts at its checkpoint's step
+            bar = Progress(steps, "tune", "step", "tuning.optimizer.steps", rec["step"], quiet)
         bar.set_postfix(loss=f"{rec['loss']:.4g}", best=f"{rec['best']:.4g}")
+        bar.update(rec["step"] + 1 - bar.done)
         interrupt.check()
 
     try:
         yield on_step
     finally:
-        bar.close()
+        if bar is not None:
+            bar.bar.close()
 
 
 def tuned_spec(problem, theta):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+from jgsmc.app.bounds import check_seed
 from jgsmc.app.errors import ConfigError, config_errors
 from jgsmc.app.fields import Field, check_keys, choice, integer, number, table
 from jgsmc.controllers.base import HasLoopRates
@@ -351,6 +352,8 @@ def _data(t: dict) -> DataSpec:
             | {"fresh": bool},
         )
     )
+    for key in ("seed", "test_seed", "validation_seed"):
+        check_seed(getattr(spec, key), f"tuning.data.{key}")
     if spec.validation_batch < 0:
         raise ConfigError(
             "tuning.data.validation_batch",

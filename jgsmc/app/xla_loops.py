@@ -112,8 +112,9 @@ def _table(raw: dict, key: str) -> dict:
 def _peek(config: Path | None) -> dict:
     if config is None:
         return {}
-    try:
-        with open(config, "rb") as f:
-            return tomllib.load(f)
-    except (OSError, tomllib.TOMLDecodeError, ValueError):
+    from jgsmc.app.bounds import read_config_text
+
+    try:  # within the config file's bounds: a FIFO or /dev/zero is not read here either
+        return tomllib.loads(read_config_text(Path(config)))
+    except (OSError, tomllib.TOMLDecodeError, ValueError, RecursionError):
         return {}
