@@ -289,7 +289,14 @@ def test_matplotlib_warnings_are_one_line_without_source_paths(finished):
 def test_stdout_to_dev_full_or_closed_is_exit_1_with_one_line(finished):
     run, _ = finished
     with open("/dev/full", "w") as full:
-        r = run_jgsmc("report", str(run), stdout=full, stderr=subprocess.PIPE, capture_output=False)
+        r = subprocess.run(
+            [sys.executable, "-m", "jgsmc", "report", str(run)],
+            stdout=full,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=ENV,
+            timeout=120,
+        )
     assert r.returncode == 1 and r.stderr.count("\n") == 1, r.stderr
     assert "cannot write to standard output" in r.stderr
     r = subprocess.run(
