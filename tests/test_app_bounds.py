@@ -412,3 +412,47 @@ def test_main_restores_stdout_and_the_warning_hook(capsys):
     assert cli.main(["--version"]) == 0
     assert (sys.stdout, warnings.showwarning) == before
     assert capsys.readouterr().out.startswith("jgsmc ")
+
+
+# ---------------------------------------------------------------------------
+# End to end (slow): a long name in a Monte-Carlo run, a run past its budget
+
+
+def small_mc(name: str) -> str:
+    """configs/montecarlo.toml at 0.1 s, one passive controller named ``name``, 2 samples."""
+    head, _, tail = MC.partition("\n[montecarlo]")
+    head = re.sub(r"horizon = [0-9.]+", "horizon = 0.1", head)
+    head = re.sub(r"t_window = [0-9.]+", "t_window = 0.05", head)
+    head = head.split("[[controller]]")[0] + f'[[controller]]\nname = "{name}"\nlaw = "passive"\n'
+    tail = re.sub(r"\nsamples = \d+", "\nsamples = 2", tail)
+    tail = re.sub(r"\ncontrollers = \[[^\]]*\]", "", tail)
+    tail = re.sub(r"\nsave_every = \d+", "\nsave_every = 10", tail)
+    tail = re.sub(r"\nheadline = \[[^\]]*\]", "", tail)
+    return head + "\n[montecarlo]" + tail
+
+
+@pytest.mark.slow
+def test_a_monte_carlo_controller_of_a_300_character_name_runs(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(small_mc("G" * 300))
+    assert cli.main(["montecarlo", str(cfg), "--out", str(tmp_path / "o")]) == 0
+    (chunk,) = (tmp_path / "o" / "chunks").iterdir()
+    assert len(chunk.name) <= bounds.MAX_STEM + 20
+    assert "G" * 300 in (tmp_path / "o" / "metrics.csv").read_text()
+
+
+@pytest.mark.slow
+def test_a_tuning_run_past_its_budget_stops_after_its_first_timed_steps(tmp_path, capsys):
+    from helpers import small_config
+
+    opt = {"steps": 1000, "checkpoint_every": 500}
+    cfg = small_config(tmp_path, optimizer=opt, loss={"margin_weight": 0.0})
+    out = tmp_path / "o"
+    err = refused(
+        ["tune", str(cfg), "--out", str(out), "--budget", "1e-7"],
+        capsys,
+        "tuning.optimizer.steps: 999 steps at",
+        "past the budget of 1e-07 h",
+    )
+    assert "--budget inf" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["small.toml"]
