@@ -178,3 +178,36 @@ def paper_pair():
     same = {k: getattr(u, k) for k in ChainUncertainty._fields if k in u._fields}
     cu = no_chain_uncertainty(model)._replace(payload_mass=u.payload, **same)
     return scn, ChainPlant(model), scn._replace(nominal=p, uncertainty=cu)
+
+
+# Walking a parsed TOML document (the config fuzzes)
+
+
+def leaves(doc, path=()):
+    """(path, value) of every scalar and array in a TOML document, arrays' items too."""
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield from leaves(v, (*path, k))
+    elif isinstance(doc, list):
+        yield path, doc
+        for i, v in enumerate(doc):
+            yield from leaves(v, (*path, i))
+    else:
+        yield path, doc
+
+
+def tables(doc, path=()):
+    if isinstance(doc, dict):
+        yield path
+        for k, v in doc.items():
+            yield from tables(v, (*path, k))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            yield from tables(v, (*path, i))
+
+
+def set_at(doc, path, value):
+    node = doc
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value

@@ -15,6 +15,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from helpers import leaves, set_at, tables
 
 from jgsmc.app import cli
 from jgsmc.app.config import to_toml
@@ -22,29 +23,6 @@ from jgsmc.app.config import to_toml
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = {"simulate": "paper.toml", "montecarlo": "montecarlo.toml", "tune": "tune.toml"}
 PER_COMMAND = 50  # mutations drawn per command (150 in all)
-
-
-def leaves(doc, path=()):
-    """(path, value) of every scalar and array in a TOML document, arrays' items too."""
-    if isinstance(doc, dict):
-        for k, v in doc.items():
-            yield from leaves(v, (*path, k))
-    elif isinstance(doc, list):
-        yield path, doc
-        for i, v in enumerate(doc):
-            yield from leaves(v, (*path, i))
-    else:
-        yield path, doc
-
-
-def tables(doc, path=()):
-    if isinstance(doc, dict):
-        yield path
-        for k, v in doc.items():
-            yield from tables(v, (*path, k))
-    elif isinstance(doc, list):
-        for i, v in enumerate(doc):
-            yield from tables(v, (*path, i))
 
 
 def mutations(value):
@@ -67,13 +45,6 @@ def mutations(value):
     if isinstance(value, str):
         out += [("empty string", ""), ("unknown choice", value + "x")]
     return out
-
-
-def set_at(doc, path, value):
-    node = doc
-    for k in path[:-1]:
-        node = node[k]
-    node[path[-1]] = value
 
 
 def cases():

@@ -13,11 +13,10 @@ import argparse
 import importlib
 import os
 import sys
-import warnings
 from pathlib import Path
 
 from jgsmc import __version__
-from jgsmc.app import interrupt
+from jgsmc.app import interrupt, streams
 from jgsmc.app.bounds import DEFAULT_BUDGET_HOURS
 from jgsmc.app.errors import ConfigError
 from jgsmc.app.runs import RESOLVED_CONFIG, partial_path
@@ -50,78 +49,18 @@ RUNS = ("simulate", "montecarlo", "tune")
 BACKEND = RUNS + ("compare", "pareto")
 
 
-class StdoutError(Exception):
-    """Standard output could not be written (a full disk, /dev/full, a closed pipe)."""
-
-
-class _Stdout:
-    """sys.stdout, with a write error raised as ``StdoutError`` (told apart from
-    the run's own files' errors)."""
-
-    def __init__(self, stream):
-        self.stream = stream
-
-    def write(self, text: str) -> int:
-        try:
-            return self.stream.write(text)
-        except OSError as e:
-            raise StdoutError(e.strerror or str(e)) from None
-
-    def flush(self) -> None:
-        try:
-            self.stream.flush()
-        except OSError as e:
-            raise StdoutError(e.strerror or str(e)) from None
-
-    def __getattr__(self, name):
-        return getattr(self.stream, name)
-
-
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if sys.stdout is None:  # started with stdout closed: nothing it prints would be seen
         print("jgsmc: error: standard output is closed; redirect it (> FILE)", file=sys.stderr)
         return 1
-    stream, show = sys.stdout, warnings.showwarning
-    sys.stdout, warnings.showwarning = _Stdout(stream), _warning_line
-    _said.clear()
     try:
-        with interrupt.handling():  # Ctrl-C from here on: exit 130, never a traceback
-            code = _main(argv)
-            sys.stdout.flush()
-            return code
-    except StdoutError as e:
+        with streams.guarded(), interrupt.handling():  # Ctrl-C: exit 130, never a traceback
+            return _main(argv)
+    except streams.StdoutError as e:
         print(f"jgsmc: error: cannot write to standard output ({e})", file=sys.stderr)
-        _silence(stream)
+        streams.silence()
         return 1
-    finally:
-        sys.stdout, warnings.showwarning = stream, show
-
-
-_said: set[str] = set()
-
-
-def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
-    """A library's warning (matplotlib's, NumPy's) as one line, once, without the
-    source path and line Python's default shows."""
-    text = " ".join(str(message).split())
-    if "missing from" in text and "font" in text:  # matplotlib, one per character
-        text = "some characters of the names are not in matplotlib's font; figures show boxes"
-    if text not in _said:
-        _said.add(text)
-        print(f"jgsmc: warning: {text}", file=sys.stderr)
-
-
-def _silence(stream) -> None:
-    """After a write error on the process's own stdout: point it at /dev/null, so
-    that the interpreter's flush at exit does not fail again with a traceback."""
-    if stream is not sys.__stdout__:
-        return
-    try:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, stream.fileno())
-    except (OSError, ValueError):
-        pass
 
 
 def _main(argv: list[str]) -> int:

@@ -39,7 +39,9 @@ def read_json(path: Path) -> dict:
     except ConfigError as e:
         raise damaged(path, e.problem) from None
     except ValueError as e:
-        raise damaged(path, f"not JSON: {' '.join(str(e).split())}") from None
+        raise damaged(path, f"not JSON: {' '.join(str(e).split())[:200]}") from None
+    except RecursionError:
+        raise damaged(path, "nested too deep to be a run's JSON") from None
     if not isinstance(doc, dict):
         raise damaged(path, f"holds {type(doc).__name__}, not a JSON object")
     return doc
