@@ -44,9 +44,8 @@ Run folders are staged beside --out and moved into place only when complete;
 Run 'jgsmc COMMAND --help' for a command's options."""
 
 
-# Commands that run a timed job: they take --budget and need a JAX backend.
-RUNS = ("simulate", "montecarlo", "tune")
-BACKEND = RUNS + ("compare", "pareto")
+# Commands that run a job: they take --budget and need a JAX backend.
+RUNS = ("simulate", "montecarlo", "tune", "compare", "pareto")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -94,7 +93,7 @@ def _command(args) -> int:
     from jgsmc.app import bounds
 
     bounds.set_budget(getattr(args, "budget", DEFAULT_BUDGET_HOURS))
-    if args._name in BACKEND:
+    if args._name in RUNS:
         _probe_backend()  # before any lock, staging folder or file is made
     return args._command(args) or 0
 
@@ -174,8 +173,8 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
                     type=_hours,
                     default=DEFAULT_BUDGET_HOURS,
                     metavar="HOURS",
-                    help="refuse a run whose estimate (from its first timed steps) is longer "
-                    f"(default {DEFAULT_BUDGET_HOURS:g}; inf: no limit)",
+                    help="refuse a run estimated to take longer than HOURS "
+                    f"(default {DEFAULT_BUDGET_HOURS:g}; inf: no limit; docs/cli.md)",
                 )
             p.set_defaults(_command=command.run, _name=name)
     return parser
