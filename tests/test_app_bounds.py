@@ -442,17 +442,19 @@ def test_a_monte_carlo_controller_of_a_300_character_name_runs(tmp_path, capsys)
 
 
 @pytest.mark.slow
-def test_a_tuning_run_past_its_budget_stops_after_its_first_timed_steps(tmp_path, capsys):
+def test_a_tuning_run_in_a_log_shows_progress_and_stops_past_its_budget(
+    tmp_path, capsys, monkeypatch
+):
+    # stderr is not a terminal here: a progress line (every EVERY s, 0 here) after
+    # the first step; after the second, timed, the estimate is past the budget.
     from helpers import small_config
 
+    monkeypatch.setattr(progress, "EVERY", 0.0)
     opt = {"steps": 1000, "checkpoint_every": 500}
     cfg = small_config(tmp_path, optimizer=opt, loss={"margin_weight": 0.0})
-    out = tmp_path / "o"
-    err = refused(
-        ["tune", str(cfg), "--out", str(out), "--budget", "1e-7"],
-        capsys,
-        "tuning.optimizer.steps: 999 steps at",
-        "past the budget of 1e-07 h",
-    )
-    assert "--budget inf" in err
+    code = cli.main(["tune", str(cfg), "--out", str(tmp_path / "o"), "--budget", "1e-7"])
+    line, err = capsys.readouterr().err.splitlines()
+    assert code == 2 and line.startswith("  tune: 0% of 1,000 steps, "), (line, err)
+    assert err.startswith("jgsmc: error: tuning.optimizer.steps: 999 steps at ")
+    assert "past the budget of 1e-07 h" in err and "--budget inf" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["small.toml"]

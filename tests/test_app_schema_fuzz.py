@@ -194,10 +194,9 @@ def test_report_on_a_damaged_metrics_json_is_a_table_or_one_line(simulate_run):
     @given(damaged_json(text))
     def check(bad: str):
         with tempfile.TemporaryDirectory() as tmp:
-            run = Path(tmp) / "run"
+            run = Path(tmp) / "run"  # what report reads: the manifest and metrics.json
             run.mkdir()
-            for p in simulate_run.iterdir():
-                (run / p.name).write_bytes(p.read_bytes())
+            (run / "manifest.json").write_bytes((simulate_run / "manifest.json").read_bytes())
             (run / "metrics.json").write_text(bad)
             before = digest(Path(tmp))
             out, err = io.StringIO(), io.StringIO()
