@@ -188,7 +188,7 @@ def test_names_make_bounded_escaped_distinct_file_names(tmp_path):
     names = [chunk_path(tmp_path, 0, n, 3).name for n in (long_a, long_b, "../../x y", "PD")]
     assert all(len(n) <= bounds.MAX_STEM + 20 for n in names), names
     assert names[0] != names[1] and names[0] == chunk_path(tmp_path, 0, long_a, 3).name
-    assert names[2] == "c0-_.._x_y-00003.npz" and names[3] == "c0-PD-00003.npz"
+    assert names[2] == "c0-.._.._x_y-00003.npz" and names[3] == "c0-PD-00003.npz"
     for n in names:  # the file system takes each
         (tmp_path / n).write_bytes(b"")
 

@@ -15,9 +15,11 @@ bounds") lists them for users with how each is derived:
 - a control delay: at most the horizon, and at most ``MAX_DELAY`` samples
   (each sample of delay is one buffer of the step loop's carry,
   ``jgsmc.rollout.Sampled.queue``, so the compiled loop grows with it);
-- a run's time: once a unit of work (a step, a chunk, a segment) is timed,
-  the whole run's is estimated from it, and a run that would take longer than
-  the budget (``--budget``, hours) is refused, unless ``--budget inf``;
+- a run's time: before it starts, a floor from the operations its steps take
+  at least and the machine's peak rate (``check_time_floor``); once units of
+  work (steps, chunks, segments) are timed, the whole run's estimated from
+  them (``check_eta``). A run past the budget (``--budget``, hours) is
+  refused, unless ``--budget inf``;
 - file names made from user names: at most ``MAX_STEM`` characters, escaped,
   the rest replaced by a hash (``file_stem``).
 """
@@ -158,10 +160,11 @@ def check_delay(delay: int, period: int, dt: float, horizon: float, where: str) 
 
 
 def file_stem(name: str) -> str:
-    """A user's name as part of a file name: characters other than letters, digits,
-    '_', '.' and '-' become '_' (no '/', no leading '.'), and a name longer than
-    ``MAX_STEM`` keeps its first characters and a hash of the whole name."""
-    slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).lstrip(".") or "_"
+    """A user's name as part of a file name (after a prefix of the caller's):
+    characters other than letters, digits, '_', '.' and '-' become '_' (so no
+    '/'), and a name longer than ``MAX_STEM`` keeps its first characters and a
+    hash of the whole name."""
+    slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", name) or "_"
     if len(slug) <= MAX_STEM:
         return slug
     digest = hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:12]
