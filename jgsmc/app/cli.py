@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from pathlib import Path
 
 from jgsmc import __version__
-from jgsmc.app import interrupt
+from jgsmc.app import interrupt, streams
+from jgsmc.app.bounds import DEFAULT_BUDGET_HOURS
 from jgsmc.app.errors import ConfigError
 from jgsmc.app.runs import RESOLVED_CONFIG, partial_path
 
@@ -43,10 +45,22 @@ Run folders are staged beside --out and moved into place only when complete;
 Run 'jgsmc COMMAND --help' for a command's options."""
 
 
+# Commands that run a job: they take --budget and need a JAX backend.
+RUNS = ("simulate", "montecarlo", "tune", "compare", "pareto")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    with interrupt.handling():  # Ctrl-C from here on: exit 130, never a traceback
-        return _main(argv)
+    if sys.stdout is None:  # started with stdout closed: nothing it prints would be seen
+        print("jgsmc: error: standard output is closed; redirect it (> FILE)", file=sys.stderr)
+        return 1
+    try:
+        with streams.guarded(), interrupt.handling():  # Ctrl-C: exit 130, never a traceback
+            return _main(argv)
+    except streams.StdoutError as e:
+        print(f"jgsmc: error: cannot write to standard output ({e})", file=sys.stderr)
+        streams.silence()
+        return 1
 
 
 def _main(argv: list[str]) -> int:
@@ -77,7 +91,41 @@ def _command(args) -> int:
     from jgsmc.app import xla_loops
 
     xla_loops.apply(args._name, _config_path(args))
+    from jgsmc.app import bounds
+
+    bounds.set_budget(getattr(args, "budget", DEFAULT_BUDGET_HOURS))
+    if args._name in RUNS:
+        _probe_backend()  # before any lock, staging folder or file is made
     return args._command(args) or 0
+
+
+def _probe_backend() -> None:
+    """Start JAX's backend now, so that a missing one (``JAX_PLATFORMS=gpu`` on a
+    machine without) is one line, and XLA's own abort on bad ``XLA_FLAGS``
+    comes before the run folder's lock and staging folder exist."""
+    import jax
+
+    try:
+        jax.devices()
+    except RuntimeError as e:
+        first = next((line for line in str(e).splitlines() if line.strip()), "")
+        raise ConfigError(
+            "JAX_PLATFORMS",
+            f"is {os.environ.get('JAX_PLATFORMS', '')!r}: JAX could not start a backend "
+            f"({first[:200]})",
+            "unset JAX_PLATFORMS, or name a backend this machine has (e.g. JAX_PLATFORMS=cpu)",
+        ) from None
+
+
+def _hours(text: str) -> float:
+    """--budget's value: hours > 0, or inf."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of hours > 0 (or inf)")
+    return value
 
 
 def _config_path(args) -> Path | None:
@@ -120,6 +168,15 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
         if name == chosen:
             command = importlib.import_module(module)
             command.add_arguments(p)
+            if name in RUNS:
+                p.add_argument(
+                    "--budget",
+                    type=_hours,
+                    default=DEFAULT_BUDGET_HOURS,
+                    metavar="HOURS",
+                    help="refuse a run estimated to take longer than HOURS "
+                    f"(default {DEFAULT_BUDGET_HOURS:g}; inf: no limit; docs/cli.md)",
+                )
             p.set_defaults(_command=command.run, _name=name)
     return parser
 

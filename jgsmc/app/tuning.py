@@ -9,6 +9,7 @@ defaults and meanings are shown, commented, in configs/tune.toml.
 
 from __future__ import annotations
 
+from jgsmc.app.bounds import check_seed
 from jgsmc.app.errors import ConfigError, config_errors
 from jgsmc.app.fields import Field, check_keys, choice, integer, number, table
 from jgsmc.controllers.base import HasLoopRates
@@ -289,6 +290,8 @@ def _data(t: dict) -> DataSpec:
             | {"fresh": bool},
         )
     )
+    for key in ("seed", "test_seed", "validation_seed"):
+        check_seed(getattr(spec, key), f"tuning.data.{key}")
     if spec.validation_batch < 0:
         raise ConfigError(
             "tuning.data.validation_batch",
