@@ -15,9 +15,9 @@ import sys
 from pathlib import Path
 
 from jgsmc import __version__
-from jgsmc.app import interrupt
+from jgsmc.app import faults, interrupt
 from jgsmc.app.errors import ConfigError
-from jgsmc.app.runs import RESOLVED_CONFIG, partial_path
+from jgsmc.app.runs import DISK_ERRORS, RESOLVED_CONFIG, partial_path
 
 # command -> (module, one-line help)
 COMMANDS = {
@@ -49,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str]) -> int:
+    prefix = "jgsmc"
     try:
         args = build_parser(argv).parse_args(argv)
         if args._command is None:
@@ -57,13 +58,23 @@ def _main(argv: list[str]) -> int:
                 file=sys.stderr,
             )
             return 2
-        interrupt.set_prefix(f"jgsmc {args._name}")
+        prefix = f"jgsmc {args._name}"
+        interrupt.set_prefix(prefix)
+        if getattr(args, "out", None) is not None and not str(args.out):
+            raise ConfigError("--out", "is empty", "name a folder, or leave --out out")
+        faults.load()
         return int(interrupt.run(lambda: _command(args)))
     except SystemExit as e:  # argparse: --help, --version (0) and usage errors (2)
         return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     except ConfigError as e:
         print(f"jgsmc: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
+    except OSError as e:
+        if e.errno not in DISK_ERRORS:
+            raise
+        notes = "".join(f"; {n}" for n in getattr(e, "__notes__", ()))
+        print(f"{prefix}: error: cannot write {e.filename}: {e.strerror}{notes}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:  # outside interrupt.run (argument parsing, imports)
         print("jgsmc: interrupted; nothing was written", file=sys.stderr)
         return 130
@@ -73,8 +84,9 @@ def _command(args) -> int:
     """The chosen command, after choosing how XLA:CPU runs its loops (before JAX
     starts: XLA reads that once). In the worker thread of ``interrupt.run``, so a
     Ctrl-C during these imports is answered at once too."""
-    from jgsmc.app import xla_loops
+    from jgsmc.app import faults, xla_loops
 
+    faults.at("before-import")
     xla_loops.apply(args._name, _config_path(args))
     return args._command(args) or 0
 

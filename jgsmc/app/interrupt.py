@@ -68,6 +68,11 @@ def check() -> None:
         raise Interrupted
 
 
+def wait_requested(timeout: float) -> bool:
+    """Wait until a stop was requested (a signal's handler ran), at most ``timeout`` s."""
+    return _state.flag.wait(timeout)
+
+
 def request() -> None:
     """Ask the command to stop at its next ``check()``, as a signal would (test hook)."""
     _state.flag.set()
@@ -210,6 +215,7 @@ __all__ = [
     "remove_cleanup",
     "request",
     "requested",
+    "wait_requested",
     "handling",
     "run",
     "set_message",

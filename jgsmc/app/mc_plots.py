@@ -7,15 +7,11 @@ files. As in ``jgsmc.app.plots``, matplotlib's ``Figure`` is used without pyplot
 
 from __future__ import annotations
 
-import io
-from pathlib import Path
-
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
-from jgsmc.app.plots import DPI, controller_colours
-from jgsmc.app.runs import atomic_write
+from jgsmc.app.plots import controller_colours, save  # noqa: F401 (save: the commands' import)
 
 BAND = (5, 50, 95)
 
@@ -91,10 +87,3 @@ def ecdf_figure(columns: dict[str, dict[str, np.ndarray]], title: str) -> Figure
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
     return fig
-
-
-def save(fig: Figure, path: Path) -> None:
-    """PNG through ``atomic_write``: an interrupted run never leaves half a figure."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
-    atomic_write(Path(path), buf.getvalue())

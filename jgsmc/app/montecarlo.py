@@ -82,7 +82,7 @@ def run(args) -> int:
 
     folder = resumable_folder("montecarlo", args, lambda work: any((work / "chunks").glob("*.npz")))
     out = folder.out
-    cfg = C.load_config(_config_path(args, folder))
+    cfg = folder.as_final(C.load_config(_config_path(args, folder)))
     C.apply_precision(cfg)
     study = load_study(cfg)
     guards.check_montecarlo(
@@ -361,7 +361,7 @@ def run_chunks(study: Study, out: Path, manifest: dict, *, max_chunks=None, on_c
     index) is called after each chunk written (a test hook)."""
     from tqdm import tqdm
 
-    from jgsmc.app import interrupt
+    from jgsmc.app import faults, interrupt
     from jgsmc.app.runs import atomic_write, write_json
 
     scn = draw_samples(study)
@@ -373,11 +373,11 @@ def run_chunks(study: Study, out: Path, manifest: dict, *, max_chunks=None, on_c
             "the samples drawn now differ from the saved ones",
             "rerun without --resume (with --force)",
         )
-    if not (out / "samples.npz").is_file():
+    if not _whole(out / "samples.npz"):
         atomic_write(out / "samples.npz", _npz_bytes(flat))
         write_json(out / "manifest.json", manifest)
     todo = [(i, k) for i in range(len(study.chunks)) for k in range(len(study.controllers))]
-    missing = [(i, k) for i, k in todo if not chunk_path(out, k, _labels(study)[k], i).is_file()]
+    missing = [(i, k) for i, k in todo if not _whole(chunk_path(out, k, _labels(study)[k], i))]
     bar = tqdm(
         total=len(todo),
         initial=len(todo) - len(missing),
@@ -393,9 +393,32 @@ def run_chunks(study: Study, out: Path, manifest: dict, *, max_chunks=None, on_c
             interrupt.check()
             arrays = compute_chunk(study, study.controllers[k], scn, *study.chunks[i])
             atomic_write(chunk_path(out, k, study.controllers[k].label, i), _npz_bytes(arrays))
+            faults.at("after-chunk")
             bar.update()
             if on_chunk is not None:
                 on_chunk(k, i)
+
+
+def _whole(path: Path) -> bool:
+    """Whether ``path`` is a readable .npz. A damaged one (truncated, edited) is
+    deleted, with one warning line, and computed again: chunks are deterministic."""
+    import zipfile
+
+    if not path.is_file():
+        return False
+    try:
+        with np.load(path) as z:
+            for name in z.files:
+                z[name]  # reads it: a truncated or altered member fails its CRC here
+        return True
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        why = " ".join(str(e).split()) or type(e).__name__
+        print(
+            f"jgsmc montecarlo: warning: {path} is damaged ({why}); computing it again",
+            file=sys.stderr,
+        )
+        path.unlink()
+        return False
 
 
 def compute_chunk(study: Study, spec, scn, start: int, stop: int) -> dict[str, np.ndarray]:

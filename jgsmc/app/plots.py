@@ -12,6 +12,7 @@ nothing is drawn on screen (the Agg canvas renders the PNGs). No JAX here.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -160,9 +161,19 @@ def write_figures(folder: Path, arrays: dict) -> list[Path]:
     figures["overview.png"] = overview_figure(arrays)
     paths = []
     for name, fig in sorted(figures.items()):
-        fig.savefig(folder / name, dpi=DPI)
+        save(fig, folder / name)
         paths.append(folder / name)
     return paths
+
+
+def save(fig: Figure, path: Path) -> None:
+    """PNG through ``atomic_write``: an interrupted run never leaves half a figure,
+    and a symlink in the figure's place is replaced, never written through."""
+    from jgsmc.app.runs import atomic_write
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI)
+    atomic_write(Path(path), buf.getvalue())
 
 
 def select(arrays: dict, names: list[str]) -> dict:
@@ -186,7 +197,14 @@ def add_arguments(parser) -> None:
         "--out",
         type=Path,
         metavar="DIR",
-        help="where to write the figures (default: the run folder)",
+        help="where to write the figures (default: the run folder); a folder that "
+        "holds files is refused without --force",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="write the figures into a --out DIR that holds files (replacing figures of "
+        "the same names, keeping every other file)",
     )
 
 
@@ -209,7 +227,24 @@ def run(args) -> int:
                 raise ConfigError("--only", f"no controller named {n!r}", f"choose from {known}")
         arrays = select(arrays, names)
     out = args.out or args.run
-    out.mkdir(parents=True, exist_ok=True)
+    if args.out is not None:
+        _check_out(args.out, args.force)
     for p in write_figures(out, arrays):
         print(p)
     return 0
+
+
+def _check_out(out: Path, force: bool) -> None:
+    """--out DIR follows the run folders' rule: a folder holding files is not
+    written into without --force, and --force deletes nothing."""
+    from jgsmc.app.errors import ConfigError
+
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", f"{out} exists and is not a folder", "choose another path")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise ConfigError(
+            "--out",
+            f"{out} already holds files",
+            "pass --force to write the figures among them (other files are kept), "
+            "or choose another --out",
+        )

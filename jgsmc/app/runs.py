@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import errno
+import glob
 import hashlib
 import json
 import os
@@ -40,7 +42,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from jgsmc.app import interrupt
+from jgsmc.app import faults, interrupt
 from jgsmc.app.errors import ConfigError
 
 MANIFEST = "manifest.json"
@@ -134,11 +136,19 @@ class RunFolder:
         """Refuse every bad target (see the module docstring); writes nothing."""
         out = self.out
         _check_parent(out)
+        if out.is_symlink():
+            raise ConfigError(
+                "--out",
+                f"{out} is a symbolic link; a run folder is replaced by renaming, "
+                "which would replace the link, not the folder it points to",
+                f"pass the folder itself: --out {os.path.realpath(out)}",
+            )
         if out.exists() and not out.is_dir():
             raise ConfigError("--out", f"{out} exists and is not a folder", "choose another path")
         owner = _live_owner(self.lock)
         if owner is not None:
             raise ConfigError("--out", _in_use(out, owner), _in_use_fix(self.lock))
+        _recover_aside(out)
         if self.resume:
             self._check_resume()
             return
@@ -170,6 +180,7 @@ class RunFolder:
                     "move its files away or choose another --out",
                 )
             self._check_config_outside(out)
+            _check_only_own_files(out)
 
     def _check_resume(self) -> None:
         out, m = self.out, read_manifest(self.partial)
@@ -201,6 +212,7 @@ class RunFolder:
                     "pass --force to replace it when the resumed run is complete",
                 )
             self._check_config_outside(out)
+            _check_only_own_files(out)
 
     def _check_config_outside(self, out: Path) -> None:
         if self.config is None:
@@ -216,6 +228,18 @@ class RunFolder:
     def saved_config(self) -> Path:
         """The interrupted run's config (for --resume without CONFIG)."""
         return self.partial / RESOLVED_CONFIG
+
+    def as_final(self, cfg):
+        """``cfg`` with its path as it will be once the run is in place: a --resume
+        reads the saved config from the staging folder, which becomes --out."""
+        import dataclasses
+
+        path = Path(cfg.path) if cfg.path else None
+        if path is None or Path(os.path.abspath(path.parent)) != Path(
+            os.path.abspath(self.partial)
+        ):
+            return cfg
+        return dataclasses.replace(cfg, path=self.out / path.name)
 
     def manifest(self) -> dict | None:
         """The staging folder's manifest (the interrupted run's, with --resume)."""
@@ -248,11 +272,16 @@ class RunFolder:
     def publish(self) -> Path:
         """Mark the run complete and move it into place (the old run aside, then deleted)."""
         with interrupt.WRITE_LOCK:
+            if self.out.exists():  # files added to the old run while this one ran
+                _check_only_own_files(self.out)
             doc = read_manifest(self.partial) or {"jgsmc_run": self.command}
-            doc.update(state="complete", finished=_now())
+            files = sorted({*own_files(self.partial), MANIFEST})
+            doc.update(state="complete", finished=_now(), files=files)
             write_json(self.partial / MANIFEST, doc)
+            faults.at("before-replace", self.out)
+            interrupt.check()  # a stop asked by now leaves the old run in place
             if self.out.exists():
-                aside = self.out.with_name(f".{self.out.name}.old-{os.getpid()}")
+                aside = aside_path(self.out, os.getpid())
                 self.out.rename(aside)
                 self.partial.rename(self.out)
                 shutil.rmtree(aside, ignore_errors=True)
@@ -281,10 +310,22 @@ class RunFolder:
         work = self.begin(extra)
         try:
             yield work
-        except BaseException:
+            self.publish()
+        except BaseException as e:
             self.abandon()
+            if isinstance(e, OSError) and e.errno in DISK_ERRORS:
+                e.add_note(self._kept_note())
             raise
-        self.publish()
+
+    def _kept_note(self) -> str:
+        """After a disk error: what was kept, and how to go on."""
+        untouched = f" ({self.out} is untouched)" if self.out.exists() else ""
+        if not self.kept():
+            return f"nothing was kept{untouched}"
+        return (
+            f"the finished work is kept in {self.partial}{untouched}; free some space, "
+            f"then continue with: jgsmc {self.command} --out {self.out} --resume"
+        )
 
     def _make_parents(self) -> None:
         missing, p = [], self.out.parent
@@ -330,6 +371,61 @@ class RunFolder:
             self._locked = False
 
 
+def own_files(folder: Path) -> list[str]:
+    """Every file under ``folder``, as paths relative to it (a symlink counts as a file)."""
+    folder = Path(folder)
+    return [p.relative_to(folder).as_posix() for p in folder.rglob("*") if not p.is_dir()]
+
+
+def foreign_files(folder: Path) -> list[str]:
+    """The files of a run folder its manifest does not list: not written by jgsmc
+    (a user's notes). A run from before manifests listed files has none."""
+    listed = (read_manifest(folder) or {}).get("files")
+    if not isinstance(listed, list):
+        return []
+    return sorted(set(own_files(folder)) - set(listed))
+
+
+def _check_only_own_files(out: Path) -> None:
+    """--force replaces only what jgsmc wrote: refuse a run holding other files."""
+    other = foreign_files(out)
+    if other:
+        shown = ", ".join(other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
+        raise ConfigError(
+            "--force",
+            f"{out} also holds files jgsmc did not write ({shown}); --force would delete them",
+            "move them out of the run folder first",
+        )
+
+
+def aside_path(out: Path, pid: int) -> Path:
+    """Where ``publish()`` puts the old run while the new one is moved in."""
+    return out.with_name(f".{out.name}.old-{pid}")
+
+
+def _recover_aside(out: Path) -> None:
+    """A process killed inside ``publish()`` leaves the old run renamed aside: delete
+    it if the new run is in place, else put it back (the new one stays staged)."""
+    for aside in out.parent.glob(f".{glob.escape(out.name)}.old-*"):
+        pid = aside.name.rpartition("-")[2]
+        if not pid.isdigit() or _pid_alive(int(pid)) or not is_run_folder(aside):
+            continue
+        if out.exists() or out.is_symlink():
+            shutil.rmtree(aside, ignore_errors=True)
+        else:
+            aside.rename(out)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # alive, another user's
+    return True
+
+
 def _check_parent(out: Path) -> None:
     """The folder the run folder will be created in must exist or be creatable, and
     be writable: found out now, not after minutes of simulation."""
@@ -367,15 +463,8 @@ def _live_owner(lock: Path) -> dict | None:
         if time.time() - lock.stat().st_mtime > 60:
             return None
         return {"pid": "?", "host": "?", "command": "?", "since": "?"}
-    if host == socket.gethostname():
-        if pid == os.getpid():
-            return None
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return None
-        except PermissionError:
-            pass  # alive, another user's
+    if host == socket.gethostname() and (pid == os.getpid() or not _pid_alive(pid)):
+        return None
     return info
 
 
@@ -401,11 +490,24 @@ def _version() -> str:
     return __version__
 
 
+# A full disk, a file-size limit (ulimit -f), a quota, a failing disk: said in one
+# line (jgsmc.app.cli), never a traceback, and the run is not marked finished.
+DISK_ERRORS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EIO})
+
+
 def atomic_write(path: Path, data: str | bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file and an atomic rename,
-    holding ``interrupt.WRITE_LOCK`` (an interruption waits for it)."""
+    holding ``interrupt.WRITE_LOCK`` (an interruption waits for it). Once a stop
+    was requested nothing more is written (``Interrupted``). A disk error is
+    raised as an ``OSError`` naming ``path``, with no temporary file left."""
     with interrupt.WRITE_LOCK:
-        _atomic_write(Path(path), data)
+        interrupt.check()
+        try:
+            _atomic_write(Path(path), data)
+        except OSError as e:
+            if e.errno not in DISK_ERRORS:
+                raise
+            raise OSError(e.errno, e.strerror, str(path)) from None
 
 
 def _atomic_write(path: Path, data: str | bytes) -> None:
@@ -414,11 +516,14 @@ def _atomic_write(path: Path, data: str | bytes) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
         with os.fdopen(fd, mode) as f:
-            f.write(data)
+            half = len(data) // 2
+            f.write(data[:half])
+            faults.at("write", path)  # a test's fault lands inside the write
+            f.write(data[half:])
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600
-        os.replace(tmp, path)
+        os.replace(tmp, path)  # a symlink at path is replaced, never followed
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)

@@ -38,7 +38,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from jgsmc.app import config as C
-    from jgsmc.app import guards, interrupt
+    from jgsmc.app import faults, guards, interrupt
     from jgsmc.app.runs import RESOLVED_CONFIG, atomic_write, fingerprint, resumable_folder
     from jgsmc.app.tuning import build_problem, parse_tuning, say_diagonal_start, solve
 
@@ -48,7 +48,7 @@ def run(args) -> int:
         path = args.config
     else:
         path = folder.saved_config() if args.resume else C.builtin_config_path("tune.toml")
-    cfg = C.load_config(path)
+    cfg = folder.as_final(C.load_config(path))
     settings = parse_tuning(cfg)
     guards.check_tune(cfg, settings)
     C.apply_precision(cfg)
@@ -61,6 +61,8 @@ def run(args) -> int:
             "resume with the same config (or without CONFIG: the saved one), "
             "or start over with --force",
         )
+    if args.resume:
+        _check_checkpoint(folder.partial / CHECKPOINT, out)
     if args.check:
         say_diagonal_start(problem)
         print(
@@ -85,6 +87,7 @@ def run(args) -> int:
     def on_checkpoint(text: str) -> None:
         atomic_write(ckpt, text)
         saved["step"] = _checkpoint_step(ckpt)
+        faults.at("after-checkpoint")
 
     interrupt.set_message(interrupted)
     with folder.staged({"fingerprint": fp}) as work:
@@ -129,6 +132,27 @@ def _pick_text(pick: dict) -> str:
 
 def _untouched(out: Path) -> str:
     return f" ({out} is untouched)" if out.exists() else ""
+
+
+def _check_checkpoint(path: Path, out: Path) -> None:
+    """A damaged checkpoint (truncated, edited) is refused before any work: the
+    steps it held cannot be recomputed from anything else in the folder."""
+    import json
+
+    if not path.exists():
+        return  # interrupted before the first checkpoint: --resume starts at step 0
+    try:
+        doc = json.loads(path.read_text())
+        ok = isinstance(doc, dict) and {"spec", "state", "best_theta", "step"} <= set(doc)
+        why = "" if ok else "not a tuning checkpoint"
+    except (OSError, ValueError) as e:
+        why = " ".join(str(e).split())
+    if why:
+        raise ConfigError(
+            "--resume",
+            f"the checkpoint {path} is damaged ({why})",
+            f"start the run over with: jgsmc tune CONFIG --out {out} --force",
+        )
 
 
 def _checkpoint_step(path: Path):
