@@ -11,7 +11,6 @@ import os
 import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -342,9 +341,8 @@ def test_size_guards_refuse_in_one_line_before_any_work(
     text = PAPER.replace(old, new, 1)
     assert text != PAPER
     cfg = write(tmp_path / "big.toml", text)
-    start = time.perf_counter()
+    # Before any work: no_compute fails the test if a simulation starts (no clock).
     err = refused(["simulate", str(cfg), "--out", str(tmp_path / "o")], capsys, needle)
-    assert time.perf_counter() - start < 5
     assert "steps" in err or "needs about" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["big.toml"]
 
@@ -491,3 +489,148 @@ def test_a_diverging_monte_carlo_controller_is_counted_without_numpy_warnings(tm
     out, err = capfd.readouterr()
     assert "unstable: 4 of 4 samples diverged or non-finite" in out, out
     assert "Warning" not in err and ".py:" not in err, err
+
+
+# ---------------------------------------------------------------------------
+# 9. Nothing written outside the run folder, nothing of the user's lost (issue #36)
+
+
+@pytest.fixture(scope="module")
+def finished_simulate(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("sim")
+    cfg = write(d / "c.toml", short_paper())
+    assert cli.main(["simulate", str(cfg), "--out", str(d / "run")]) == 0
+    return d / "run"
+
+
+def test_a_finished_run_lists_its_own_files_in_its_manifest(finished_simulate):
+    files = json.loads((finished_simulate / "manifest.json").read_text())["files"]
+    assert files == sorted(listing(finished_simulate)) and "trajectories.npz" in files
+
+
+def test_plot_replaces_a_symlinked_figure_and_never_writes_through_it(
+    finished_simulate, tmp_path, capsys
+):
+    run = tmp_path / "run"
+    run.mkdir()
+    for name, data in listing(finished_simulate).items():
+        (run / name).write_bytes(data)
+    victim = write(tmp_path / "victim.txt", "the user's file\n")
+    (run / "overview.png").unlink()
+    (run / "overview.png").symlink_to(victim)
+    assert cli.main(["plot", str(run)]) == 0
+    assert victim.read_text() == "the user's file\n"
+    assert not (run / "overview.png").is_symlink()
+    assert (run / "overview.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "victim.txt"]
+
+
+def test_plot_out_a_folder_of_the_users_files_is_refused_without_force(
+    finished_simulate, tmp_path, capsys
+):
+    mine = tmp_path / "figures"
+    mine.mkdir()
+    for name in ("fig1_tracking_joint1.png", "overview.png", "notes.txt"):
+        write(mine / name, f"my {name}\n")
+    before = listing(mine)
+    refused(["plot", str(finished_simulate), "--out", str(mine)], capsys, "--force", str(mine))
+    assert listing(mine) == before
+    # With --force the figures are written among them and every other file is kept.
+    assert cli.main(["plot", str(finished_simulate), "--out", str(mine), "--force"]) == 0
+    assert (mine / "notes.txt").read_bytes() == before["notes.txt"]
+    assert (mine / "overview.png").read_bytes()[:4] == b"\x89PNG"
+    # A missing or empty --out needs no --force.
+    assert cli.main(["plot", str(finished_simulate), "--out", str(tmp_path / "new" / "f")]) == 0
+    assert (tmp_path / "new" / "f" / "overview.png").is_file()
+
+
+def fake_listed_run(folder: Path, command: str) -> dict:
+    """A finished run whose manifest lists its files, as jgsmc writes it now."""
+    fake_run(folder, command, files=3)
+    doc = {"jgsmc_run": command, "state": "complete"}
+    doc["files"] = sorted([*listing(folder), "manifest.json"])
+    (folder / "manifest.json").write_text(json.dumps(doc))
+    return listing(folder)
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_force_on_a_run_holding_the_users_notes_is_refused_naming_them(
+    command, tmp_path, capsys, no_compute
+):
+    cfg = COMMANDS[command](tmp_path)
+    out = tmp_path / "run"
+    fake_listed_run(out, command)
+    write(out / "NOTES.txt", "what I saw\n")
+    before = listing(out)
+    refused([command, str(cfg), "--out", str(out), "--force"], capsys, "NOTES.txt", "move them")
+    assert listing(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "run"]
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_force_through_a_symlink_is_refused_and_leaves_no_debris(
+    command, tmp_path, capsys, no_compute
+):
+    cfg = COMMANDS[command](tmp_path)
+    real = tmp_path / "real"
+    before = fake_listed_run(real, command)
+    (tmp_path / "link").symlink_to(real)
+    refused([command, str(cfg), "--out", str(tmp_path / "link"), "--force"], capsys, str(real))
+    assert (tmp_path / "link").is_symlink() and listing(real) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "link", "real"]
+
+
+def dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_a_run_left_renamed_aside_by_a_kill_is_put_back(tmp_path, capsys, no_compute):
+    """Killed between publish()'s two renames: the old run is back in place before
+    anything else is decided; after the second rename, the aside copy is deleted."""
+    cfg = COMMANDS["simulate"](tmp_path)
+    out = tmp_path / "run"
+    before = fake_listed_run(tmp_path / f".run.old-{dead_pid()}", "simulate")
+    refused(["simulate", str(cfg), "--out", str(out)], capsys, "already holds results")
+    assert listing(out) == before
+    fake_listed_run(tmp_path / f".run.old-{dead_pid()}", "simulate")
+    refused(["simulate", str(cfg), "--out", str(out)], capsys, "already holds results")
+    assert listing(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "run"]
+
+
+@pytest.mark.parametrize("command", [*sorted(COMMANDS), "plot"])
+def test_an_empty_out_is_refused(command, tmp_path, capsys, no_compute, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = COMMANDS.get(command, lambda tmp: tmp)(tmp_path)
+    refused([command, str(cfg), "--out", ""], capsys, "--out", "is empty")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ([] if command == "plot" else ["c.toml"])
+
+
+def test_a_damaged_chunk_is_computed_again_on_resume(tmp_path, capsys):
+    """A truncated chunk file in an interrupted run: --resume warns in one line naming
+    it, computes it again (chunks are deterministic) and ends as an uninterrupted run,
+    whose summary names the final folder's config, not the staging folder's."""
+    cfg = write(tmp_path / "mc.toml", small_mc())
+    out = tmp_path / "run"
+    assert cli.main(["montecarlo", str(cfg), "--out", str(out), "--max-chunks", "2"]) == 130
+    chunk = sorted((partial_path(out) / "chunks").glob("*.npz"))[1]
+    chunk.write_bytes(chunk.read_bytes()[:1000])
+    capsys.readouterr()
+    assert cli.main(["montecarlo", "--out", str(out), "--resume"]) == 0
+    warned = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warned) == 1 and chunk.name in warned[0] and "again" in warned[0], warned
+    assert cli.main(["montecarlo", str(cfg), "--out", str(tmp_path / "ref")]) == 0
+    for name in ("metrics.csv", "summary.md", "chunks/" + chunk.name):
+        assert (out / name).read_bytes() == (tmp_path / "ref" / name).read_bytes(), name
+    study = json.loads((out / "summary.json").read_text())["study"]
+    assert study["config"] == str(out / "config.resolved.toml")
+
+
+def test_a_damaged_checkpoint_is_refused_saying_what_to_do(tmp_path, capsys, no_compute):
+    out = interrupted_partial(tmp_path, "tune", TUNE)
+    write(partial_path(out) / "checkpoint.json", '{"spec": {"lr": 0.0')
+    before = listing(partial_path(out))
+    refused(["tune", "--out", str(out), "--resume"], capsys, "checkpoint", "damaged", "--force")
+    assert listing(partial_path(out)) == before

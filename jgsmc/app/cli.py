@@ -32,7 +32,8 @@ COMMANDS = {
 DESCRIPTION = "Simulate, stress-test and tune sliding-mode controllers of robot manipulators."
 EPILOG = """exit status:
   0    done
-  1    a bug: a traceback (please report it)
+  1    a disk error writing the run (one line; the run is not marked finished);
+       otherwise a bug: a traceback (please report it)
   2    bad input: one line on stderr naming the field and the fix; nothing written
   130  interrupted (Ctrl-C or SIGTERM): what was kept and how to resume is printed
 

@@ -21,7 +21,9 @@ process signals itself, as Ctrl-C or SIGTERM would, and waits until the
 handler has seen it, so nothing after this point is written), ``enospc`` /
 ``efbig`` / ``eio`` (the OSError a full disk, a file-size limit or a failing
 disk gives), ``ready`` (prints ``jgsmc: fault: ready POINT`` on stderr and
-goes on: a handshake for a test that sends the signal itself).
+goes on: a handshake for a test that sends the signal itself), ``pause``
+(prints the same line, then waits there for Ctrl-C or SIGTERM: the run holds
+its lock and staging folder while the test looks).
 
 Only the app layer calls ``at()``; the kernel never sees a fault.
 """
@@ -39,7 +41,8 @@ ENV = "JGSMC_FAULT"
 POINTS = ("before-import", "write", "after-chunk", "after-checkpoint", "before-replace")
 SIGNALS = {"kill": signal.SIGKILL, "sigint": signal.SIGINT, "term": signal.SIGTERM}
 ERRORS = {"enospc": errno.ENOSPC, "efbig": errno.EFBIG, "eio": errno.EIO}
-ACTIONS = (*SIGNALS, *ERRORS, "ready")
+ACTIONS = (*SIGNALS, *ERRORS, "ready", "pause")
+_PAUSE = 600.0  # s: a paused run whose test never signals it goes on after this
 
 _armed: tuple[str, int, str] | None = None  # (point, n, action) of this command
 _seen: dict[str, int] = {}
@@ -79,14 +82,16 @@ def at(point: str, path: object = None) -> None:
 
 
 def _fire(point: str, action: str, path: object) -> None:
-    if action == "ready":
+    from jgsmc.app import interrupt
+
+    if action in ("ready", "pause"):
         print(f"jgsmc: fault: ready {point}", file=sys.stderr, flush=True)
+        if action == "pause":
+            interrupt.wait_requested(timeout=_PAUSE)
     elif action in ERRORS:
         code = ERRORS[action]
         raise OSError(code, os.strerror(code), None if path is None else str(path))
     else:
-        from jgsmc.app import interrupt
-
         os.kill(os.getpid(), SIGNALS[action])
         # The handler runs in the main thread: wait for it, so that this worker
         # writes nothing more (atomic_write refuses once a stop is requested).
