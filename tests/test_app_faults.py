@@ -24,8 +24,11 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def failed_on_disk(capsys, command: str, file: str, why: str) -> str:
+    """The command's one line (its last; simulate's progress lines come before)."""
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "Traceback" not in err, err
+    lines = err.strip().splitlines()
+    assert "Traceback" not in err and [x for x in lines if x.startswith("jgsmc")] == lines[-1:], err
+    err = lines[-1]
     assert err.startswith(f"jgsmc {command}: error: cannot write ") and file in err, err
     assert why in err, err
     return err

@@ -229,16 +229,7 @@ def test_simulate_sigterm_before_the_final_replace_leaves_the_old_run_whole(tmp_
     moved into place: exit 130, the old run byte-identical, no staging folder, no
     lock, no renamed-aside copy."""
     (tmp_path / "c.toml").write_text(short_paper())
-    env_plain = env(None)
-    done = subprocess.run(
-        [sys.executable, "-m", "jgsmc", "simulate", "c.toml", "--out", "out"],
-        cwd=tmp_path,
-        env=env_plain,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr
+    assert cli.main(["simulate", str(tmp_path / "c.toml"), "--out", str(tmp_path / "out")]) == 0
     before = listing(tmp_path / "out")
     argv = ["simulate", "c.toml", "--out", "out", "--force"]
     code, err = run(argv, tmp_path, "before-replace:term")

@@ -61,8 +61,12 @@ def _main(argv: list[str]) -> int:
             return 2
         prefix = f"jgsmc {args._name}"
         interrupt.set_prefix(prefix)
-        if getattr(args, "out", None) is not None and not str(args.out):
-            raise ConfigError("--out", "is empty", "name a folder, or leave --out out")
+        if "--out=" in argv or any(
+            a == "--out" and not b for a, b in zip(argv, argv[1:], strict=False)
+        ):
+            raise ConfigError(
+                "--out", "is empty", "name a folder, or leave --out out for the default"
+            )
         faults.load()
         return int(interrupt.run(lambda: _command(args)))
     except SystemExit as e:  # argparse: --help, --version (0) and usage errors (2)

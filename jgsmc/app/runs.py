@@ -374,7 +374,8 @@ class RunFolder:
 def own_files(folder: Path) -> list[str]:
     """Every file under ``folder``, as paths relative to it (a symlink counts as a file)."""
     folder = Path(folder)
-    return [p.relative_to(folder).as_posix() for p in folder.rglob("*") if not p.is_dir()]
+    paths = folder.rglob("*")  # not into a linked folder
+    return [p.relative_to(folder).as_posix() for p in paths if p.is_symlink() or not p.is_dir()]
 
 
 def foreign_files(folder: Path) -> list[str]:
