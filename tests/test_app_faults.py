@@ -121,35 +121,46 @@ def test_simulate_disk_error_in_its_last_write_keeps_the_old_run(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "out"]
 
 
+# The child sets its own limit, then runs the command (no preexec_fn: a fork of
+# this multithreaded process).
+CAPPED = (
+    "import resource, runpy, sys; "
+    "resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, 40_000)); "
+    "sys.argv = ['jgsmc', *sys.argv[1:]]; runpy.run_module('jgsmc', run_name='__main__')"
+)
+
+
 @pytest.mark.slow
 def test_a_file_size_limit_in_a_child_process_is_one_line_and_resumable(tmp_path):
-    """ulimit -f 40 KB: every chunk (under 10 KB) is written, the first figure is not.
-    Exit 1, 'File too large' naming it, the 4 chunks kept; --resume without the limit
-    completes the run."""
-    import resource
-
+    """ulimit -f 40 KB (RLIMIT_FSIZE): the 4 chunks (under 10 KB each) are written, the
+    report's larger files are not. Exit 1, 'File too large' naming the file, the 4
+    chunks kept; --resume without the limit completes the run."""
     (tmp_path / "c.toml").write_text(mc_text())
-    limit = 40_000
-
-    def cap():
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_") and k != "JGSMC_FAULT"}
     env |= {"PYTHONPATH": str(ROOT), "PYTHONDONTWRITEBYTECODE": "1"}
-    argv = [sys.executable, "-m", "jgsmc", "montecarlo", "c.toml", "--out", "out"]
+    argv = ["montecarlo", "c.toml", "--out", "out"]
     done = subprocess.run(
-        argv, cwd=tmp_path, env=env, preexec_fn=cap, capture_output=True, text=True, timeout=600
+        [sys.executable, "-c", CAPPED, *argv],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert done.returncode == 1, done.stderr
     err = done.stderr
     assert err.count("\n") == 1 and "Traceback" not in err, err
-    assert re.match(r"jgsmc montecarlo: error: cannot write \S+\.png: File too large; ", err), err
-    assert "jgsmc montecarlo --out out --resume" in err, err
+    assert re.match(
+        r"jgsmc montecarlo: error: cannot write \.out\.partial/[^/ ]+: File too large; "
+        r"the finished work is kept in \.out\.partial; ",
+        err,
+    ), err
+    assert err.rstrip().endswith("jgsmc montecarlo --out out --resume"), err
     chunks = names(tmp_path / ".out.partial" / "chunks")
     assert len(chunks) == 4 and all(c.endswith(".npz") for c in chunks), chunks
     assert sorted(p.name for p in tmp_path.iterdir()) == [".out.partial", "c.toml"]
     resumed = subprocess.run(
-        [*argv[:4], "--out", "out", "--resume"],
+        [sys.executable, "-m", "jgsmc", "montecarlo", "--out", "out", "--resume"],
         cwd=tmp_path,
         env=env,
         capture_output=True,
