@@ -614,8 +614,8 @@ def test_a_damaged_chunk_is_computed_again_on_resume(tmp_path, capsys):
     whose summary names the final folder's config, not the staging folder's."""
     cfg = write(tmp_path / "mc.toml", small_mc())
     out = tmp_path / "run"
-    assert cli.main(["montecarlo", str(cfg), "--out", str(out), "--max-chunks", "2"]) == 130
-    chunk = sorted((partial_path(out) / "chunks").glob("*.npz"))[1]
+    assert cli.main(["montecarlo", str(cfg), "--out", str(out), "--max-chunks", "1"]) == 130
+    (chunk,) = (partial_path(out) / "chunks").glob("*.npz")  # chunk 1 of 2
     chunk.write_bytes(chunk.read_bytes()[:1000])
     capsys.readouterr()
     assert cli.main(["montecarlo", "--out", str(out), "--resume"]) == 0

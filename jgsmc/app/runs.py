@@ -7,7 +7,8 @@ docs/cli.md ("Run folders") and checked by tests/test_app_runs.py:
    --out whose parent cannot be written (read-only, a file, /proc), an --out
    that is a file, a non-empty --out without --force, --force on a folder
    that is not a jgsmc run folder (one with a ``manifest.json`` naming its
-   command) or that holds CONFIG, a folder in use by another jgsmc process
+   command), that holds CONFIG or files its manifest does not list (a user's
+   notes), an --out that is a symbolic link, a folder in use by another jgsmc process
    (its lock), --resume where there is no interrupted run, and a fresh start
    over an interrupted resumable run without --force.
 2. ``begin()`` takes the lock ``.<name>.lock`` beside the target (created
@@ -17,8 +18,10 @@ docs/cli.md ("Run folders") and checked by tests/test_app_runs.py:
 3. Everything is written into the staging folder, each file through
    ``atomic_write`` (a temporary file and a rename, under
    ``interrupt.WRITE_LOCK``), so no file is ever half-written.
-4. ``publish()``: the staging folder is renamed into place; an old run is
-   first renamed aside (``.<name>.old-<pid>``) and deleted only after.
+4. ``publish()``: the manifest lists the run's files and the staging folder
+   is renamed into place; an old run is first renamed aside
+   (``.<name>.old-<pid>``) and deleted only after (a kill in between: the
+   next ``check()`` deletes it, or puts it back if nothing replaced it).
 5. Interrupted or failed: a non-resumable command's staging folder is
    removed; a resumable one (montecarlo, tune) keeps it when it holds finished
    work, and ``--resume`` continues there (its fingerprint: the whole resolved
