@@ -15,6 +15,7 @@ to the same sampler.
 from __future__ import annotations
 
 import functools
+import re
 import tomllib
 from pathlib import Path
 
@@ -178,3 +179,36 @@ def paper_pair():
     same = {k: getattr(u, k) for k in ChainUncertainty._fields if k in u._fields}
     cu = no_chain_uncertainty(model)._replace(payload_mass=u.payload, **same)
     return scn, ChainPlant(model), scn._replace(nominal=p, uncertainty=cu)
+
+
+# The fault-injection tests' runs (tests/test_app_interrupt.py, tests/test_app_faults.py).
+
+
+def mc_text(samples: int = 8, chunk_size: int = 2) -> str:
+    """configs/montecarlo.toml at 0.1 s, its GSMC only, ``samples`` in chunks of
+    ``chunk_size`` (8 in 2: 4 chunks), RK4's stages looped (it compiles faster)."""
+    text = (ROOT / "configs" / "montecarlo.toml").read_text()
+    head, _, tail = looped_stages_text(text).partition("\n[montecarlo]")
+    head = re.sub(r"horizon = [0-9.]+", "horizon = 0.1", head)
+    head = re.sub(r"t_window = [0-9.]+", "t_window = 0.05", head)
+    head = "[[controller]]".join(head.split("[[controller]]")[:2])
+    for key, value in (("samples", samples), ("chunk_size", chunk_size), ("save_every", 10)):
+        tail, n = re.subn(rf"\n{key} = \d+", f"\n{key} = {value}", tail)
+        assert n == 1, key
+    tail = re.sub(r"\ncontrollers = \[[^\]]*\]", "", tail)
+    return head + "\n[montecarlo]" + tail
+
+
+def short_paper() -> str:
+    """configs/paper.toml at 0.2 s, its first controller only, RK4's stages looped."""
+    text = (ROOT / "configs" / "paper.toml").read_text()
+    text = text.replace("horizon = 10.0", "horizon = 0.2").replace(
+        "t_window = 5.0", "t_window = 0.1"
+    )
+    head, *tables = looped_stages_text(text).split("[[controller]]")
+    return "[[controller]]".join([head, tables[0]])
+
+
+def names(folder: Path) -> list[str]:
+    """Every path under ``folder``, relative, hidden files included."""
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*"))

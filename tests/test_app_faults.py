@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_app_interrupt import mc_text, names, short_paper
+from helpers import mc_text, names, short_paper
 
 from jgsmc.app import cli, faults
 from jgsmc.app.runs import partial_path

@@ -25,14 +25,12 @@ import sys
 from pathlib import Path
 
 import pytest
-from helpers import looped_stages_text
+from helpers import looped_stages_text, mc_text, names, short_paper
 
 from jgsmc.app import cli
 from jgsmc.app.runs import lock_path, partial_path
 
 ROOT = Path(__file__).resolve().parent.parent
-MC = (ROOT / "configs" / "montecarlo.toml").read_text()
-PAPER = (ROOT / "configs" / "paper.toml").read_text()
 READY = "jgsmc: fault: ready"
 
 pytestmark = pytest.mark.slow
@@ -83,25 +81,6 @@ def interrupted_cleanly(code: int, err: str, command: str, why: str = "Ctrl-C") 
     last = err.strip().splitlines()[-1]
     assert last.startswith(f"jgsmc {command}: {why}: interrupted"), err
     return last
-
-
-def mc_text(samples: int = 8, chunk_size: int = 2) -> str:
-    """configs/montecarlo.toml at 0.1 s, its GSMC only, ``samples`` in chunks of
-    ``chunk_size`` (8 in 2: 4 chunks), RK4's stages looped (it compiles faster)."""
-    head, _, tail = looped_stages_text(MC).partition("\n[montecarlo]")
-    head = re.sub(r"horizon = [0-9.]+", "horizon = 0.1", head)
-    head = re.sub(r"t_window = [0-9.]+", "t_window = 0.05", head)
-    head = "[[controller]]".join(head.split("[[controller]]")[:2])
-    for key, value in (("samples", samples), ("chunk_size", chunk_size), ("save_every", 10)):
-        tail, n = re.subn(rf"\n{key} = \d+", f"\n{key} = {value}", tail)
-        assert n == 1, key
-    tail = re.sub(r"\ncontrollers = \[[^\]]*\]", "", tail)
-    return head + "\n[montecarlo]" + tail
-
-
-def names(folder: Path) -> list[str]:
-    """Every path under ``folder``, relative, hidden files included."""
-    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*"))
 
 
 def listing(folder: Path) -> dict:
@@ -203,14 +182,6 @@ def test_sigterm_while_a_run_holds_its_lock_and_a_second_writer_is_refused(tmp_p
     assert "1 of 4 chunks are kept" in last, last
     assert names(tmp_path / ".out.partial" / "chunks") == [CHUNKS[0].split("/")[1]]
     assert sorted(p.name for p in tmp_path.iterdir()) == [".out.partial", "c.toml"]
-
-
-def short_paper() -> str:
-    text = PAPER.replace("horizon = 10.0", "horizon = 0.2").replace(
-        "t_window = 5.0", "t_window = 0.1"
-    )
-    head, *tables = looped_stages_text(text).split("[[controller]]")
-    return "[[controller]]".join([head, tables[0]])
 
 
 def test_simulate_ctrl_c_inside_its_first_write_writes_nothing(tmp_path):
