@@ -80,14 +80,21 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=20, help="runs idle, and again under load")
     parser.add_argument("--busy", type=int, default=2, help="busy processes for the loaded runs")
     parser.add_argument("--fresh-cache", action="store_true", help="a new XLA cache per run")
+    parser.add_argument(
+        "--series", choices=("both", "idle", "loaded"), default="both", help="which series to run"
+    )
     parser.add_argument("tests", nargs="*", default=list(TESTS), help="test files")
     args = parser.parse_args()
-    bad = series("idle", args.runs, args.tests, args.fresh_cache)
-    with busy(args.busy):
-        bad += series(
-            f"loaded ({args.busy} busy processes)", args.runs, args.tests, args.fresh_cache
-        )
-    print(f"total: {2 * args.runs} runs, {bad} failed")
+    bad = runs = 0
+    if args.series != "loaded":
+        bad += series("idle", args.runs, args.tests, args.fresh_cache)
+        runs += args.runs
+    if args.series != "idle":
+        with busy(args.busy):
+            label = f"loaded ({args.busy} busy processes)"
+            bad += series(label, args.runs, args.tests, args.fresh_cache)
+        runs += args.runs
+    print(f"total: {runs} runs, {bad} failed")
     return 1 if bad else 0
 
 
