@@ -178,3 +178,13 @@ def paper_pair():
     same = {k: getattr(u, k) for k in ChainUncertainty._fields if k in u._fields}
     cu = no_chain_uncertainty(model)._replace(payload_mass=u.payload, **same)
     return scn, ChainPlant(model), scn._replace(nominal=p, uncertainty=cu)
+
+
+def rest_base():
+    """The paper's arm held at a constant reference, exactly modelled, from rest:
+    computed torque makes e'' + kd e' + kp e = 0, critically damped, so |e_j|
+    decays monotonically from |e_j(0)| and max |e| over the run is |q0 - q_ref|
+    (the worst-arm searches' problem with a known worst vertex)."""
+    scn = J.paper_scenario()
+    ref = J.Sinusoid(jnp.zeros(2), jnp.ones(2), jnp.zeros(2), jnp.array([0.2, -0.3]))
+    return scn._replace(uncertainty=J.no_uncertainty(2), reference=ref, q0=ref.offset)

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import DT, SAMPLER, STEPS, uniform
+from helpers import DT, SAMPLER, STEPS, rest_base, uniform
 
 import jgsmc as J
 from jgsmc import worstcase as W
@@ -20,18 +20,9 @@ LOOP = J.Sim(DT, STEPS, solver=J.Solver("rk4-loop"))
 HALF_WIDTH = 0.1  # rad: the q0 box of the vertex problem
 
 
-def _rest_base():
-    """The paper's arm held at a constant reference, exactly modelled, from rest:
-    computed torque makes e'' + kd e' + kp e = 0, critically damped, so |e_j|
-    decays monotonically from |e_j(0)| and max |e| over the run is |q0 - q_ref|."""
-    scn = J.paper_scenario()
-    ref = J.Sinusoid(jnp.zeros(2), jnp.ones(2), jnp.zeros(2), jnp.array([0.2, -0.3]))
-    return scn._replace(uncertainty=J.no_uncertainty(2), reference=ref, q0=ref.offset)
-
-
 @functools.cache
 def vertex_case():
-    base = _rest_base()
+    base = rest_base()
     sampler = Sampler(base, (uniform(base, "q0", -HALF_WIDTH, 0.5 * HALF_WIDTH),))
     wc = W.search(
         J.TWO_LINK,
