@@ -113,3 +113,38 @@ def test_a_hostile_config_is_refused_in_one_line_or_accepted_and_nothing_is_writ
     else:
         assert captured.out.startswith("ok: "), captured.out
     assert [p.name for p in tmp_path.iterdir()] == ["hostile.toml"]
+
+
+def worst_cases():
+    """jgsmc worst: configs/tune.toml with a [worst] section, one field mutated (in
+    [worst] half the time, where this command's own validation lives)."""
+    doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
+    doc["worst"] = {
+        "objective": "max_window",
+        "starts": 8,
+        "steps": 5,
+        "learning_rate": 0.05,
+        "k_sigma": 3.0,
+        "threshold": 1.0,
+        "baselines": {"methods": ["monte-carlo"], "seeds": 2, "budget": 0, "batch": 16},
+    }
+    rng = random.Random(34)
+    own = [(p, k, n) for p, v in leaves(doc["worst"]) if p for k, n in mutations(v)]
+    own = [(("worst", *p), k, n) for p, k, n in own]
+    pool = [(p, k, n) for p, v in leaves(doc) if p and p[0] != "worst" for k, n in mutations(v)]
+    picks = (
+        rng.sample(own, 20) + rng.sample(pool, 10) + [(("worst", "bogus_key"), "unknown key", 1)]
+    )
+    return [
+        pytest.param("worst", doc, p, n, id=f"worst:{'.'.join(map(str, p))}:{k}")
+        for p, k, n in picks
+    ]
+
+
+@pytest.mark.parametrize("command, doc, path, new", worst_cases())
+def test_a_hostile_worst_config_is_refused_in_one_line_or_accepted(
+    command, doc, path, new, tmp_path, capsys
+):
+    test_a_hostile_config_is_refused_in_one_line_or_accepted_and_nothing_is_written(
+        command, doc, path, new, tmp_path, capsys
+    )

@@ -314,3 +314,40 @@ def test_ctrl_c_while_python_imports_jax_exits_130(tmp_path):
         time.sleep(0.002)
     codes = [proc.wait(timeout=300) for proc in procs]
     assert codes == [130, 130, 130]
+
+
+def test_worst_ctrl_c_exits_130_in_10_of_10_and_keeps_whole_controllers(tmp_path):
+    import tomllib
+
+    from jgsmc.app.config import to_toml
+
+    doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
+    doc["simulation"] |= {"dt": 0.004, "horizon": 0.4, "save_every": 5, "t_window": 0.1}
+    pd = {"law": "ctc_pd", "gains": {"kp": 100.0, "kd": 20.0}}
+    doc["controller"] = [{"name": "PD", **pd}, {"name": "PD2", **pd}]  # one compile, two units
+    doc.pop("tuning")
+    doc["worst"] = {
+        "starts": 4,
+        "steps": 40,
+        "distributions": {"mass_offset": {"dist": "uniform", "low": -0.2, "high": 0.2}},
+        "baselines": {"methods": ["monte-carlo"], "seeds": 2, "batch": 16},
+    }
+    text = looped_stages_text(to_toml(doc))
+    runs = []
+    for i, (delay, after) in enumerate(moments(".out.partial/controllers/*.json")):
+        d = folder(tmp_path, i)
+        (d / "c.toml").write_text(text)
+        runs.append((["worst", "c.toml", "--out", "out"], d, delay, after))
+    results = in_parallel(runs)
+    check_clean(results, "worst")
+    for i, r in enumerate(results):
+        out = folder_of(tmp_path, i) / "out"
+        assert not out.exists() and not lock_path(out).exists(), r
+        kept = sorted((partial_path(out) / "controllers").glob("*.json"))
+        m = re.search(r"(\d+) of 2 controllers are kept", r["err"])
+        if m is None:
+            assert "nothing was kept" in r["err"] and not partial_path(out).exists(), r
+            continue
+        assert int(m[1]) == len(kept) > 0 and "jgsmc worst --out out --resume" in r["err"], r
+        for k in kept:  # each kept record is whole
+            assert json.loads(k.read_text())["controller"] in ("PD", "PD2")

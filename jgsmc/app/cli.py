@@ -26,6 +26,7 @@ COMMANDS = {
     "tune": ("jgsmc.app.tune", "tune one controller's gains by gradient descent"),
     "compare": ("jgsmc.app.compare", "gradient tuning against CMA-ES and random search"),
     "pareto": ("jgsmc.app.pareto", "Pareto front of tracking against effort"),
+    "worst": ("jgsmc.app.worst", "the worst arm of the uncertainty set, by gradient and baselines"),
     "report": ("jgsmc.app.report", "print a finished simulate run's tables"),
     "plot": ("jgsmc.app.plots", "redraw a finished simulate run's figures"),
 }

@@ -38,7 +38,7 @@ from jgsmc.sim import CONTROL_MODES, METHODS, Control, SaveAt, Sim, Solver
 
 PRECISIONS = ("float64", "float32")
 SECTIONS = ("precision", "simulation", "plant", "scenario", "controller")
-PASS_THROUGH = ("montecarlo", "tuning")  # owned by their commands, not validated here
+PASS_THROUGH = ("montecarlo", "tuning", "worst")  # owned by their commands, not validated here
 _HERE = Path(__file__).resolve().parents[1]  # the jgsmc package folder
 
 
