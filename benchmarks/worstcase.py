@@ -1,0 +1,183 @@
+"""The worst arm by gradient against Monte-Carlo, CMA-ES and PSY-TaLiRo (docs/worst-case.md).
+
+    python benchmarks/worstcase.py --problems tune paper 4link panda eq16 --out worst.json
+
+Per problem (a shipped config, its controller and uncertainty set, an
+objective): ``jgsmc.worstcase.search`` from ``--starts`` starts for
+``--steps`` steps; the Monte-Carlo worst of ``--mc`` arms (the issue's 10 000,
+or what the machine allows); and Monte-Carlo, CMA-ES and PSY-TaLiRo at the
+search's budget of rollouts from ``--seeds`` seeds each. Every number is
+written to ``--out`` (JSON) and printed as the doc's table rows. Wall times
+include compilation and are of one shared machine: read them as ratios within
+one run.
+
+``--cost`` times instead, alternated, ``jgsmc tune configs/tune.toml`` and a
+64-start, 100-step search of the same config (the issue's cost target).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+# name -> (config, where its uncertainty set is, controller, objective metric, k_sigma)
+PROBLEMS = {
+    "paper": ("montecarlo.toml", "montecarlo", "GSMC", "max_window", 3.0),
+    "tune": ("tune.toml", "tuning", "GSMC", "max_window", None),
+    "4link": ("tune-4link.toml", "tuning", "GSMC", "max_window", None),
+    "panda": ("panda-montecarlo.toml", "montecarlo", "GSMC", "max_window", 3.0),
+    "eq16": ("montecarlo.toml", "montecarlo", "GSMC", "eq16_margin", 3.0),
+}
+
+
+def load(name: str):
+    from jgsmc.app import config as C
+    from jgsmc.app.distributions import parse_distributions
+    from jgsmc.app.guards import run_sim
+    from jgsmc.sim import Checkpoint
+
+    path, section, label, _, _ = PROBLEMS[name]
+    cfg = C.load_config(ROOT / "configs" / path)
+    C.apply_precision(cfg)
+    table = cfg.sections[section]["distributions"]
+    sampler = parse_distributions(table, C.build_scenario(cfg), f"{section}.distributions")
+    spec = next(s for s in C.build_controllers(cfg) if s.label == label)
+    sim = run_sim(cfg)._replace(checkpoint=Checkpoint(1))
+    return C.build_plant(cfg), spec, sampler, sim
+
+
+def timed(f):
+    start = time.perf_counter()
+    out = jax.block_until_ready(f())
+    return out, time.perf_counter() - start
+
+
+def problem(name: str, args) -> dict:
+    from jgsmc.app.worst import arm_values
+    from jgsmc.worstcase import Objective, best_so_far, box, search
+    from jgsmc.worstcase_baselines import METHODS, baselines, installed
+
+    plant, spec, sampler, sim = load(name)
+    _, _, _, metric, k_sigma = PROBLEMS[name]
+    obj = Objective(metric)
+    law = (plant, spec.controller, spec.gains)
+    key = jax.random.key(args.seed)
+    wc, wall = timed(
+        lambda: search(*law, sampler, sim, obj, key, args.starts, args.steps, k_sigma=k_sigma)
+    )
+    wc = jax.device_get(wc)
+    budget = int(wc.rollouts[-1])
+    curve = best_so_far(obj, wc.trace)
+    out = {
+        "problem": name,
+        "config": PROBLEMS[name][0],
+        "objective": metric,
+        "search": {
+            "starts": args.starts,
+            "steps": args.steps,
+            "rollouts": budget,
+            "value": float(wc.value),
+            "wall": wall,
+            "first_row": float(curve[0]),
+            "diverged_starts": int(np.sum(wc.diverged)),
+            "curve": [[int(r), float(v)] for r, v in zip(wc.rollouts, curve, strict=True)],
+        },
+        "arm": arm_values(box(sampler, k_sigma), wc.u),
+    }
+    print(f"{name}: search {out['search']['value']:.6g} at {budget} rollouts, {wall:.0f} s")
+    if args.mc:
+        (mc,), wall = timed(
+            lambda: baselines(
+                *law,
+                sampler,
+                sim,
+                obj,
+                budget=args.mc,
+                seeds=[args.seed],
+                methods=("monte-carlo",),
+                batch=500,
+                k_sigma=k_sigma,
+            )["monte-carlo"]
+        )
+        out["mc_big"] = {"n": args.mc, "value": mc.value, "wall": wall, "diverged": mc.diverged}
+        print(f"{name}: Monte-Carlo worst of {args.mc}: {mc.value:.6g}, {wall:.0f} s")
+    methods = tuple(m for m in METHODS if installed(m)) if args.seeds else ()
+    out["baselines"] = {}
+    for m in methods:
+        found, wall = timed(
+            lambda m=m: baselines(
+                *law,
+                sampler,
+                sim,
+                obj,
+                budget=budget,
+                seeds=range(args.seeds),
+                methods=(m,),
+                batch=min(256, budget),
+                k_sigma=k_sigma,
+            )[m]
+        )
+        values = [f.value for f in found]
+        out["baselines"][m] = {
+            "values": values,
+            "median": statistics.median(values),
+            "rollouts": [int(f.rollouts[-1]) for f in found],
+            "wall": wall,
+        }
+        print(f"{name}: {m} over {args.seeds} seeds: {values} ({wall:.0f} s)")
+    return out
+
+
+def cost(args) -> dict:
+    """Wall time of `jgsmc tune configs/tune.toml` and of a 64 x 100 search, alternated."""
+    import tomllib
+
+    from jgsmc.app.config import to_toml
+
+    doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
+    doc["controller"] = [c for c in doc["controller"] if c["name"] == "GSMC"]
+    doc["worst"] = {"starts": 64, "steps": 100, "baselines": {"methods": []}}
+    times = {"tune": [], "worst": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = Path(tmp) / "worst.toml"
+        cfg.write_text(to_toml(doc))
+        for k in range(args.repeats):
+            for command, config in (("tune", ROOT / "configs" / "tune.toml"), ("worst", cfg)):
+                start = time.perf_counter()
+                argv = [sys.executable, "-m", "jgsmc", command, str(config), "--out"]
+                subprocess.run([*argv, f"{tmp}/{command}-{k}"], check=True, capture_output=True)
+                times[command].append(time.perf_counter() - start)
+                print(f"{command}: {times[command][-1]:.0f} s")
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {"times": times, "median": med, "ratio": med["worst"] / med["tune"]}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--problems", nargs="+", choices=list(PROBLEMS), default=["tune"])
+    p.add_argument("--starts", type=int, default=16)
+    p.add_argument("--steps", type=int, default=60)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--mc", type=int, default=10_000, help="Monte-Carlo arms (0: none)")
+    p.add_argument("--cost", action="store_true", help="the cost target instead")
+    p.add_argument("--repeats", type=int, default=1)
+    p.add_argument("--out", type=Path, required=True)
+    args = p.parse_args()
+    jax.config.update("jax_enable_x64", True)
+    result = cost(args) if args.cost else [problem(name, args) for name in args.problems]
+    args.out.write_text(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
