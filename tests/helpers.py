@@ -256,3 +256,13 @@ def short_paper() -> str:
 def names(folder: Path) -> list[str]:
     """Every path under ``folder``, relative, hidden files included."""
     return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*"))
+
+
+def rest_base():
+    """The paper's arm held at a constant reference, exactly modelled, from rest:
+    computed torque makes e'' + kd e' + kp e = 0, critically damped, so |e_j|
+    decays monotonically from |e_j(0)| and max |e| over the run is |q0 - q_ref|
+    (the worst-arm searches' problem with a known worst vertex)."""
+    scn = J.paper_scenario()
+    ref = J.Sinusoid(jnp.zeros(2), jnp.ones(2), jnp.zeros(2), jnp.array([0.2, -0.3]))
+    return scn._replace(uncertainty=J.no_uncertainty(2), reference=ref, q0=ref.offset)
