@@ -98,11 +98,10 @@ def test_gradient_matches_the_builtin(case):
 def test_segmented_api_takes_a_plain_law():
     gains, scn = J.paper_gsmc_gains(), J.paper_scenario()
     args = (PLAIN_ARM, PlainGSMC(plant=PLAIN_ARM), gains, scn, SIM)
-    state = J.rollout_init(*args)
-    state, a = J.rollout_update(*args, state, 100)
-    state, b = J.rollout_update(*args, state, 100)
-    seg = J.rollout_finish(*args, state, [a, b])
-    _close(seg.traj, J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, SIM).traj)
+    seg = J.segments(*args)
+    state, a = seg.update(seg.init(), 100)
+    state, b = seg.update(state, 100)
+    _close(seg.finish(state, [a, b]).traj, J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, SIM).traj)
 
 
 def test_builtins_declare_the_per_scalar_form_and_plain_code_does_not():
