@@ -60,15 +60,15 @@ def measure(
     """One kind of evaluation in this process: compile time, median time, memory."""
     import jax
     import jax.numpy as jnp
+    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
-    import configs  # benchmarks/configs.py: this script's folder is on sys.path
     from tuning.loss import make_loss, planned_checkpoint
     from tuning.optimize import make_gradient
     from tuning.params import unconstrain
     from tuning.problem import varying, with_solver
 
-    cfg = configs.load(config)
-    settings = configs.settings(cfg)
+    cfg = via_app.load(config)
+    settings = via_app.settings(cfg)
     settings = settings._replace(
         dt=dt,
         steps=steps,
@@ -76,7 +76,7 @@ def measure(
     )
     if sigma_weight is not None:  # the sliding surface's penalty on or off (--sigma-weight)
         settings = settings._replace(loss=settings.loss._replace(sigma_weight=sigma_weight))
-    problem = configs.problem(cfg, settings)
+    problem = via_app.problem(cfg, settings)
     if solver:  # the config's RK4 with its stages unrolled ('rk4') or looped ('rk4-loop')
         problem = with_solver(problem, solver)
     scn = problem.sampler.sample(jax.random.key(0), batch)

@@ -51,18 +51,18 @@ def gradient_census(
     each stage checkpointed as the config's remat_stages says, or 'on'/'off')."""
     import jax
     import jax.numpy as jnp
+    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
-    import configs  # benchmarks/configs.py: this script's folder is on sys.path
     from tuning.loss import make_loss, remat_segment
     from tuning.params import unconstrain
     from tuning.problem import varying, with_solver
 
-    cfg = configs.load(config or ROOT / "configs" / "tune.toml")
-    st = configs.settings(cfg)
+    cfg = via_app.load(config or ROOT / "configs" / "tune.toml")
+    st = via_app.settings(cfg)
     st = st._replace(dt=dt, steps=steps, loss=st.loss._replace(t_window=0.5 * dt * steps))
     if sigma_weight is not None:  # the sliding surface's penalty on or off (--sigma-weight)
         st = st._replace(loss=st.loss._replace(sigma_weight=sigma_weight))
-    problem = configs.problem(cfg, st)
+    problem = via_app.problem(cfg, st)
     if solver:  # the config's RK4 with its stages unrolled ('rk4') or looped ('rk4-loop')
         problem = with_solver(problem, solver)
     args = (

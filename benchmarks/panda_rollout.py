@@ -32,8 +32,8 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
+import via_app  # noqa: E402  benchmarks/via_app.py: this script's folder is on sys.path
 
-import configs  # noqa: E402  benchmarks/configs.py: this script's folder is on sys.path
 from jgsmc.rollout import rollout  # noqa: E402
 from jgsmc.sim import METHODS, SaveAt, Sim, Solver  # noqa: E402
 
@@ -64,11 +64,11 @@ def main() -> None:
 
         xla_cpu.enable_fused_loops()  # before JAX starts: XLA reads it once
 
-    cfg = configs.load(args.config)
-    plant, scenario, specs = configs.parts(cfg)
+    cfg = via_app.load(args.config)
+    plant, scenario, specs = via_app.parts(cfg)
     spec = next(s for s in specs if s.law == "gsmc")
     dists = cfg.sections.get("montecarlo", {}).get("distributions", {})
-    sampler = configs.sampler(dists, scenario)
+    sampler = via_app.sampler(dists, scenario)
     batch = sampler.sample(jax.random.key(0), args.batch)
     dt = cfg.simulation.dt
     steps = round(args.horizon / dt)

@@ -301,7 +301,7 @@ def load(config: str, overrides: dict):
     keys, which replace the tuned controller's starting gain NAME."""
     import tomllib
 
-    import configs  # benchmarks/configs.py: this script's folder is on sys.path
+    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
     path = ROOT / config
     doc = tomllib.loads(path.read_text())
@@ -311,7 +311,7 @@ def load(config: str, overrides: dict):
         label = doc["tuning"]["controller"]
         (tuned,) = [c for c in doc["controller"] if c["name"] == label]
         tuned["gains"] |= starts
-    cfg = configs.from_dict(doc, path)
+    cfg = via_app.from_dict(doc, path)
     tuning = copy.deepcopy(cfg.sections["tuning"])
     for key, value in overrides.items():
         *path, last = key.split(".")
@@ -365,12 +365,12 @@ def fresh_gradient(problem, settings) -> dict:
 def prepared(name: str, **extra):
     """(settings, problem) of a named run, checked as ``jgsmc compare`` checks them;
     ``extra``: more [tuning] keys (``dt``, say)."""
-    import configs  # benchmarks/configs.py: this script's folder is on sys.path
+    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
     config, overrides = VARIANTS[name][:2]
     cfg = load(config, overrides | extra)
-    settings = configs.settings(cfg, check=True)
-    return settings, configs.problem(cfg, settings)
+    settings = via_app.settings(cfg, check=True)
+    return settings, via_app.problem(cfg, settings)
 
 
 def worst_arm(name: str, steps: int) -> None:
@@ -557,7 +557,8 @@ def redraw(name: str, seeds: list[int]) -> None:
 
 
 def run_one(name: str, force: bool) -> None:
-    import configs  # benchmarks/configs.py: this script's folder is on sys.path
+    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
+
     from tuning.compare import run_comparison
 
     config, overrides, what = VARIANTS[name]
@@ -574,12 +575,12 @@ def run_one(name: str, force: bool) -> None:
         doc = run_comparison(problem, settings, log=lambda s: print(f"  {s}", file=sys.stderr))
     doc["study"] = {"name": name, "config": config, "overrides": overrides, "what": what}
     doc["study"]["wall_s"] = time.perf_counter() - t
-    configs.write_compare(out, doc, f"{name}: {config}")
+    via_app.write_compare(out, doc, f"{name}: {config}")
     print(f"{name}: {summary_line(doc)}", file=sys.stderr)
 
 
 def figures(names: list[str], out: Path) -> None:
-    import configs  # benchmarks/configs.py: this script's folder is on sys.path
+    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
     out.mkdir(parents=True, exist_ok=True)
     for name in names:
@@ -590,7 +591,7 @@ def figures(names: list[str], out: Path) -> None:
         changed = ", ".join(f"{k} = {v}" for k, v in changed.items() if k in keys)
         title = f"{name}: {config}" + (f" with {changed}" if changed else "")
         curves = out / f"compare-{name}.png" if "cma-es" in doc else None
-        configs.figures(doc, title, out / f"ecdf-{name}.png", curves)
+        via_app.figures(doc, title, out / f"ecdf-{name}.png", curves)
         print(f"{name}: {out / f'ecdf-{name}.png'}", file=sys.stderr)
 
 
@@ -643,9 +644,9 @@ def main(argv=None) -> int:
         figures(args.names, Path(args.figures))
         return 0
     if args.names:  # XLA:CPU's loops as jgsmc compare runs them, set before JAX starts
-        import configs  # benchmarks/configs.py: this script's folder is on sys.path
+        import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
-        configs.xla_loops("compare", ROOT / VARIANTS[args.names[0]][0])
+        via_app.xla_loops("compare", ROOT / VARIANTS[args.names[0]][0])
     for name in args.names:
         if args.worst_arm:
             worst_arm(name, args.worst_arm)

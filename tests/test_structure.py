@@ -163,7 +163,7 @@ def app_imports(path: Path) -> list[str]:
 # The benchmarks' one door into the application: shipped configs are read by the loader
 # the command uses (jgsmc.app.config) until the config split moves that loader out of
 # jgsmc/app; every other benchmark goes through it or the library.
-BENCHMARK_SEAM = ROOT / "benchmarks" / "configs.py"
+BENCHMARK_SEAM = ROOT / "benchmarks" / "via_app.py"
 
 
 def layered_files() -> list[Path]:
