@@ -305,6 +305,7 @@ def test_reproduction_toml_is_paper_toml_plus_variants():
     assert_trees_equal(specs["CTC-PD"].gains, jgsmc.default_pd_gains())
 
 
+@pytest.mark.slow
 def test_quintic_toml_starts_at_rest_on_the_reference():
     cfg = C.load_config(ROOT / "configs" / "quintic.toml")
     scn = C.build_scenario(cfg)
@@ -436,6 +437,7 @@ def test_urdf_model_loads_relative_to_the_config_and_builds_a_chain(tmp_path):
         ({"path": "two.urdf", "tip": "tool", "gear": [1.0]}, "plant.gear", "expected 2"),
     ],
 )
+@pytest.mark.slow
 def test_bad_urdf_models_are_refused_in_one_line(tmp_path, plant, field, message):
     (tmp_path / "two.urdf").write_text(TWO_JOINT_URDF.format(j2="revolute"))
     (tmp_path / "floating.urdf").write_text(TWO_JOINT_URDF.format(j2="floating"))
@@ -456,6 +458,7 @@ def test_bad_urdf_exits_2_from_the_command_line(tmp_path, capsys):
     assert "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_dh_table_model_matches_the_kernels_dh_loader():
     from jgsmc.plants.dh import DH, chain_from_dh, params_from_dh
 
@@ -519,6 +522,7 @@ def test_shipped_models_by_name():
     np.testing.assert_allclose(C.build_scenario(cfg).nominal.armature[1], 107.815**2 * 200e-6)
 
 
+@pytest.mark.slow
 def test_panda_toml_loads_with_four_laws_payload_and_friction():
     cfg = C.load_config(ROOT / "configs" / "panda.toml")
     assert cfg.n_joints == 7 and C.build_plant(cfg).name == "panda"

@@ -29,6 +29,7 @@ def small_config(tmp_path, **tuning):
     return _small_config(tmp_path, **tuning)
 
 
+@pytest.mark.slow
 def test_the_tests_sampler_is_what_the_config_table_reads_to():
     # tests/helpers.py builds SAMPLER from the kernel's types; the TOML form is the same.
     parsed = parse_distributions(SAMPLER_TABLE, J.paper_scenario())
@@ -377,6 +378,7 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
             assert a["cma-es"]["best"] >= b["cma-es"]["best"]
 
 
+@pytest.mark.slow
 def test_searches_run_rk4s_stages_unrolled_where_the_config_loops_them(tmp_path):
     """jgsmc compare's CMA-ES and random search get the unrolled stages (their faster
     forward loss) when the config asks for solver = "rk4-loop": the same method, so
@@ -418,6 +420,7 @@ def test_within_of_best_times_each_method_against_the_lowest_loss_found():
 
 
 @pytest.mark.parametrize("command", ["compare", "pareto"])
+@pytest.mark.slow
 def test_study_clis_never_overwrite_results(tmp_path, command, capsys):
     out = tmp_path / "done"
     out.mkdir()

@@ -85,6 +85,7 @@ def direct_rollout(controller, gains):
     )
 
 
+@pytest.mark.slow
 def test_metrics_equal_a_direct_rollout(run):
     cfg, out = run
     doc = json.loads((out / "metrics.json").read_text())

@@ -118,6 +118,7 @@ def test_ideal_with_a_general_constraint_in_a_rollout():
     assert np.max(np.abs(c - c[0])) < 1e-9 and abs(c[0]) > 0.1
 
 
+@pytest.mark.slow
 def test_printed_smc_feeds_back_velocity_and_drops_gravity():
     p, q, dq = J.paper_arm(), jnp.array([0.3, -0.2]), jnp.array([0.5, 1.0])
     ref, g = J.paper_reference()(0.4), J.paper_smc_gains()
@@ -132,6 +133,7 @@ def test_printed_smc_feeds_back_velocity_and_drops_gravity():
     np.testing.assert_allclose(text, d @ acc + bias - g.eta * sat, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_robust_forms_differ_by_twice_the_reference_velocity_term():
     p, q, dq = J.paper_arm(), jnp.array([0.3, -0.2]), jnp.array([0.5, 1.0])
     ref, g = J.paper_reference()(0.4), J.paper_robust_gains()

@@ -66,6 +66,7 @@ def test_within_one_ulp_on_a_dense_grid_up_to_the_limit(dtype):
     assert max_ulps(x) == (1, 1)  # 0 would mean the grid is too kind
 
 
+@pytest.mark.slow
 def test_float32_within_two_ulps_of_numpys_own_float32():
     x = np.random.default_rng(1).uniform(-fm.LIMIT, fm.LIMIT, 1_000_000).astype(np.float32)
     s, c = poly(jnp.asarray(x))
@@ -85,6 +86,7 @@ def test_within_one_ulp_next_to_multiples_of_pi_over_2(dtype):
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.slow
 def test_tiny_arguments_and_signed_zero(dtype):
     tiny = np.finfo(dtype).smallest_normal
     x = np.array([tiny, 3 * tiny, 1e-30, 2.0**-30, 1e-5], dtype)
@@ -99,6 +101,7 @@ def test_tiny_arguments_and_signed_zero(dtype):
 
 
 @pytest.mark.parametrize("dtype, top", [(np.float64, 45), (np.float32, 16)])
+@pytest.mark.slow
 def test_error_below_an_ulp_of_x_beyond_the_limit(dtype, top):
     rng = np.random.default_rng(2)
     x = 2.0 ** rng.uniform(np.log2(fm.LIMIT), top + 1, 200_000)
@@ -111,6 +114,7 @@ def test_error_below_an_ulp_of_x_beyond_the_limit(dtype, top):
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.slow
 def test_nan_beyond_the_domain_and_for_nan_and_inf(dtype):
     d = fm.DOMAIN[np.dtype(dtype).name]
     x = np.array(
@@ -228,6 +232,7 @@ def test_other_platforms_lower_to_xla_sin_and_cos():
     assert t.count("stablehlo.multiply") >= 20
 
 
+@pytest.mark.slow
 def test_a_fence_keeps_a_shared_value_out_of_its_consumers_loops():
     # Two carried values both consume one cheap polynomial: XLA copies it into
     # both loops unless it is fenced; fenced it is computed once, and unchanged.

@@ -54,6 +54,7 @@ GRAD_351 = [-6.418890837072611e197, 7.182274659999118e195, -2.864416694712872e19
             3.8448551376575546e195, 4.878221030899292e199, -1090.4386840378966]  # fmt: skip
 
 
+@pytest.mark.slow
 def test_sqrt_and_eigenvalue_have_finite_derivatives_where_undefined():
     assert float(jax.grad(safe_sqrt)(0.0)) == 0.0
     assert float(jax.grad(safe_sqrt)(4.0)) == pytest.approx(0.25)
@@ -133,6 +134,7 @@ def test_tune_toml_as_shipped_tunes_without_a_rejected_step_when_shortened():
     assert np.isfinite(result.best_loss)
 
 
+@pytest.mark.slow
 def test_a_finite_gradient_whose_squares_overflow_is_exploding_not_non_finite():
     """Step 351's gradient: its plain norm (sum of squares) is inf, so the guard used
     to call it non-finite. Its norm is 4.9e199, a spike over the running norm."""

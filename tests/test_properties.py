@@ -30,6 +30,9 @@ import jgsmc as J
 from jgsmc import dynamics
 from jgsmc.integrators import rk4_step
 
+# The slow tier (docs/architecture.md#tests): each link count compiles its programs.
+pytestmark = pytest.mark.slow
+
 PLANT = J.PLANAR
 DT, STEPS = 1e-4, 5000  # 0.5 s
 CHECKS = settings(max_examples=12, deadline=None, database=None)  # 200 pass too (2 min)
@@ -93,7 +96,6 @@ def T(p, q, dq):
 
 @CHECKS
 @given(arms_and_states())
-@pytest.mark.slow
 def test_mass_matrix_is_symmetric_positive_definite(arm):
     p, q, dq = arm
     d = np.asarray(matrices(p, q, dq)[0])
@@ -163,7 +165,6 @@ STIFF = (
 )
 
 
-@pytest.mark.slow
 @CHECKS
 @given(arms_and_states())
 @example(STIFF)

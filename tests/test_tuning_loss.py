@@ -33,6 +33,7 @@ from tuning.params import gain_map, unconstrain
 # Risk measures
 
 
+@pytest.mark.slow
 def test_cvar_and_smooth_max_bracket_mean_and_max():
     x = jnp.array([1.0, 2.0, 3.0, 10.0])
     assert float(cvar(x, 0.75)) == pytest.approx(10.0)  # the worst quarter
@@ -184,6 +185,7 @@ def test_real_axis_limits_are_where_the_stability_polynomial_reaches_one(method)
     assert abs(amplification(-0.999 * x)) < 1 < abs(amplification(-1.001 * x))
 
 
+@pytest.mark.slow
 def test_gsmc_loop_rates_are_its_gains_and_the_boundary_layers_fastest_mode():
     gains = J.paper_gsmc_gains()._replace(rho=jnp.array([100.0, 10.0]), zeta=jnp.asarray(0.5))
     d = jnp.array([[8.0, 0.3], [0.3, 0.2]])
@@ -195,6 +197,7 @@ def test_gsmc_loop_rates_are_its_gains_and_the_boundary_layers_fastest_mode():
     assert diag[6] == pytest.approx(max(100.0 / 8.0, 10.0 / 0.2) / 0.5, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_margin_penalty_is_zero_inside_the_margin_and_grows_outside():
     limit = 2.785293563405282
     dt, margin = 0.002, 0.5
@@ -207,6 +210,7 @@ def test_margin_penalty_is_zero_inside_the_margin_and_grows_outside():
     np.testing.assert_allclose(out, [0.1**2, 0.5**2], rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_sigma_penalty_counts_the_surface_past_its_margin_of_the_layer_in_widths():
     # ||sigma|| at the saved points: 0.2, 0.6 and 1.0 against a layer zeta = 0.5 and a
     # margin 0.8, so past 0.4 by 0, 0.5 and 1.5 of 0.4; the mean of their squares.

@@ -87,6 +87,7 @@ def test_advance_rejects_a_non_finite_gradient_without_applying_it():
     assert not bool(ok3) and bool(ok4) and float(s3.scale) == 0.25
 
 
+@pytest.mark.slow
 def test_advance_limits_the_step_to_max_step_in_every_entry():
     # SGD at learning rate 10: the update is -10 g; max_step = 0.5 scales it down
     # as a whole (the direction kept), and a smaller update passes unchanged.
@@ -113,6 +114,7 @@ def test_the_histories_gradient_norm_compiles_nothing_and_does_not_overflow(capl
     assert np.isnan(values[2])
 
 
+@pytest.mark.slow
 def test_nan_in_a_rollout_is_reported_and_the_step_not_applied(pd):
     gm, _, spec, vg, evaluate = pd
     good = batch(0)
@@ -217,6 +219,7 @@ def test_best_check_skips_nan_and_takes_the_first_of_equals():
     assert best_check([{"loss": np.nan, "step": 1}]) is None and best_check([]) is None
 
 
+@pytest.mark.slow
 def test_fresh_samples_pick_on_the_validation_arms_and_still_test_the_test_set(pd):
     # With a fresh draw per step each tested point is scored on the validation arms
     # (not on the test set, which stays held out); the final test is of the point
