@@ -1,7 +1,8 @@
 """Where the test suite's time goes: JAX's compile events summed per test.
 
-    python benchmarks/suite_compile.py                      # the whole suite, as CI runs it
-    python benchmarks/suite_compile.py -- tests/test_rollout.py -n 0
+    python benchmarks/suite_compile.py -- --all             # the whole suite, as CI runs it
+    python benchmarks/suite_compile.py                      # the fast tier (plain pytest)
+    python benchmarks/suite_compile.py -- --all tests/test_rollout.py   # one file, in process
 
 Needs the test extra as well as the bench one (``pip install -e '.[test,bench]'``).
 Runs ``pytest`` with this file as a plugin in every xdist worker (its child gets

@@ -8,7 +8,7 @@
   default thunks, what a library caller gets without
   :func:`jgsmc.xla_cpu.enable_fused_loops`, give the same rollouts, studies
   and gradients (tests/test_xla_cpu.py, in fresh processes on each);
-  ``JGSMC_XLA_LOOPS=thunks pytest`` runs the whole suite on them.
+  ``JGSMC_XLA_LOOPS=thunks pytest --all`` runs the whole suite on them.
 - JAX's backend is started here, so that a test calling the ``jgsmc`` command
   in-process finds it started and leaves XLA's flags as they are
   (jgsmc.app.xla_loops). ``XLA_FLAGS`` is then put back as it was, so
