@@ -169,16 +169,17 @@ def test_divergence_is_flagged_not_hidden():
         J.GSMC(smoothing="linear"),
         gains,
         J.paper_scenario(),
-        J.Sim(dt=1e-3, steps=3000, save=J.SaveAt(None), solver=LOOP),
+        J.Sim(dt=1e-3, steps=1000, save=J.SaveAt(None), solver=LOOP),
     )
     assert bool(r.diverged) and bool(r.metrics.diverged)
-    assert 0.0 < float(r.diverged_time) < 3.0
+    assert 0.0 < float(r.diverged_time) < 1.0
+    # The stable loop over the same second: the program the vmap test's single runs use.
     ok = J.rollout(
         J.TWO_LINK,
         J.GSMC(),
         J.paper_gsmc_gains(),
         J.paper_scenario(),
-        J.Sim(dt=1e-3, steps=3000, save=J.SaveAt(None), solver=LOOP),
+        J.Sim(dt=1e-3, steps=1000, save=J.SaveAt(None), solver=LOOP),
     )
     assert not bool(ok.diverged) and np.isnan(float(ok.diverged_time))
 
