@@ -116,6 +116,7 @@ def test_metrics_equal_a_direct_rollout(run):
             assert np.all(np.isfinite(got[field])), field
 
 
+@pytest.mark.slow
 def test_csv_has_one_row_per_controller_and_column_per_joint(run):
     _, out = run
     rows = list(csv.DictReader((out / "metrics.csv").open()))
@@ -127,6 +128,7 @@ def test_csv_has_one_row_per_controller_and_column_per_joint(run):
         assert float(r["effort"]) == doc[r["name"]]["effort"]
 
 
+@pytest.mark.slow
 def test_resolved_config_and_trajectories(run):
     cfg, out = run
     resolved = C.config_from_dict(tomllib.loads((out / "config.resolved.toml").read_text()))
@@ -141,6 +143,7 @@ def snapshot(folder: Path) -> dict:
     return {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in folder.iterdir()}
 
 
+@pytest.mark.slow
 def test_existing_out_is_refused_and_untouched(run, capsys):
     cfg, out = run
     before = snapshot(out)
@@ -216,6 +219,7 @@ def test_plugin_gets_its_arguments_lazily(monkeypatch):
 
 
 @pytest.mark.parametrize("where", ["run_controllers", "write_run"])
+@pytest.mark.slow
 def test_interrupt_exits_130_and_leaves_nothing(where, run, tmp_path, monkeypatch, capsys):
     cfg, _ = run
 
@@ -276,6 +280,7 @@ def test_figures_redraw_from_a_run_for_chosen_controllers(run, tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_report_rebuilds_the_tables_from_metrics_json(run, capsys):
 
     _, out = run
