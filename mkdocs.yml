@@ -74,6 +74,7 @@ nav:
       - Reproduction: reproduction.md
       - Robustness: robustness.md
       - Tuning: tuning.md
+      - Worst case: worst-case.md
       - Performance: performance.md
   - API reference:
       - Rollout: api/rollout.md
@@ -85,6 +86,7 @@ nav:
       - Scenario: api/scenario.md
       - Monte-Carlo: api/montecarlo.md
       - Distributions: api/distributions.md
+      - Worst case: api/worstcase.md
       - "Tuning: loss": api/tuning-loss.md
       - "Tuning: optimiser loop": api/tuning-optimize.md
       - "Tuning: parameters": api/tuning-params.md

@@ -62,6 +62,15 @@ def timed(f):
     return out, time.perf_counter() - start
 
 
+def arm_metrics(law, scenario, sim) -> dict:
+    """Every ``Metrics`` field of one rollout of the found arm (which joint, Eq. 16, ...)."""
+    from jgsmc.rollout import rollout
+    from jgsmc.sim import SaveAt
+
+    m = jax.device_get(rollout(*law, scenario, sim._replace(save=SaveAt(None))).metrics)
+    return {k: np.asarray(v).tolist() for k, v in m._asdict().items()}
+
+
 def problem(name: str, args) -> dict:
     from jgsmc.app.worst import arm_values
     from jgsmc.worstcase import Objective, best_so_far, box, search
@@ -93,6 +102,8 @@ def problem(name: str, args) -> dict:
             "curve": [[int(r), float(v)] for r, v in zip(wc.rollouts, curve, strict=True)],
         },
         "arm": arm_values(box(sampler, k_sigma), wc.u),
+        "u": np.asarray(wc.u).tolist(),
+        "metrics": arm_metrics(law, wc.scenario, sim),
     }
     print(f"{name}: search {out['search']['value']:.6g} at {budget} rollouts, {wall:.0f} s")
     if args.mc:
