@@ -91,3 +91,24 @@ def xla_loops(command: str, config) -> None:
     from jgsmc.app import xla_loops as loops
 
     loops.apply(command, Path(config))
+
+
+def uncertainty_set(path, section: str, label: str):
+    """(plant, controller spec, sampler, run Sim) of a config's controller ``label`` and
+    the distributions of its ``[section]`` (``montecarlo`` or ``tuning``), as
+    ``jgsmc worst`` reads them."""
+    from jgsmc.app.distributions import parse_distributions
+    from jgsmc.app.guards import run_sim
+
+    cfg = load(path)
+    plant, scenario, specs = parts(cfg)
+    table = cfg.sections[section]["distributions"]
+    sampler = parse_distributions(table, scenario, f"{section}.distributions")
+    return plant, next(s for s in specs if s.label == label), sampler, run_sim(cfg)
+
+
+def to_toml(doc: dict) -> str:
+    """A TOML document's text, as ``jgsmc`` writes configs."""
+    from jgsmc.app.config import to_toml as write
+
+    return write(doc)

@@ -41,19 +41,13 @@ PROBLEMS = {
 
 
 def load(name: str):
-    from jgsmc.app import config as C
-    from jgsmc.app.distributions import parse_distributions
-    from jgsmc.app.guards import run_sim
+    import via_app
+
     from jgsmc.sim import Checkpoint
 
     path, section, label, _, _ = PROBLEMS[name]
-    cfg = C.load_config(ROOT / "configs" / path)
-    C.apply_precision(cfg)
-    table = cfg.sections[section]["distributions"]
-    sampler = parse_distributions(table, C.build_scenario(cfg), f"{section}.distributions")
-    spec = next(s for s in C.build_controllers(cfg) if s.label == label)
-    sim = run_sim(cfg)._replace(checkpoint=Checkpoint(1))
-    return C.build_plant(cfg), spec, sampler, sim
+    plant, spec, sampler, sim = via_app.uncertainty_set(ROOT / "configs" / path, section, label)
+    return plant, spec, sampler, sim._replace(checkpoint=Checkpoint(1))
 
 
 def timed(f):
@@ -72,8 +66,7 @@ def arm_metrics(law, scenario, sim) -> dict:
 
 
 def problem(name: str, args) -> dict:
-    from jgsmc.app.worst import arm_values
-    from jgsmc.worstcase import Objective, best_so_far, box, search
+    from jgsmc.worstcase import Objective, arm_values, best_so_far, box, search
     from jgsmc.worstcase_baselines import METHODS, baselines, installed
 
     plant, spec, sampler, sim = load(name)
@@ -153,7 +146,7 @@ def cost(args) -> dict:
     """Wall time of `jgsmc tune configs/tune.toml` and of a 64 x 100 search, alternated."""
     import tomllib
 
-    from jgsmc.app.config import to_toml
+    from via_app import to_toml
 
     doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
     doc["controller"] = [c for c in doc["controller"] if c["name"] == "GSMC"]

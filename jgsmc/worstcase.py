@@ -339,11 +339,34 @@ def best_so_far(objective: Objective, trace: np.ndarray) -> np.ndarray:
     return badness(objective, best)
 
 
+def arm_values(b, u) -> dict:
+    """{field: value (list or float)} of the arm at unit coordinates u, with the
+    entries at a bound of the box marked in 'at_bound' as 'low'/'high'/''."""
+    u = np.asarray(u)
+    x = b.low + u * (b.high - b.low)
+    out, start = {}, 0
+    for field, shape in zip(b.fields, b.shapes, strict=True):
+        size = int(np.prod(shape, dtype=int))
+        part, uu, free = (
+            x[start : start + size],
+            u[start : start + size],
+            b.free[start : start + size],
+        )
+        bound = np.where(~free, "", np.where(uu <= 0, "low", np.where(uu >= 1, "high", "")))
+        out[field] = {
+            "value": part.reshape(shape).tolist(),
+            "at_bound": bound.reshape(shape).tolist(),
+        }
+        start += size
+    return out
+
+
 __all__ = [
     "Box",
     "Objective",
     "WorstCase",
     "arm",
+    "arm_values",
     "badness",
     "best_so_far",
     "box",

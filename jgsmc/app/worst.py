@@ -285,7 +285,7 @@ def write_controller(study: Study, spec, work: Path) -> None:
     import jax
 
     from jgsmc.app import interrupt
-    from jgsmc.worstcase import best_so_far, box, search
+    from jgsmc.worstcase import arm_values, best_so_far, box, search
     from jgsmc.worstcase_baselines import baselines
 
     sim, obj = study_sim(study), study.objective
@@ -364,31 +364,10 @@ def write_controller(study: Study, spec, work: Path) -> None:
     write_json(work / "controllers" / f"{spec.label}.json", record)
 
 
-def arm_values(b, u) -> dict:
-    """{field: value (list or float)} of the arm at unit coordinates u, with the
-    entries at a bound of the box marked in 'at_bound' as 'low'/'high'/''."""
-    u = np.asarray(u)
-    x = b.low + u * (b.high - b.low)
-    out, start = {}, 0
-    for field, shape in zip(b.fields, b.shapes, strict=True):
-        size = int(np.prod(shape, dtype=int))
-        part, uu, free = (
-            x[start : start + size],
-            u[start : start + size],
-            b.free[start : start + size],
-        )
-        bound = np.where(~free, "", np.where(uu <= 0, "low", np.where(uu >= 1, "high", "")))
-        out[field] = {
-            "value": part.reshape(shape).tolist(),
-            "at_bound": bound.reshape(shape).tolist(),
-        }
-        start += size
-    return out
-
-
 def worst_config(study: Study, spec, b, u) -> str:
     """The config with the worst arm as its [scenario] and this controller alone."""
     from jgsmc.app.config import resolved_toml, to_toml
+    from jgsmc.worstcase import arm_values
 
     doc = tomllib.loads(resolved_toml(study.cfg))
     for section in ("montecarlo", "tuning", "worst"):
