@@ -264,3 +264,50 @@ def test_ctrl_c_while_python_imports_jax_exits_130(tmp_path):
         _, err = proc.communicate(timeout=600)
         interrupted_cleanly(proc.returncode, err, "simulate")
     assert names(tmp_path) == ["c.toml"]
+
+
+def worst_text() -> str:
+    """configs/tune.toml at 0.4 s with two computed-torque controllers (one compile,
+    two resumable units) and a small [worst] search over the link masses."""
+    import tomllib
+
+    from jgsmc.app.config import to_toml
+
+    doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
+    doc["simulation"] |= {"dt": 0.004, "horizon": 0.4, "save_every": 5, "t_window": 0.1}
+    pd = {"law": "ctc_pd", "gains": {"kp": 100.0, "kd": 20.0}}
+    doc["controller"] = [{"name": "PD", **pd}, {"name": "PD2", **pd}]
+    doc.pop("tuning")
+    doc["worst"] = {
+        "starts": 4,
+        "steps": 10,
+        "distributions": {"mass_offset": {"dist": "uniform", "low": -0.2, "high": 0.2}},
+        "baselines": {"methods": ["monte-carlo"], "seeds": 2, "batch": 16},
+    }
+    return looped_stages_text(to_toml(doc))
+
+
+def test_worst_ctrl_c_after_controller_1_of_2_keeps_it_and_resumes_to_the_same_arms(tmp_path):
+    """Ctrl-C right after the first of two controllers is durable: exit 130, one line
+    saying 1 of 2 is kept and how to finish, the lock released; --resume computes the
+    second only, and both worst arms equal an uninterrupted run's byte for byte."""
+    (tmp_path / "c.toml").write_text(worst_text())
+    code, err = run(["worst", "c.toml", "--out", "out"], tmp_path, "after-chunk:1:sigint")
+    last = interrupted_cleanly(code, err, "worst")
+    assert "1 of 2 controllers are kept in .out.partial" in last, last
+    assert last.endswith("finish with: jgsmc worst --out out --resume"), last
+    part = tmp_path / ".out.partial"
+    assert names(part / "controllers") == ["PD.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".out.partial", "c.toml"]
+    kept = (part / "controllers" / "PD.json").read_bytes()
+    assert cli.main(["worst", "--out", str(tmp_path / "out"), "--resume"]) == 0
+    out, ref = tmp_path / "out", tmp_path / "ref"
+    assert (out / "controllers" / "PD.json").read_bytes() == kept  # not computed again
+    assert cli.main(["worst", str(tmp_path / "c.toml"), "--out", str(ref)]) == 0
+    for name in ("worst-PD.toml", "worst-PD2.toml"):
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+    for label in ("PD", "PD2"):
+        got, want = (json.loads((d / "controllers" / f"{label}.json").read_text()) for d in (out, ref))
+        assert got["search"]["value"] == want["search"]["value"], label
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "out", "ref"]
+

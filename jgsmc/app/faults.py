@@ -11,7 +11,8 @@ POINT, counted in this process from 1 (N, default 1):
 - ``before-import``: the command starts, before its modules and JAX import;
 - ``write``: inside the N-th file write (``runs.atomic_write``), half the
   data in its temporary file;
-- ``after-chunk``: the N-th Monte-Carlo chunk this process computed is durable;
+- ``after-chunk``: the N-th Monte-Carlo chunk (or ``jgsmc worst`` controller) this
+  process computed is durable;
 - ``after-checkpoint``: the N-th tuning checkpoint is durable;
 - ``before-replace``: the run is complete, before its staging folder is
   renamed into place.

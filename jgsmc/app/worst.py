@@ -359,9 +359,11 @@ def write_controller(study: Study, spec, work: Path) -> None:
 
     worst_plots.tracking(arrays, spec.label, work / f"tracking-{spec.label}.png")
     worst_plots.convergence(record, work / f"convergence-{spec.label}.png")
+    from jgsmc.app import faults
     from jgsmc.app.runs import write_json
 
     write_json(work / "controllers" / f"{spec.label}.json", record)
+    faults.at("after-chunk")  # this controller is durable: a test's Ctrl-C lands here
 
 
 def worst_config(study: Study, spec, b, u) -> str:
