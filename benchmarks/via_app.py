@@ -68,7 +68,7 @@ def sampler(table: dict, base, where: str = "distributions"):
 
 def write_compare(out: Path, doc: dict, title: str) -> None:
     """A comparison's compare.json and ecdf.png in ``out``, as ``jgsmc compare`` writes them."""
-    from jgsmc.app.runs import write_json
+    from jgsmc.app.writes import write_json
 
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "compare.json", doc)

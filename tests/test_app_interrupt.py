@@ -307,7 +307,10 @@ def test_worst_ctrl_c_after_controller_1_of_2_keeps_it_and_resumes_to_the_same_a
     for name in ("worst-PD.toml", "worst-PD2.toml"):
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name
     for label in ("PD", "PD2"):
-        got, want = (json.loads((d / "controllers" / f"{label}.json").read_text()) for d in (out, ref))
-        assert got["search"]["value"] == want["search"]["value"], label
+        got, want = (
+            json.loads((d / "controllers" / f"{label}.json").read_text()) for d in (out, ref)
+        )
+        assert (got["value"], got["arm"], got["u"]) == (want["value"], want["arm"], want["u"]), (
+            label
+        )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "out", "ref"]
-

@@ -19,7 +19,8 @@ from jgsmc import __version__
 from jgsmc.app import faults, interrupt, streams
 from jgsmc.app.bounds import DEFAULT_BUDGET_HOURS
 from jgsmc.app.errors import ConfigError
-from jgsmc.app.runs import DISK_ERRORS, RESOLVED_CONFIG, partial_path
+from jgsmc.app.runs import RESOLVED_CONFIG, partial_path
+from jgsmc.app.writes import DISK_ERRORS
 
 # command -> (module, one-line help)
 COMMANDS = {

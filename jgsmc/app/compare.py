@@ -151,8 +151,9 @@ def run(args) -> int:
     from jgsmc.app import guards, interrupt
     from jgsmc.app.errors import config_errors
     from jgsmc.app.mc_plots import save
-    from jgsmc.app.runs import RunFolder, fingerprint, write_json
+    from jgsmc.app.runs import RunFolder, fingerprint
     from jgsmc.app.tuning import build_problem, parse_tuning, say_diagonal_start
+    from jgsmc.app.writes import write_json
     from tuning.compare import run_comparison
 
     out = Path(args.out)

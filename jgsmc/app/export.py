@@ -31,7 +31,7 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from jgsmc.app import config as C
     from jgsmc.app.fields import choice
-    from jgsmc.app.runs import atomic_write
+    from jgsmc.app.writes import atomic_write
 
     try:
         import flatbuffers  # noqa: F401 - jax.export's serialization needs it

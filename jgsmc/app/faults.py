@@ -9,7 +9,7 @@ loaded. Read once per command (``load()``, from ``jgsmc.app.cli.main``); when
 POINT, counted in this process from 1 (N, default 1):
 
 - ``before-import``: the command starts, before its modules and JAX import;
-- ``write``: inside the N-th file write (``runs.atomic_write``), half the
+- ``write``: inside the N-th file write (``writes.atomic_write``), half the
   data in its temporary file;
 - ``after-chunk``: the N-th Monte-Carlo chunk (or ``jgsmc worst`` controller) this
   process computed is durable;

@@ -40,7 +40,8 @@ import numpy as np
 from jgsmc.app.bounds import check_seed, file_stem
 from jgsmc.app.errors import ConfigError
 from jgsmc.app.fields import check_keys, integer, type_name
-from jgsmc.app.runs import RESOLVED_CONFIG, atomic_write, read_manifest
+from jgsmc.app.runs import RESOLVED_CONFIG, read_manifest
+from jgsmc.app.writes import atomic_write
 
 KEYS = (
     "samples",
@@ -369,7 +370,7 @@ def run_chunks(study: Study, out: Path, manifest: dict, *, max_chunks=None, on_c
     index) is called after each chunk written (a test hook)."""
     from jgsmc.app import faults, interrupt
     from jgsmc.app.progress import Progress
-    from jgsmc.app.runs import atomic_write, write_json
+    from jgsmc.app.writes import atomic_write, write_json
 
     scn = draw_samples(study)
     flat = flat_leaves(scn)
@@ -512,7 +513,7 @@ def write_report(study: Study, out: Path) -> dict:
 def _write_report(study: Study, out: Path) -> dict:
     from jgsmc import montecarlo as mc
     from jgsmc.app import mc_plots
-    from jgsmc.app.runs import write_json
+    from jgsmc.app.writes import write_json
     from jgsmc.distributions import describe
 
     data = collect(study, out)

@@ -62,8 +62,9 @@ def study(config: str | None, out: Path, mode: str | None = None, force: bool = 
     from jgsmc.app import config as C
     from jgsmc.app import guards, interrupt
     from jgsmc.app.mc_plots import save
-    from jgsmc.app.runs import RunFolder, fingerprint, write_json
+    from jgsmc.app.runs import RunFolder, fingerprint
     from jgsmc.app.tuning import build_problem, parse_tuning
+    from jgsmc.app.writes import write_json
     from tuning.params import unconstrain
     from tuning.problem import datasets, objective
 

@@ -169,7 +169,7 @@ def write_figures(folder: Path, arrays: dict) -> list[Path]:
 def save(fig: Figure, path: Path) -> None:
     """PNG through ``atomic_write``: an interrupted run never leaves half a figure,
     and a symlink in the figure's place is replaced, never written through."""
-    from jgsmc.app.runs import atomic_write
+    from jgsmc.app.writes import atomic_write
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI)

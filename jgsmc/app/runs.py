@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime
-import errno
 import glob
 import hashlib
 import json
@@ -45,8 +44,9 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from jgsmc.app import faults, interrupt
+from jgsmc.app import faults, interrupt, locks
 from jgsmc.app.errors import ConfigError
+from jgsmc.app.writes import DISK_ERRORS, write_json
 
 MANIFEST = "manifest.json"
 COMMANDS = ("simulate", "montecarlo", "tune", "compare", "pareto")
@@ -148,9 +148,9 @@ class RunFolder:
             )
         if out.exists() and not out.is_dir():
             raise ConfigError("--out", f"{out} exists and is not a folder", "choose another path")
-        owner = _live_owner(self.lock)
+        owner = locks.live_owner(self.lock)
         if owner is not None:
-            raise ConfigError("--out", _in_use(out, owner), _in_use_fix(self.lock))
+            raise ConfigError("--out", locks.in_use(out, owner), locks.in_use_fix(self.lock))
         _recover_aside(out)
         if self.resume:
             self._check_resume()
@@ -350,10 +350,10 @@ class RunFolder:
             try:
                 fd = os.open(self.lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
             except FileExistsError:
-                owner = _live_owner(self.lock)
+                owner = locks.live_owner(self.lock)
                 if owner is not None:
                     raise ConfigError(
-                        "--out", _in_use(self.out, owner), _in_use_fix(self.lock)
+                        "--out", locks.in_use(self.out, owner), locks.in_use_fix(self.lock)
                     ) from None
                 with contextlib.suppress(FileNotFoundError):
                     self.lock.unlink()  # its process is gone
@@ -362,7 +362,9 @@ class RunFolder:
                 json.dump(info, f)
             self._locked = True
             return
-        raise ConfigError("--out", f"could not take the lock {self.lock}", _in_use_fix(self.lock))
+        raise ConfigError(
+            "--out", f"could not take the lock {self.lock}", locks.in_use_fix(self.lock)
+        )
 
     def _release(self) -> None:
         if self._cleanup is not None:
@@ -412,22 +414,12 @@ def _recover_aside(out: Path) -> None:
     it if the new run is in place, else put it back (the new one stays staged)."""
     for aside in out.parent.glob(f".{glob.escape(out.name)}.old-*"):
         pid = aside.name.rpartition("-")[2]
-        if not pid.isdigit() or _pid_alive(int(pid)) or not is_run_folder(aside):
+        if not pid.isdigit() or locks.pid_alive(int(pid)) or not is_run_folder(aside):
             continue
         if out.exists() or out.is_symlink():
             shutil.rmtree(aside, ignore_errors=True)
         else:
             aside.rename(out)
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        pass  # alive, another user's
-    return True
 
 
 def _check_parent(out: Path) -> None:
@@ -451,39 +443,6 @@ def _check_parent(out: Path) -> None:
         ) from None
 
 
-def _live_owner(lock: Path) -> dict | None:
-    """The lock's owner if that process may still be running, else None."""
-    try:
-        text = lock.read_text()
-    except FileNotFoundError:
-        return None
-    except OSError:
-        return {"pid": "?", "host": "?", "command": "?", "since": "?"}
-    try:
-        info = json.loads(text)
-        pid, host = int(info["pid"]), str(info["host"])
-    except (ValueError, KeyError, TypeError):
-        # Being written by its owner right now, or damaged: stale after a minute.
-        if time.time() - lock.stat().st_mtime > 60:
-            return None
-        return {"pid": "?", "host": "?", "command": "?", "since": "?"}
-    if host == socket.gethostname() and (pid == os.getpid() or not _pid_alive(pid)):
-        return None
-    return info
-
-
-def _in_use(out: Path, owner: dict) -> str:
-    who = {k: owner.get(k, "?") for k in ("command", "pid", "host", "since")}
-    return (
-        f"{out} is in use by another jgsmc {who['command']} "
-        f"(pid {who['pid']} on {who['host']}, since {who['since']})"
-    )
-
-
-def _in_use_fix(lock: Path) -> str:
-    return f"wait for it to finish, or delete {lock} if that process is gone"
-
-
 def _now() -> str:
     return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
@@ -492,67 +451,6 @@ def _version() -> str:
     from jgsmc import __version__
 
     return __version__
-
-
-# A full disk, a file-size limit (ulimit -f), a quota, a failing disk: said in one
-# line (jgsmc.app.cli), never a traceback, and the run is not marked finished.
-DISK_ERRORS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EIO})
-
-
-def atomic_write(path: Path, data: str | bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and an atomic rename,
-    holding ``interrupt.WRITE_LOCK`` (an interruption waits for it). Once a stop
-    was requested nothing more is written (``Interrupted``). A disk error is
-    raised as an ``OSError`` naming ``path``, with no temporary file left."""
-    with interrupt.WRITE_LOCK:
-        interrupt.check()
-        try:
-            _atomic_write(Path(path), data)
-        except OSError as e:
-            if e.errno not in DISK_ERRORS:
-                raise
-            raise OSError(e.errno, e.strerror, str(path)) from None
-
-
-def _atomic_write(path: Path, data: str | bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    mode = "wb" if isinstance(data, bytes) else "w"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, mode) as f:
-            half = len(data) // 2
-            f.write(data[:half])
-            faults.at("write", path)  # a test's fault lands inside the write
-            f.write(data[half:])
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600
-        os.replace(tmp, path)  # a symlink at path is replaced, never followed
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_json(path: Path, obj) -> None:
-    """JSON with NaN/inf written as null (strict JSON readers reject NaN)."""
-    atomic_write(path, json.dumps(_finite_or_none(obj), indent=2) + "\n")
-
-
-def _finite_or_none(obj):
-    if isinstance(obj, float):
-        return obj if obj == obj and abs(obj) != float("inf") else None
-    if isinstance(obj, dict):
-        return {k: _finite_or_none(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite_or_none(v) for v in obj]
-    return obj
 
 
 def add_resumable_arguments(parser, command: str, config_help: str, resume_help: str) -> None:

@@ -175,7 +175,8 @@ def write_run(folder: Path, cfg, runs, rows) -> None:
 
     from jgsmc.app import config as C
     from jgsmc.app import plots, report
-    from jgsmc.app.runs import RESOLVED_CONFIG, atomic_write, write_json
+    from jgsmc.app.runs import RESOLVED_CONFIG
+    from jgsmc.app.writes import atomic_write, write_json
 
     sim = cfg.simulation
     meta = {

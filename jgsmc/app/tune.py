@@ -39,8 +39,9 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from jgsmc.app import config as C
     from jgsmc.app import faults, guards, interrupt
-    from jgsmc.app.runs import RESOLVED_CONFIG, atomic_write, fingerprint, resumable_folder
+    from jgsmc.app.runs import RESOLVED_CONFIG, fingerprint, resumable_folder
     from jgsmc.app.tuning import build_problem, parse_tuning, say_diagonal_start
+    from jgsmc.app.writes import atomic_write
     from tuning.problem import solve
 
     folder = resumable_folder("tune", args, lambda work: (work / CHECKPOINT).is_file())
@@ -202,7 +203,7 @@ def tuned_spec(problem, theta):
 def write_outputs(out: Path, cfg, settings, problem, result) -> None:
     """Everything but the checkpoint: TOML, JSON, the report and its figures."""
     from jgsmc.app import config as C
-    from jgsmc.app.runs import atomic_write, write_json
+    from jgsmc.app.writes import atomic_write, write_json
 
     spec = tuned_spec(problem, result.best_theta)
     fragment = C.controllers_to_toml([spec])

@@ -36,7 +36,8 @@ import numpy as np
 
 from jgsmc.app.errors import ConfigError
 from jgsmc.app.fields import Field, check_keys, choice, integer, number
-from jgsmc.app.runs import RESOLVED_CONFIG, atomic_write
+from jgsmc.app.runs import RESOLVED_CONFIG
+from jgsmc.app.writes import atomic_write
 
 KEYS = (
     "controllers",
@@ -360,7 +361,7 @@ def write_controller(study: Study, spec, work: Path) -> None:
     worst_plots.tracking(arrays, spec.label, work / f"tracking-{spec.label}.png")
     worst_plots.convergence(record, work / f"convergence-{spec.label}.png")
     from jgsmc.app import faults
-    from jgsmc.app.runs import write_json
+    from jgsmc.app.writes import write_json
 
     write_json(work / "controllers" / f"{spec.label}.json", record)
     faults.at("after-chunk")  # this controller is durable: a test's Ctrl-C lands here
