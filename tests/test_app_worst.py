@@ -64,6 +64,8 @@ def test_the_worst_arm_config_reproduces_the_reported_value_through_simulate(tmp
         ({"distributions": {"q0": {"dist": "normal", "std": 0.01}}}, "worst.k_sigma"),
         ({"baselines": {"methods": ["annealing"]}}, "worst.baselines.methods[0]"),
         ({"bogus": 1}, "worst"),
+        ({"steps": 10**15}, "worst.steps"),  # past --budget even at the machine's peak rate
+        ({"seed": 2**63}, "worst.seed"),
     ],
 )
 def test_bad_worst_input_is_refused_in_one_line(worst, field, tmp_path, capsys):

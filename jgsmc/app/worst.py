@@ -34,6 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from jgsmc.app.bounds import check_seed
 from jgsmc.app.errors import ConfigError
 from jgsmc.app.fields import Field, check_keys, choice, integer, number
 from jgsmc.app.runs import RESOLVED_CONFIG
@@ -107,6 +108,7 @@ def run(args) -> int:
     cfg = C.load_config(_config_path(args, folder))
     C.apply_precision(cfg)
     study = load_study(cfg)
+    _check_time(study)
     manifest = {
         "fingerprint": fingerprint(cfg),
         "controllers": [s.label for s in study.controllers],
@@ -256,7 +258,7 @@ def load_study(cfg) -> Study:
         learning_rate=number(
             t.get("learning_rate", 0.05), "worst.learning_rate", Field(False, bound="> 0")
         ),
-        seed=integer(t.get("seed", 0), "worst.seed", 0),
+        seed=check_seed(integer(t.get("seed", 0), "worst.seed", 0), "worst.seed"),
         k_sigma=k_sigma,
         max_corners=integer(t.get("max_corners", 16), "worst.max_corners", 0),
         remat=integer(t.get("remat", 1), "worst.remat", 0),
@@ -264,6 +266,19 @@ def load_study(cfg) -> Study:
         seeds=integer(b.get("seeds", 3), "worst.baselines.seeds", 1),
         budget=integer(b.get("budget", 0), "worst.baselines.budget", 0),
         batch=integer(b.get("batch", 256), "worst.baselines.batch", 1),
+    )
+
+
+def _check_time(study: Study) -> None:
+    """Refuse, before any work, a search that cannot end within --budget even at this
+    machine's peak rate: each of its starts x (steps + 1) rollouts is a gradient of
+    the run's steps (jgsmc.app.bounds, docs/cli.md "Size bounds and input limits")."""
+    from jgsmc.app import bounds
+
+    per_rollout = bounds.step_flops(study.cfg.n_joints, gradient=True) * study_sim(study).steps
+    rollouts = len(study.controllers) * study.starts * (study.steps + 1)
+    bounds.check_time_floor(
+        rollouts * per_rollout, "worst.steps", f"a search of {rollouts:,} rollouts"
     )
 
 
