@@ -1,6 +1,6 @@
 """The ``jgsmc`` command: one entry, one subcommand per job.
 
-    jgsmc simulate | montecarlo | tune | compare | pareto | report | plot | export
+    jgsmc simulate | montecarlo | tune | compare | pareto | worst | report | plot | export
 
 Each subcommand lives in its own module of ``jgsmc.app`` with
 ``add_arguments(parser)`` and ``run(args) -> int``; a module is imported only
