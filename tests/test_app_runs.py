@@ -508,11 +508,13 @@ def finished_simulate(tmp_path_factory) -> Path:
     return d / "run"
 
 
+@pytest.mark.slow  # its fixture runs simulate
 def test_a_finished_run_lists_its_own_files_in_its_manifest(finished_simulate):
     files = json.loads((finished_simulate / "manifest.json").read_text())["files"]
     assert files == sorted(listing(finished_simulate)) and "trajectories.npz" in files
 
 
+@pytest.mark.slow
 def test_plot_replaces_a_symlinked_figure_and_never_writes_through_it(
     finished_simulate, tmp_path, capsys
 ):
@@ -530,6 +532,7 @@ def test_plot_replaces_a_symlinked_figure_and_never_writes_through_it(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "victim.txt"]
 
 
+@pytest.mark.slow
 def test_plot_out_a_folder_of_the_users_files_is_refused_without_force(
     finished_simulate, tmp_path, capsys
 ):
@@ -613,6 +616,7 @@ def test_an_empty_out_is_refused(command, tmp_path, capsys, no_compute, monkeypa
     assert sorted(p.name for p in tmp_path.iterdir()) == ([] if command == "plot" else ["c.toml"])
 
 
+@pytest.mark.slow
 def test_a_damaged_chunk_is_computed_again_on_resume(tmp_path, capsys):
     """A truncated chunk file in an interrupted run: --resume warns in one line naming
     it, computes it again (chunks are deterministic) and ends as an uninterrupted run,

@@ -66,6 +66,7 @@ def _recorded_states(k: int = 100):
     return t, q, dq, np.concatenate([q + wiggle, dq - wiggle], axis=1)
 
 
+@pytest.mark.slow
 def test_a_fresh_process_without_jgsmc_gives_the_same_torques(artifact, tmp_path):
     t, q, dq, s = _recorded_states()
     np.savez(tmp_path / "states.npz", t=t, q=q, dq=dq, s=s)

@@ -43,6 +43,7 @@ def _scenarios(k: int):
     return jax.vmap(lambda d: scn._replace(q0=scn.q0 + d))(offsets)
 
 
+@pytest.mark.slow
 def test_the_plain_forms_raise_nothing_outside_the_rollout():
     # What a user tries first: the functions on arrays give arrays of the built-in's values.
     p, q, dq = J.paper_arm(), jnp.array([0.3, -0.4]), jnp.array([1.0, 2.0])
@@ -50,6 +51,7 @@ def test_the_plain_forms_raise_nothing_outside_the_rollout():
     _close(PLAIN_ARM.bias(p, q, dq), J.TWO_LINK.bias(p, q, dq), 1e-13)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", CASES)
 def test_rollout_matches_the_builtin(case):
     plant, law = CASES[case]
@@ -95,6 +97,7 @@ def test_gradient_matches_the_builtin(case):
     assert float(jnp.max(jnp.abs(ref.rho))) > 0
 
 
+@pytest.mark.slow
 def test_segmented_api_takes_a_plain_law():
     gains, scn = J.paper_gsmc_gains(), J.paper_scenario()
     args = (PLAIN_ARM, PlainGSMC(plant=PLAIN_ARM), gains, scn, SIM)

@@ -238,6 +238,7 @@ def test_fresh_samples_pick_on_the_validation_arms_and_still_test_the_test_set(p
     )
 
 
+@pytest.mark.slow
 def test_a_converged_run_rejects_no_gradient_at_rounding_level():
     # Issue #36: once the loss has converged (1e-3 here) its gradient is noise,
     # 1.8e-15 one step and 3e-12 the next: no explosion, none rejected. A real

@@ -6,6 +6,7 @@ from types import SimpleNamespace
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import jgsmc as J
 from jgsmc.distributions import FieldDist, Sampler
@@ -21,6 +22,7 @@ def _uniform(field: str, low: float, high: float, n: int | None = 2) -> FieldDis
     return FieldDist(field, "uniform", lo, hi, z, z, z, False)
 
 
+@pytest.mark.slow
 def test_a_problem_from_library_objects_samples_and_evaluates_its_loss():
     spec = SimpleNamespace(
         label="GSMC", law="gsmc", controller=J.GSMC(), gains=J.paper_gsmc_gains()

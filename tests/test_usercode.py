@@ -217,6 +217,7 @@ def test_the_example_laws_gradient_matches_finite_differences():
             assert abs(g - fd) <= 1e-5 * max(abs(fd), 1e-3), (name, i, g, fd)
 
 
+@pytest.mark.slow
 def test_a_chain_factory_is_a_3d_arm(tmp_path):
     (tmp_path / "my_chain.py").write_text(
         "from jgsmc.plants import library\n\n\ndef arm():\n    return library.panda()\n"

@@ -47,6 +47,7 @@ def test_diffrax_tsit5_agrees_with_rk4_on_the_paper_loop():
     assert np.max(np.abs(coarse - tsit5)) > 4 * np.max(np.abs(fine - tsit5))
 
 
+@pytest.mark.slow
 def test_closed_loop_is_the_rollouts_field():
     # One RK4 step with the public field is the rollout's first step.
     scn, law, gains, dt = J.paper_scenario(), J.GSMC(), J.paper_gsmc_gains(), 1e-3

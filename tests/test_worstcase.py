@@ -73,6 +73,7 @@ def test_search_never_leaves_the_support():
     assert b.low.tolist() == pytest.approx(list(lo)) and b.high.tolist() == pytest.approx(list(hi))
 
 
+@pytest.mark.slow
 def test_corners_are_the_box_vertices():
     b = W.box(SAMPLER)  # mass_offset (2,), dist_phase (2,): 4 free entries
     c = W.corners(b)
@@ -101,6 +102,7 @@ def gradient_problem(metric: str):
     return value, jax.jit(jax.grad(value))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("metric", ["rms", "max"])
 def test_gradient_matches_finite_differences(metric):
     # rms is smooth. max over the steps is differentiable where one step attains it

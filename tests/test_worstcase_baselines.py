@@ -38,6 +38,7 @@ def _check(found: B.Found, budget: int, evaluate):
     assert found.worst[-1] == found.value <= 0.1 * DEG * (1 + 1e-12)
 
 
+@pytest.mark.slow
 def test_monte_carlo_is_the_worst_of_its_draws():
     sampler, b, evaluate = problem()
     found = B.monte_carlo(evaluate, sampler, b, OBJ, budget=40, batch=16, seed=0)
@@ -47,6 +48,7 @@ def test_monte_carlo_is_the_worst_of_its_draws():
     assert 0.08 * DEG < found.value < 0.1 * DEG
 
 
+@pytest.mark.slow
 def test_cma_es_approaches_the_vertex_within_its_budget():
     pytest.importorskip("cma")
     _, b, evaluate = problem()
@@ -55,6 +57,7 @@ def test_cma_es_approaches_the_vertex_within_its_budget():
     assert found.value > 0.99 * 0.1 * DEG
 
 
+@pytest.mark.slow
 def test_psy_taliro_drives_the_rollout_as_a_black_box():
     try:
         import staliro  # noqa: F401  (the taliro extra; skipped without it)
