@@ -37,7 +37,7 @@ def one_run(tests: list[str], cache: str | None) -> tuple[int, list[str]]:
     env = {k: v for k, v in os.environ.items() if k != "JGSMC_TESTS_XLA_CACHE"}
     if cache is not None:
         env["JGSMC_TESTS_XLA_CACHE"] = cache
-    cmd = [sys.executable, "-m", "pytest", "-n0", "-q", "-p", "no:cacheprovider", *tests]
+    cmd = [sys.executable, "-m", "pytest", "--all", "-n0", "-p", "no:cacheprovider", *tests]
     done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     failed = re.findall(r"^(?:FAILED|ERROR) (\S+)", done.stdout, re.M)
     if done.returncode != 0 and not failed:

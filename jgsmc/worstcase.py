@@ -32,7 +32,7 @@ and the objective are static).
 from __future__ import annotations
 
 import itertools
-from functools import partial
+from functools import lru_cache, partial
 from typing import NamedTuple
 
 import jax
@@ -292,9 +292,17 @@ def search(
     b = box(sampler, k_sigma)
     key = key if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else jax.random.wrap_key_data(key)
     u0 = start_points(sampler, b, key, starts, max_corners)
-    opt = optax.adam(learning_rate) if optimizer is None else optimizer
+    opt = _adam(float(learning_rate)) if optimizer is None else optimizer
     static = _Static(plant, law, sim, objective, b.fields, b.shapes, steps)
     return _search(static, opt, gains, sampler.base, b.low, b.high, u0)
+
+
+@lru_cache(maxsize=16)
+def _adam(learning_rate: float) -> optax.GradientTransformation:
+    """One Adam per step size: the optimiser is a static argument of ``_search``, and a
+    new ``optax.adam`` is a new key, so each call would trace and compile again (the
+    controllers of one ``jgsmc worst`` run share a law and its program)."""
+    return optax.adam(learning_rate)
 
 
 @partial(jax.jit, static_argnums=(0, 1))
