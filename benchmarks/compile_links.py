@@ -70,16 +70,17 @@ gains = {{ gamma = 5.0, kappa = 5.0, l = 5.0, rho = 5.0, zeta = 0.5 }}
 
 def child(n: int, solver: str) -> dict:
     import jax
-    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
+    from jgsmc import config as C
     from jgsmc import rollout
     from jgsmc.sim import SaveAt
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"arm{n}.toml"
         path.write_text(config_text(n, solver))
-        cfg = via_app.load(path)
-    plant, scn, specs = via_app.parts(cfg)
+        cfg = C.load_config(path)
+        C.apply_precision(cfg)
+    plant, scn, specs = C.build_plant(cfg), C.build_scenario(cfg), C.build_controllers(cfg)
     spec = specs[0]
     sim = cfg.simulation._replace(save=SaveAt(None))
     fn = jax.jit(lambda g, s: rollout(plant, spec.controller, g, s, sim))

@@ -60,15 +60,16 @@ def measure(
     """One kind of evaluation in this process: compile time, median time, memory."""
     import jax
     import jax.numpy as jnp
-    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
+    from jgsmc import config as C
     from tuning.loss import make_loss, planned_checkpoint
     from tuning.optimize import make_gradient
     from tuning.params import unconstrain
     from tuning.problem import varying, with_solver
 
-    cfg = via_app.load(config)
-    settings = via_app.settings(cfg)
+    cfg = C.load_config(config)
+    C.apply_precision(cfg)
+    settings = C.parse_tuning(cfg)
     settings = settings._replace(
         dt=dt,
         steps=steps,
@@ -76,7 +77,7 @@ def measure(
     )
     if sigma_weight is not None:  # the sliding surface's penalty on or off (--sigma-weight)
         settings = settings._replace(loss=settings.loss._replace(sigma_weight=sigma_weight))
-    problem = via_app.problem(cfg, settings)
+    problem = C.build_problem(cfg, settings)
     if solver:  # the config's RK4 with its stages unrolled ('rk4') or looped ('rk4-loop')
         problem = with_solver(problem, solver)
     scn = problem.sampler.sample(jax.random.key(0), batch)

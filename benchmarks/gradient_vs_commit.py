@@ -33,17 +33,22 @@ import json, sys, time
 import jax, jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)
 batch, mode, calls = int(sys.argv[1]), sys.argv[2], int(sys.argv[3])
-try:  # the checkout's own layout: the problem in the library (issue 35) ...
-    from jgsmc.app import config as C
-    from jgsmc.app.tuning import build_problem, parse_tuning
+try:  # the checkout's own layout: the config package (issue 35) ...
+    from jgsmc import config as C
+    from jgsmc.config.tuning import build_problem, parse_tuning
     from tuning.problem import objective
 except ImportError:
-    try:  # ... or in the application ...
+    try:  # ... or the problem in the library, the config in the application ...
         from jgsmc.app import config as C
-        from jgsmc.app.tuning import build_problem, parse_tuning, objective
-    except ImportError:  # ... or before the application moved to jgsmc.app
-        from jgsmc import config as C
-        from tuning.problem import build_problem, parse_tuning, objective
+        from jgsmc.app.tuning import build_problem, parse_tuning
+        from tuning.problem import objective
+    except ImportError:
+        try:  # ... or the problem in the application ...
+            from jgsmc.app import config as C
+            from jgsmc.app.tuning import build_problem, parse_tuning, objective
+        except ImportError:  # ... or before the application moved to jgsmc.app
+            from jgsmc import config as C
+            from tuning.problem import build_problem, parse_tuning, objective
 from tuning.params import unconstrain
 cfg = C.load_config(C.builtin_config_path("tune.toml"))
 C.apply_precision(cfg)

@@ -47,8 +47,8 @@ def gradient_table(cfg, base, args) -> None:
     """Loss and |gradient| on the training arms at dt, dt/2, dt/4 and three horizons."""
     import jax.numpy as jnp
     import numpy as np
-    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
+    from jgsmc import config as C
     from tuning.optimize import make_gradient
     from tuning.problem import datasets
 
@@ -60,7 +60,7 @@ def gradient_table(cfg, base, args) -> None:
         for t_end in sorted({1.0, horizon / 2, horizon}):
             loss = base.loss._replace(t_window=min(base.loss.t_window, t_end / 2))
             settings = base._replace(dt=dt, steps=int(round(t_end / dt)), loss=loss)
-            problem = via_app.problem(cfg, settings)
+            problem = C.build_problem(cfg, settings)
             theta = jnp.asarray(point(problem, args.compare, args.method))
             train = datasets(problem, settings.data)[0](0)  # the tuning run's first batch
             fn = make_gradient(problem.task, problem.gm, loss, "reverse", True)
@@ -79,15 +79,15 @@ def rates_report(cfg, base, args) -> None:
     import jax
     import jax.numpy as jnp
     import numpy as np
-    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
+    from jgsmc import config as C
     from tuning.loss import make_loss, start_rates
     from tuning.params import constrain
     from tuning.problem import datasets
 
     dt = args.dt or base.dt
     settings = base._replace(dt=dt, steps=int(round(base.dt * base.steps / dt)))
-    problem = via_app.problem(cfg, settings)
+    problem = C.build_problem(cfg, settings)
     theta = jnp.asarray(point(problem, args.compare, args.method))
     gains = constrain(problem.gm, theta)
     train, test = datasets(problem, settings.data)
@@ -110,7 +110,7 @@ def rates_report(cfg, base, args) -> None:
     arms = jax.tree.map(lambda a: a[worst], test)
     for k in (2, 4):
         finer = settings._replace(dt=dt / k, steps=settings.steps * k)
-        fine = via_app.problem(cfg, finer)
+        fine = C.build_problem(cfg, finer)
         _, aux = jax.jit(make_loss(fine.task, fine.gm, finer.loss))(
             theta, arms, jnp.asarray(settings.loss.effort_weight)
         )
@@ -166,10 +166,11 @@ def main() -> None:
     )
     args = parser.parse_args()
 
-    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
+    from jgsmc import config as C
 
-    cfg = via_app.load(args.config)
-    base = via_app.settings(cfg)
+    cfg = C.load_config(args.config)
+    C.apply_precision(cfg)
+    base = C.parse_tuning(cfg)
     (rates_report if args.rates else gradient_table)(cfg, base, args)
 
 

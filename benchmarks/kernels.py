@@ -51,18 +51,19 @@ def gradient_census(
     each stage checkpointed as the config's remat_stages says, or 'on'/'off')."""
     import jax
     import jax.numpy as jnp
-    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
+    from jgsmc import config as C
     from tuning.loss import make_loss, remat_segment
     from tuning.params import unconstrain
     from tuning.problem import varying, with_solver
 
-    cfg = via_app.load(config or ROOT / "configs" / "tune.toml")
-    st = via_app.settings(cfg)
+    cfg = C.load_config(config or ROOT / "configs" / "tune.toml")
+    C.apply_precision(cfg)
+    st = C.parse_tuning(cfg)
     st = st._replace(dt=dt, steps=steps, loss=st.loss._replace(t_window=0.5 * dt * steps))
     if sigma_weight is not None:  # the sliding surface's penalty on or off (--sigma-weight)
         st = st._replace(loss=st.loss._replace(sigma_weight=sigma_weight))
-    problem = via_app.problem(cfg, st)
+    problem = C.build_problem(cfg, st)
     if solver:  # the config's RK4 with its stages unrolled ('rk4') or looped ('rk4-loop')
         problem = with_solver(problem, solver)
     args = (

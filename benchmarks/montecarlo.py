@@ -242,10 +242,10 @@ def worker_check() -> dict:
 
     jax.config.update("jax_enable_x64", True)
     import peers
-    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
     import jgsmc as J
     from jgsmc import montecarlo as mc
+    from jgsmc.config.distributions import parse_distributions
 
     dists = {
         "mass_offset": {"dist": "uniform", "low": -0.3, "high": 0.3},
@@ -255,7 +255,9 @@ def worker_check() -> dict:
         "dist_phase": {"dist": "uniform", "low": 0.0, "high": 6.28},
         "q0": {"dist": "normal", "std": 0.03},
     }
-    scn = via_app.sampler(dists, J.paper_scenario()).sample(jax.random.key(0), 4)
+    scn = parse_distributions(dists, J.paper_scenario(), "distributions").sample(
+        jax.random.key(0), 4
+    )
     gains, steps = J.paper_gsmc_gains(), 1000
     res = mc.simulate(J.TWO_LINK, J.GSMC(), gains, scn, J.Sim(dt=DT, steps=steps, save=J.SaveAt(1)))
     ours = np.asarray(res.traj.q)[:, :steps]  # (B, steps, 2), step-start values

@@ -32,8 +32,9 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
-import via_app  # noqa: E402  benchmarks/via_app.py: this script's folder is on sys.path
 
+from jgsmc import config as C  # noqa: E402
+from jgsmc.config.distributions import parse_distributions  # noqa: E402
 from jgsmc.rollout import rollout  # noqa: E402
 from jgsmc.sim import METHODS, SaveAt, Sim, Solver  # noqa: E402
 
@@ -64,11 +65,12 @@ def main() -> None:
 
         xla_cpu.enable_fused_loops()  # before JAX starts: XLA reads it once
 
-    cfg = via_app.load(args.config)
-    plant, scenario, specs = via_app.parts(cfg)
+    cfg = C.load_config(args.config)
+    C.apply_precision(cfg)
+    plant, scenario, specs = C.build_plant(cfg), C.build_scenario(cfg), C.build_controllers(cfg)
     spec = next(s for s in specs if s.law == "gsmc")
     dists = cfg.sections.get("montecarlo", {}).get("distributions", {})
-    sampler = via_app.sampler(dists, scenario)
+    sampler = parse_distributions(dists, scenario, "montecarlo.distributions")
     batch = sampler.sample(jax.random.key(0), args.batch)
     dt = cfg.simulation.dt
     steps = round(args.horizon / dt)

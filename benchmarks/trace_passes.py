@@ -36,17 +36,17 @@ def main() -> None:
 
     jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
-    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
+    from jgsmc import config as C
     from jgsmc import integrators
     from tuning.optimize import as_weight
     from tuning.params import unconstrain
     from tuning.problem import datasets, objective
 
     rollout_module = importlib.import_module("jgsmc.rollout")
-    cfg = via_app.load(args.config, precision=False)
-    settings = via_app.settings(cfg)
-    problem = via_app.problem(cfg, settings)
+    cfg = C.load_config(args.config)  # precision left as the process has it
+    settings = C.parse_tuning(cfg)
+    problem = C.build_problem(cfg, settings)
     arms = jax.tree.map(lambda a: a[: args.arms], datasets(problem, settings.data)[0](0))
     theta = jnp.asarray(unconstrain(problem.gm))
     lam = as_weight(settings.loss.effort_weight)

@@ -40,11 +40,14 @@ validation scores and held-out worst arms (docs/tuning.md, validation arms):
 
 ``--figures DIR`` draws each named run's compare.png and ecdf.png again from its
 compare.json into DIR as compare-NAME.png and ecdf-NAME.png (docs/img's figures).
+The figures are drawn by ``jgsmc plot`` on the run's folder, in a subprocess: they
+are the application's, as ``jgsmc compare`` draws them, and a benchmark imports the
+library and the config package only.
 
 A run whose compare.json exists is skipped (--force reruns it). Run it on an
 otherwise idle machine: the baselines' budget is the gradient's measured cost.
 XLA:CPU runs the step loops as ``jgsmc compare`` runs them for the first named
-run's config (``jgsmc.app.xla_loops``: fused, 512-bit vectors for the shipped
+run's config (``jgsmc.config.xla_loops``: fused, 512-bit vectors for the shipped
 configs).
 """
 
@@ -301,7 +304,7 @@ def load(config: str, overrides: dict):
     keys, which replace the tuned controller's starting gain NAME."""
     import tomllib
 
-    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
+    from jgsmc import config as C
 
     path = ROOT / config
     doc = tomllib.loads(path.read_text())
@@ -311,7 +314,7 @@ def load(config: str, overrides: dict):
         label = doc["tuning"]["controller"]
         (tuned,) = [c for c in doc["controller"] if c["name"] == label]
         tuned["gains"] |= starts
-    cfg = via_app.from_dict(doc, path)
+    cfg = C.config_from_dict(doc, path)
     tuning = copy.deepcopy(cfg.sections["tuning"])
     for key, value in overrides.items():
         *path, last = key.split(".")
@@ -319,9 +322,7 @@ def load(config: str, overrides: dict):
         for p in path:
             t = t.setdefault(p, {})
         t[last] = value
-    cfg.sections["tuning"] = tuning
-    cfg.raw["tuning"] = tuning
-    return cfg
+    return cfg.with_section("tuning", tuning)
 
 
 def fresh_gradient(problem, settings) -> dict:
@@ -363,14 +364,15 @@ def fresh_gradient(problem, settings) -> dict:
 
 
 def prepared(name: str, **extra):
-    """(settings, problem) of a named run, checked as ``jgsmc compare`` checks them;
-    ``extra``: more [tuning] keys (``dt``, say)."""
-    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
+    """(settings, problem) of a named run, checked as ``jgsmc compare`` reads them (the
+    command's size and time guards aside); ``extra``: more [tuning] keys (``dt``, say)."""
+    from jgsmc import config as C
 
     config, overrides = VARIANTS[name][:2]
     cfg = load(config, overrides | extra)
-    settings = via_app.settings(cfg, check=True)
-    return settings, via_app.problem(cfg, settings)
+    settings = C.parse_tuning(cfg)
+    C.apply_precision(cfg)
+    return settings, C.build_problem(cfg, settings)
 
 
 def worst_arm(name: str, steps: int) -> None:
@@ -557,8 +559,6 @@ def redraw(name: str, seeds: list[int]) -> None:
 
 
 def run_one(name: str, force: bool) -> None:
-    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
-
     from tuning.compare import run_comparison
 
     config, overrides, what = VARIANTS[name]
@@ -575,12 +575,41 @@ def run_one(name: str, force: bool) -> None:
         doc = run_comparison(problem, settings, log=lambda s: print(f"  {s}", file=sys.stderr))
     doc["study"] = {"name": name, "config": config, "overrides": overrides, "what": what}
     doc["study"]["wall_s"] = time.perf_counter() - t
-    via_app.write_compare(out, doc, f"{name}: {config}")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "compare.json").write_text(json.dumps(finite_or_none(doc), indent=2) + "\n")
+    plot(out, f"{name}: {config}", out)
     print(f"{name}: {summary_line(doc)}", file=sys.stderr)
 
 
+def finite_or_none(obj):
+    """NaN and inf as null, as ``jgsmc compare`` writes compare.json (strict JSON)."""
+    if isinstance(obj, float):
+        return obj if obj == obj and abs(obj) != float("inf") else None
+    if isinstance(obj, dict):
+        return {k: finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_or_none(v) for v in obj]
+    return obj
+
+
+def plot(run: Path, title: str, out: Path) -> None:
+    """``jgsmc plot RUN --title TITLE --out OUT``: a compare run's ecdf.png, and its
+    compare.png if it has the baselines' curves, drawn by the command."""
+    import os
+    import subprocess
+
+    env = dict(
+        os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    )
+    cmd = [sys.executable, "-m", "jgsmc", "plot", str(run), "--title", title]
+    if out != run:
+        cmd += ["--out", str(out), "--force"]
+    subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
+
+
 def figures(names: list[str], out: Path) -> None:
-    import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
+    import shutil
+    import tempfile
 
     out.mkdir(parents=True, exist_ok=True)
     for name in names:
@@ -590,8 +619,11 @@ def figures(names: list[str], out: Path) -> None:
         changed = {k.split(".")[-1]: v for k, v in doc["study"]["overrides"].items()}
         changed = ", ".join(f"{k} = {v}" for k, v in changed.items() if k in keys)
         title = f"{name}: {config}" + (f" with {changed}" if changed else "")
-        curves = out / f"compare-{name}.png" if "cma-es" in doc else None
-        via_app.figures(doc, title, out / f"ecdf-{name}.png", curves)
+        with tempfile.TemporaryDirectory() as tmp:
+            plot(OUT / name, title, Path(tmp))
+            for kind in ("ecdf", "compare"):
+                if (Path(tmp) / f"{kind}.png").is_file():
+                    shutil.move(Path(tmp) / f"{kind}.png", out / f"{kind}-{name}.png")
         print(f"{name}: {out / f'ecdf-{name}.png'}", file=sys.stderr)
 
 
@@ -644,9 +676,9 @@ def main(argv=None) -> int:
         figures(args.names, Path(args.figures))
         return 0
     if args.names:  # XLA:CPU's loops as jgsmc compare runs them, set before JAX starts
-        import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
+        from jgsmc.config import xla_loops
 
-        via_app.xla_loops("compare", ROOT / VARIANTS[args.names[0]][0])
+        xla_loops.apply("compare", ROOT / VARIANTS[args.names[0]][0])
     for name in args.names:
         if args.worst_arm:
             worst_arm(name, args.worst_arm)

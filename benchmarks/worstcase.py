@@ -41,12 +41,17 @@ PROBLEMS = {
 
 
 def load(name: str):
-    import via_app
-
+    from jgsmc import config as C
+    from jgsmc.config.distributions import parse_distributions
     from jgsmc.sim import Checkpoint
 
     path, section, label, _, _ = PROBLEMS[name]
-    plant, spec, sampler, sim = via_app.uncertainty_set(ROOT / "configs" / path, section, label)
+    cfg = C.load_config(ROOT / "configs" / path)
+    C.apply_precision(cfg)
+    spec = next(s for s in C.build_controllers(cfg) if s.label == label)
+    table = cfg.sections[section]["distributions"]
+    sampler = parse_distributions(table, C.build_scenario(cfg), f"{section}.distributions")
+    plant, sim = C.build_plant(cfg), C.run_sim(cfg)
     return plant, spec, sampler, sim._replace(checkpoint=Checkpoint(1))
 
 
@@ -146,7 +151,7 @@ def cost(args) -> dict:
     """Wall time of `jgsmc tune configs/tune.toml` and of a 64 x 100 search, alternated."""
     import tomllib
 
-    from via_app import to_toml
+    from jgsmc.config.toml import to_toml
 
     doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
     doc["controller"] = [c for c in doc["controller"] if c["name"] == "GSMC"]

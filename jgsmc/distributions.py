@@ -12,7 +12,7 @@ draws unchanged.
 
 Reading these from a ``[montecarlo.distributions]`` table, with the checks
 that keep every sample physical, is the application's job
-(``jgsmc.app.distributions``).
+(``jgsmc.config.distributions``).
 """
 
 from __future__ import annotations

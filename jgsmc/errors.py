@@ -2,7 +2,7 @@
 
 The message reads ``<field>: <problem>; <fix>``, the same shape as the
 application's ``ConfigError``, which turns one into the other
-(``jgsmc.app.errors.config_errors``) when the field comes from a config.
+(``jgsmc.config.errors.config_errors``) when the field comes from a config.
 """
 
 

@@ -11,7 +11,7 @@
   ``JGSMC_XLA_LOOPS=thunks pytest --all`` runs the whole suite on them.
 - JAX's backend is started here, so that a test calling the ``jgsmc`` command
   in-process finds it started and leaves XLA's flags as they are
-  (jgsmc.app.xla_loops). ``XLA_FLAGS`` is then put back as it was, so
+  (jgsmc.config.xla_loops). ``XLA_FLAGS`` is then put back as it was, so
   subprocesses choose their own loops as a user's command would.
 - A persistent compilation cache (a temporary folder) is shared by the
   pytest-xdist workers, and another by the commands they start, so a program

@@ -8,7 +8,7 @@ functions.
 
 The sampler is built from the kernel's own data types (``jgsmc.distributions``),
 so the kernel's tests do not import the application; tests/test_app_tuning.py
-checks that ``jgsmc.app.distributions.parse_distributions`` reads its TOML form
+checks that ``jgsmc.config.distributions.parse_distributions`` reads its TOML form
 to the same sampler.
 """
 
@@ -119,7 +119,7 @@ def looped_stages_text(text: str) -> str:
 def small_config(tmp_path: Path, **tuning) -> Path:
     """configs/tune.toml shrunk to 0.2 s, two steps and a PD controller, with the
     ``tuning`` tables' keys added to the shipped ones; written to tmp_path."""
-    from jgsmc.app import config as C
+    from jgsmc import config as C
 
     doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
     doc["simulation"] |= {"dt": DT, "horizon": 0.2, "save_every": 5, "t_window": 0.1}

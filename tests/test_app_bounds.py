@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 
 from jgsmc.app import bounds, cli, progress
-from jgsmc.app.errors import ConfigError
 from jgsmc.app.montecarlo import chunk_path
+from jgsmc.config import limits
+from jgsmc.config.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = (ROOT / "configs" / "paper.toml").read_text()
@@ -68,8 +69,8 @@ def test_a_control_delay_of_a_billion_samples_is_refused_by_check(command, tmp_p
 
 
 def test_a_delay_within_the_horizon_but_past_the_carry_bound_is_refused(tmp_path, capsys):
-    text = in_section(PAPER, "simulation", control="held", control_delay=bounds.MAX_DELAY + 1)
-    check(tmp_path, "simulate", text, capsys, "simulation.control_delay", str(bounds.MAX_DELAY))
+    text = in_section(PAPER, "simulation", control="held", control_delay=limits.MAX_DELAY + 1)
+    check(tmp_path, "simulate", text, capsys, "simulation.control_delay", str(limits.MAX_DELAY))
     text = in_section(PAPER, "simulation", control="held", control_delay=5)
     cfg = tmp_path / "ok.toml"
     cfg.write_text(text)
@@ -90,18 +91,18 @@ def test_a_3000_link_planar_arm_is_refused_by_check_at_once(tmp_path, capsys):
     check(tmp_path, "simulate", planar_arm(3000), capsys, "plant.mass", "3000 joints")
     assert time.perf_counter() - start < 10
     cfg = tmp_path / "ok.toml"
-    cfg.write_text(planar_arm(bounds.MAX_JOINTS))
+    cfg.write_text(planar_arm(limits.MAX_JOINTS))
     assert cli.main(["simulate", str(cfg), "--out", str(tmp_path / "o"), "--check"]) == 0
 
 
 def test_a_dh_table_of_too_many_links_is_refused_before_it_is_built(tmp_path, capsys):
     rows = "".join(
         "[[plant.links]]\na = 0.1\nmass = 1.0\ninertia = [0.01, 0.01, 0.01, 0, 0, 0]\n"
-        for _ in range(bounds.MAX_JOINTS + 1)
+        for _ in range(limits.MAX_JOINTS + 1)
     )
     text = PAPER.split("[plant]")[0] + '[plant]\nmodel = "dh"\n' + rows
     text += PAPER[PAPER.index("[scenario]") :]
-    check(tmp_path, "simulate", text, capsys, "plant.links", f"{bounds.MAX_JOINTS + 1} joints")
+    check(tmp_path, "simulate", text, capsys, "plant.links", f"{limits.MAX_JOINTS + 1} joints")
 
 
 def test_tuning_steps_of_10_to_the_12_are_refused_by_check_unless_budget_inf(tmp_path, capsys):
@@ -202,7 +203,7 @@ def test_deep_nesting_and_huge_files_are_one_line(tmp_path, capsys):
         ("arrays.toml", "x = " + "[" * 10_000 + "]" * 10_000 + "\n"),
         ("tables.toml", "x = " + "{a = " * 10_000 + "1" + "}" * 10_000 + "\n"),
         ("shallow.toml", PAPER + "\n[tuning]\nx = " + "[" * 40 + "]" * 40 + "\n"),
-        ("big.toml", PAPER + "#" * (bounds.MAX_CONFIG_BYTES + 1) + "\n"),
+        ("big.toml", PAPER + "#" * (limits.MAX_CONFIG_BYTES + 1) + "\n"),
     ):
         cfg = tmp_path / name
         cfg.write_text(text)

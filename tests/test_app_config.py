@@ -15,8 +15,9 @@ import pytest
 
 import jgsmc
 import jgsmc as J
-from jgsmc.app import config as C
-from jgsmc.app.errors import ConfigError
+from jgsmc import config as C
+from jgsmc.config import schema as S
+from jgsmc.config.errors import ConfigError
 from jgsmc.controllers import LAWS
 from jgsmc.scenario import ChainUncertainty
 
@@ -260,12 +261,12 @@ def test_gains_to_dict_keeps_shapes():
 def test_schemas_cover_the_kernels():
     for law, (_, gains_cls) in LAWS.items():
         if gains_cls._fields:
-            assert law in C.GAIN_FIELDS, f"add law '{law}' to jgsmc.app.config.GAIN_FIELDS"
+            assert law in C.GAIN_FIELDS, f"add law '{law}' to jgsmc.config.schema.GAIN_FIELDS"
             assert tuple(C.GAIN_FIELDS[law]) == gains_cls._fields
     assert tuple(C.UNCERTAINTY_FIELDS) == jgsmc.Uncertainty._fields
-    assert tuple(C._PLANT) == jgsmc.ArmParams._fields
-    assert tuple(C._REFERENCES["sinusoid"]) == jgsmc.Sinusoid._fields
-    assert tuple(C._REFERENCES["quintic"]) == jgsmc.Quintic._fields
+    assert tuple(S.PLANT_FIELDS) == jgsmc.ArmParams._fields
+    assert tuple(S.REFERENCES["sinusoid"]) == jgsmc.Sinusoid._fields
+    assert tuple(S.REFERENCES["quintic"]) == jgsmc.Quintic._fields
 
 
 def assert_trees_equal(a, b):

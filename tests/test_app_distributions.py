@@ -1,11 +1,11 @@
-"""jgsmc.app.distributions: the [montecarlo.distributions] / [tuning.distributions]
+"""jgsmc.config.distributions: the [montecarlo.distributions] / [tuning.distributions]
 tables read into the kernel's Sampler, and bad ones refused in one line naming
 the field (the sampling itself is tests/test_distributions.py)."""
 
 import pytest
 
-from jgsmc.app.distributions import parse_distributions
-from jgsmc.app.errors import ConfigError
+from jgsmc.config.distributions import parse_distributions
+from jgsmc.config.errors import ConfigError
 from jgsmc.scenario import paper_scenario
 
 BAD = [
@@ -67,7 +67,7 @@ def test_a_chains_bad_distributions_are_refused():
     # A support leaving the physical range, and a planar field on a chain.
     from pathlib import Path
 
-    from jgsmc.app import config as C
+    from jgsmc import config as C
 
     cfg = C.load_config(Path(__file__).resolve().parents[1] / "configs/panda-montecarlo.toml")
     base = C.build_scenario(cfg)

@@ -18,7 +18,7 @@ import pytest
 from helpers import leaves, set_at, tables
 
 from jgsmc.app import cli
-from jgsmc.app.config import to_toml
+from jgsmc.config.toml import to_toml
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = {"simulate": "paper.toml", "montecarlo": "montecarlo.toml", "tune": "tune.toml"}

@@ -271,7 +271,7 @@ def worst_text() -> str:
     two resumable units) and a small [worst] search over the link masses."""
     import tomllib
 
-    from jgsmc.app.config import to_toml
+    from jgsmc.config.toml import to_toml
 
     doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
     doc["simulation"] |= {"dt": 0.004, "horizon": 0.4, "save_every": 5, "t_window": 0.1}

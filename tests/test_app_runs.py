@@ -261,7 +261,7 @@ def test_resume_on_a_missing_folder_is_refused(tmp_path, capsys, no_compute):
 
 def interrupted_partial(tmp_path, command: str, text: str) -> Path:
     """The staging folder an interrupted run leaves: manifest (its fingerprint) and config."""
-    from jgsmc.app import config as C
+    from jgsmc import config as C
     from jgsmc.app.runs import fingerprint
 
     cfg_path = write(tmp_path / "orig.toml", text)

@@ -31,7 +31,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from jgsmc.app import cli
-from jgsmc.app.config import to_toml
+from jgsmc.config.toml import to_toml
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = {"simulate": "paper.toml", "montecarlo": "montecarlo.toml", "tune": "tune.toml"}

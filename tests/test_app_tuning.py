@@ -13,11 +13,11 @@ from helpers import ROOT, SAMPLER, SAMPLER_TABLE, looped_stages_text
 from helpers import small_config as _small_config
 
 import jgsmc as J
-from jgsmc.app import config as C
+from jgsmc import config as C
 from jgsmc.app.cli import main as jgsmc_main
-from jgsmc.app.distributions import parse_distributions
-from jgsmc.app.errors import ConfigError
-from jgsmc.app.tuning import parse_tuning
+from jgsmc.config.distributions import parse_distributions
+from jgsmc.config.errors import ConfigError
+from jgsmc.config.tuning import parse_tuning
 from tuning.loss import make_loss, start_rates
 from tuning.params import unconstrain
 
@@ -82,7 +82,7 @@ def test_validation_arms_need_their_own_seed(tmp_path, data, field):
 def test_a_start_on_gamma_equals_kappa_is_noted_per_joint(tmp_path, capsys):
     # From gamma = kappa the gradient along gamma - kappa is zero (the error loop depends
     # on their sum and product only): the tuned gains agree there to ~1e-11.
-    from jgsmc.app.tuning import build_problem
+    from jgsmc.config.tuning import build_problem
     from tuning.problem import diagonal_start_note
 
     def note(path):
@@ -160,7 +160,7 @@ def test_remat_setting_must_hold_whole_sigma_sampling_periods(tmp_path):
     ],
 )
 def test_bad_margin_settings_name_their_field(tmp_path, loss, law, field):
-    from jgsmc.app.tuning import build_problem
+    from jgsmc.config.tuning import build_problem
 
     doc = tomllib.loads((ROOT / "configs" / "tune.toml").read_text())
     doc["tuning"]["loss"] |= loss
@@ -173,7 +173,7 @@ def test_bad_margin_settings_name_their_field(tmp_path, loss, law, field):
 
 def test_pareto_keeps_gsmcs_margins_and_sweeps_the_other_laws_without_them():
     from jgsmc.app.pareto import _loss_for
-    from jgsmc.app.tuning import build_problem
+    from jgsmc.config.tuning import build_problem
 
     cfg = C.load_config(ROOT / "configs" / "tune.toml")
     settings = parse_tuning(cfg)
@@ -193,7 +193,7 @@ def test_four_link_study_tunes_17_gains_from_a_start_inside_rk4s_limit():
     """configs/tune-4link.toml: every GSMC gain of the 4 joints free (17), and the
     starting loops inside RK4's stability limit at 2 ms on every training arm (the
     boundary layer's at most 0.97 of 2.785, as its comment says); a short loss is finite."""
-    from jgsmc.app.tuning import build_problem
+    from jgsmc.config.tuning import build_problem
     from tuning.problem import datasets
 
     cfg = C.load_config(ROOT / "configs" / "tune-4link.toml")
@@ -282,7 +282,7 @@ def looped_stages(path):
 @pytest.mark.slow
 def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tmp_path):
     from jgsmc.app.compare import budget_lines, worst_lower
-    from jgsmc.app.tuning import build_problem
+    from jgsmc.config.tuning import build_problem
     from tuning.compare import run_comparison
 
     baselines = {"random_popsize": 16, "budgets": [10, 15, 40], "cma_seeds": 3}
@@ -386,7 +386,7 @@ def test_searches_run_rk4s_stages_unrolled_where_the_config_loops_them(tmp_path)
     """jgsmc compare's CMA-ES and random search get the unrolled stages (their faster
     forward loss) when the config asks for solver = "rk4-loop": the same method, so
     the same losses to rounding; any other solver is left as it is."""
-    from jgsmc.app.tuning import build_problem
+    from jgsmc.config.tuning import build_problem
     from tuning.compare import unrolled
     from tuning.problem import datasets, forward_loss, with_solver
 

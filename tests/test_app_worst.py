@@ -11,7 +11,7 @@ import pytest
 from helpers import DT, looped_stages_text
 
 from jgsmc.app import cli
-from jgsmc.app.config import to_toml
+from jgsmc.config.toml import to_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 

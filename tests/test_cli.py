@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 import jgsmc
+from jgsmc import config as C
 from jgsmc.app import cli, simulate
-from jgsmc.app import config as C
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = (ROOT / "configs" / "paper.toml").read_text()
@@ -90,7 +90,7 @@ def test_metrics_equal_a_direct_rollout(run):
     cfg, out = run
     doc = json.loads((out / "metrics.json").read_text())
     assert list(doc["controllers"]) == ["GSMC", "SMC"]
-    # GSMC from the kernels' own paper constructors, independent of jgsmc.app.config
+    # GSMC from the kernels' own paper constructors, independent of jgsmc.config
     # (their weakly typed scalars cost one more compile); SMC from the config builders.
     gsmc = direct_rollout(jgsmc.GSMC(smoothing="sat"), jgsmc.paper_gsmc_gains())
     c = C.load_config(cfg)

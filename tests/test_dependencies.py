@@ -26,7 +26,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
-FIRST_PARTY = {"jgsmc", "tuning", "peers", "via_app", "helpers", "conftest", "benchmarks"}
+FIRST_PARTY = {"jgsmc", "tuning", "peers", "helpers", "conftest", "benchmarks"}
 # Distributions whose installed files do not name their top-level module, so that
 # packages_distributions() cannot map it (pin installs pinocchio through cmeel).
 KNOWN = {"pinocchio": "pin"}

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jgsmc.app.distributions import parse_distributions
+from jgsmc.config.distributions import parse_distributions
 from jgsmc.distributions import FIELDS, sample
 from jgsmc.scenario import paper_scenario
 
@@ -137,7 +137,7 @@ def test_a_chains_fields_are_sampled_around_its_scenario():
     """configs/panda-montecarlo.toml's distributions on the Panda's ChainUncertainty."""
     from pathlib import Path
 
-    from jgsmc.app import config as C
+    from jgsmc import config as C
     from jgsmc.distributions import CHAIN_FIELDS, varying
 
     cfg = C.load_config(Path(__file__).resolve().parents[1] / "configs/panda-montecarlo.toml")

@@ -13,10 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from jgsmc.app import config as C
+from jgsmc import config as C
 from jgsmc.app import montecarlo as M
-from jgsmc.app import tuning as T
-from jgsmc.app.errors import ConfigError
+from jgsmc.config import schema as S
+from jgsmc.config import tuning as T
+from jgsmc.config.errors import ConfigError
 from jgsmc.controllers import LAWS
 from jgsmc.distributions import CHAIN_FIELDS, FIELDS, KINDS
 from tuning.loss import LossSpec
@@ -64,15 +65,15 @@ def accepted_keys() -> set[str]:
     # [simulation], [plant], [scenario]: their key lists are local to the parser.
     for section in ("simulation", "plant", "scenario"):
         keys |= {f"{section}.{k}" for k in _allowed(tune, (section,), C.config_from_dict)}
-    assert set(C._PLANT) <= {k.split(".", 1)[1] for k in keys if k.startswith("plant.")}
-    assert set(C._SCENARIO) <= {k.split(".", 1)[1] for k in keys if k.startswith("scenario.")}
+    assert set(S.PLANT_FIELDS) <= {k.split(".", 1)[1] for k in keys if k.startswith("plant.")}
+    assert set(S.SCENARIO_FIELDS) <= {k.split(".", 1)[1] for k in keys if k.startswith("scenario.")}
     keys.add("scenario.reference.kind")
-    for fields in C._REFERENCES.values():
+    for fields in S.REFERENCES.values():
         keys |= {f"scenario.reference.{k}" for k in fields}
     keys |= {f"scenario.uncertainty.{k}" for k in C.UNCERTAINTY_FIELDS}
     # 3-D chains: their uncertainty and a DH table's rows.
     keys |= {f"scenario.uncertainty.{k}" for k in C.CHAIN_UNCERTAINTY_FIELDS}
-    keys |= {f"plant.links.{k}" for k in ("kind",) + tuple(C._DH_LINK)}
+    keys |= {f"plant.links.{k}" for k in ("kind",) + tuple(S.DH_LINK_FIELDS)}
     # [[controller]]: name, law, gains and the law's options, per law.
     for law in LAWS:
         doc = copy.deepcopy(tune)

@@ -1,8 +1,9 @@
 """The kernel does not depend on the application (issue 13).
 
-The kernel is every module under jgsmc/ except jgsmc/app/** and jgsmc/__main__.py
-(the command's entry), and every module of tuning/. Importing any of them must
-not import the application (jgsmc.app) or what only the application needs
+The kernel is every module under jgsmc/ except jgsmc/app/**, the config package
+jgsmc/config/** and jgsmc/__main__.py (the command's entry), and every module of
+tuning/. Importing any of them must not import the application (jgsmc.app), the
+config package (jgsmc.config) or what only those need
 (matplotlib for figures, tomllib for configs, tqdm for progress bars), and their
 source must not read or write files or raise the application's ConfigError:
 the kernel raises ValueError (jgsmc.errors.invalid) and the app converts.
@@ -17,15 +18,19 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FORBIDDEN = ("matplotlib", "tomllib", "tqdm", "jgsmc.app")
+FORBIDDEN = ("matplotlib", "tomllib", "tomli_w", "tqdm", "jgsmc.app", "jgsmc.config")
 # Calls that touch the file system: open(...), x.open(...), Path(...).write_text(...)
 FILE_CALLS = ("open", "write_text", "write_bytes")
 
 
 def kernel_files() -> list[Path]:
     files = sorted((ROOT / "jgsmc").rglob("*.py")) + sorted((ROOT / "tuning").rglob("*.py"))
-    app = ROOT / "jgsmc" / "app"
-    return [f for f in files if app not in f.parents and f != ROOT / "jgsmc" / "__main__.py"]
+    above = (ROOT / "jgsmc" / "app", ROOT / "jgsmc" / "config")
+    return [
+        f
+        for f in files
+        if not any(p in f.parents for p in above) and f != ROOT / "jgsmc" / "__main__.py"
+    ]
 
 
 def module_name(path: Path) -> str:
@@ -69,7 +74,8 @@ print(json.dumps({{"found": found, "imported": sorted(m for m in sys.modules if 
 
 def test_the_kernel_is_every_module_outside_the_app():
     assert "jgsmc.rollout" in KERNEL and "tuning.loss" in KERNEL and "jgsmc" in KERNEL
-    assert not any(m.startswith("jgsmc.app") or m == "jgsmc.__main__" for m in KERNEL)
+    assert not any(m.startswith(("jgsmc.app", "jgsmc.config")) for m in KERNEL)
+    assert "jgsmc.__main__" not in KERNEL
 
 
 @pytest.mark.slow
@@ -112,7 +118,7 @@ def test_kernel_source_writes_no_file_and_raises_no_config_error(path):
 
 def test_the_source_check_sees_what_it_looks_for():
     src = (
-        "from jgsmc.app.errors import ConfigError\n"
+        "from jgsmc.config.errors import ConfigError\n"
         "def f(p):\n"
         "    with open(p) as fh:\n"
         "        fh.read()\n"

@@ -14,11 +14,11 @@ import pytest
 from helpers import looped_stages_text
 
 import jgsmc as J
+from jgsmc import config as C
 from jgsmc import montecarlo as mc
-from jgsmc.app import config as C
 from jgsmc.app.cli import main
-from jgsmc.app.distributions import parse_distributions
 from jgsmc.app.runs import partial_path
+from jgsmc.config.distributions import parse_distributions
 
 ROOT = Path(__file__).resolve().parents[1]
 # B, STEPS and save_every match the command's chunks below, so the compiled GSMC
@@ -140,7 +140,7 @@ SHARDED = textwrap.dedent("""
     import numpy as np
     import jgsmc as J
     from jgsmc import montecarlo as mc
-    from jgsmc.app.distributions import parse_distributions
+    from jgsmc.config.distributions import parse_distributions
     assert len(jax.devices()) == 4
     dists = {"mass_offset": {"dist": "uniform", "low": -0.3, "high": 0.3},
              "noise_q": {"dist": "fixed", "value": 1e-3}}

@@ -81,9 +81,9 @@ def test_tracking_term_gradient_is_finite_at_zero_error():
 
 @pytest.mark.slow
 def test_the_nan_steps_of_tune_toml_lie_past_rk4s_limit_and_the_margin_sees_it():
-    from jgsmc.app import config as C
-    from jgsmc.app.config import builtin_config_path
-    from jgsmc.app.tuning import build_problem, parse_tuning
+    from jgsmc import config as C
+    from jgsmc.config.load import builtin_config_path
+    from jgsmc.config.tuning import build_problem, parse_tuning
     from tuning.problem import datasets
 
     cfg = C.load_config(builtin_config_path("tune.toml"))
@@ -114,8 +114,8 @@ def test_tune_toml_as_shipped_tunes_without_a_rejected_step_when_shortened():
     rejected. configs/tune-4link.toml's gradient takes minutes to compile, so its full
     runs' rejections are counted by ``jgsmc compare`` instead (compare.json's
     gradient.rejected, quoted in docs/tuning.md)."""
-    from jgsmc.app import config as C
-    from jgsmc.app.tuning import build_problem, parse_tuning
+    from jgsmc import config as C
+    from jgsmc.config.tuning import build_problem, parse_tuning
     from tuning.problem import solve
 
     path = ROOT / "configs" / "tune.toml"
@@ -181,8 +181,8 @@ def test_the_nan_gradient_of_step_294_is_float64_overflow_not_an_undefined_deriv
     finite and its gradient NaN; the gradient of 1e-250 x the loss is finite and 1e250
     times it is past the largest float64 (the true derivative is, too). A derivative
     rule undefined at a point (0 x inf) would stay NaN however small the seed."""
-    from jgsmc.app import config as C
-    from jgsmc.app.tuning import build_problem, parse_tuning
+    from jgsmc import config as C
+    from jgsmc.config.tuning import build_problem, parse_tuning
     from tuning.loss import make_loss
     from tuning.problem import datasets
 

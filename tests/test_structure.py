@@ -103,6 +103,7 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str]:
 def test_no_import_cycle_under_jgsmc_and_tuning():
     graph = import_graph()
     assert "jgsmc.plants.spatial" in graph["jgsmc.plants.chain"]  # the graph sees imports
+    assert "jgsmc.config.load" in graph["jgsmc.config.build"]  # and the config package's
     cycle = find_cycle(graph)
     assert cycle == [], "import cycle: " + " -> ".join(cycle)
 
@@ -132,61 +133,91 @@ def test_the_cycle_check_counts_lazy_and_type_only_imports(tmp_path):
 
 
 # --- layers ----------------------------------------------------------------------------
+#
+# Bottom to top: the kernel (jgsmc/ minus jgsmc/app/ and jgsmc/config/, and tuning/), the
+# config package (jgsmc/config/: TOML read, checked and built into library objects), the
+# application (jgsmc/app/: command line, run folders, reports, plots). A layer imports
+# only those below it; benchmarks/ import the kernel and the config package, never the app.
+
+APP, CONFIG = "jgsmc.app", "jgsmc.config"
+
+
+def layer_of(path: Path) -> str:
+    """'app', 'config', 'kernel' (jgsmc/ and tuning/), or '' (jgsmc/__main__.py, the
+    command's entry)."""
+    rel = path.relative_to(ROOT)
+    if rel.parts[0] == "tuning":
+        return "kernel"
+    if rel.name == "__main__.py" and len(rel.parts) == 2:
+        return ""
+    return {"app": "app", "config": "config"}.get(rel.parts[1], "kernel")
 
 
 def is_kernel(path: Path) -> bool:
-    """jgsmc/ minus jgsmc/app/ and the command's entry jgsmc/__main__.py, and tuning/."""
-    rel = path.relative_to(ROOT)
-    return rel.parts[0] == "tuning" or (
-        rel.parts[0] == "jgsmc" and rel.parts[1] != "app" and rel.name != "__main__.py"
-    )
+    """jgsmc/ minus jgsmc/app/, jgsmc/config/ and the command's entry jgsmc/__main__.py,
+    and tuning/."""
+    return layer_of(path) == "kernel"
 
 
-def app_imports(path: Path) -> list[str]:
-    """'line: module' for each import of jgsmc.app (or of a name from it) in ``path``."""
+def package_imports(path: Path, package: str) -> list[str]:
+    """'line: module' for each import of ``package`` (or of a name from it) in ``path``."""
+    head, _, last = package.rpartition(".")
     hits = []
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):
             names = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom) and not node.level:
             names = [node.module or ""]
-            if node.module == "jgsmc":
-                names += [f"jgsmc.{a.name}" for a in node.names]
+            if node.module == head:
+                names += [f"{head}.{a.name}" for a in node.names if a.name == last]
         else:
             continue
         hits += [
-            f"{node.lineno}: {n}" for n in names if n == "jgsmc.app" or n.startswith("jgsmc.app.")
+            f"{node.lineno}: {n}" for n in names if n == package or n.startswith(package + ".")
         ]
     return hits
 
 
-# The benchmarks' one door into the application: shipped configs are read by the loader
-# the command uses (jgsmc.app.config) until the config split moves that loader out of
-# jgsmc/app; every other benchmark goes through it or the library.
-BENCHMARK_SEAM = ROOT / "benchmarks" / "via_app.py"
+def app_imports(path: Path) -> list[str]:
+    """'line: module' for each import of jgsmc.app (or of a name from it) in ``path``."""
+    return package_imports(path, APP)
 
 
-def layered_files() -> list[Path]:
-    """The files that must not import the application: the kernel and benchmarks/."""
-    kernel = [p for p in modules().values() if is_kernel(p)]
-    return kernel + [p for p in sorted(ROOT.glob("benchmarks/*.py")) if p != BENCHMARK_SEAM]
+def benchmark_files() -> list[Path]:
+    return sorted(ROOT.glob("benchmarks/*.py"))
 
 
-def test_no_app_import_from_the_kernel_tuning_or_benchmarks():
-    files = layered_files()
+def test_no_app_import_from_the_kernel_the_config_package_or_benchmarks():
+    files = [p for p in modules().values() if layer_of(p) in ("kernel", "config")]
+    files += benchmark_files()
     assert ROOT / "tuning" / "loss.py" in files and ROOT / "benchmarks" / "gradient.py" in files
+    assert ROOT / "jgsmc" / "config" / "load.py" in files
     hits = [f"{p.relative_to(ROOT)} {h}" for p in files for h in app_imports(p)]
     assert not hits, "these import the application (jgsmc.app): " + "; ".join(hits)
+
+
+def test_no_config_import_from_the_kernel():
+    files = [p for p in modules().values() if is_kernel(p)]
+    assert ROOT / "tuning" / "problem.py" in files and ROOT / "jgsmc" / "sim.py" in files
+    hits = [f"{p.relative_to(ROOT)} {h}" for p in files for h in package_imports(p, CONFIG)]
+    assert not hits, "the kernel imports the config package (jgsmc.config): " + "; ".join(hits)
+
+
+def test_the_benchmarks_load_configs_through_the_config_package():
+    users = [p.name for p in benchmark_files() if package_imports(p, CONFIG)]
+    assert "gradient.py" in users and "tuning_study.py" in users, users
 
 
 def test_the_app_import_check_sees_each_form(tmp_path):
     f = tmp_path / "x.py"
     f.write_text(
-        "import jgsmc.app.config as C\nfrom jgsmc import app, rollout\n"
+        "import jgsmc.app.cli as C\nfrom jgsmc import app, rollout\n"
         "def g():\n    from jgsmc.app.tuning import solve\n"
         "from jgsmc.apps import x\nfrom .app import y\n"
+        "from jgsmc import config\nimport jgsmc.config.load\n"
     )
-    assert app_imports(f) == ["1: jgsmc.app.config", "2: jgsmc.app", "4: jgsmc.app.tuning"]
+    assert app_imports(f) == ["1: jgsmc.app.cli", "2: jgsmc.app", "4: jgsmc.app.tuning"]
+    assert package_imports(f, CONFIG) == ["7: jgsmc.config", "8: jgsmc.config.load"]
 
 
 # --- sizes -----------------------------------------------------------------------------

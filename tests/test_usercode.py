@@ -1,4 +1,4 @@
-"""A config's own law and arm (jgsmc.app.usercode): imported from next to the
+"""A config's own law and arm (jgsmc.config.usercode): imported from next to the
 config or sys.path, run by the commands, and every bad case refused in one line."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from helpers import example
 
+from jgsmc import config as C
 from jgsmc.app import cli
-from jgsmc.app import config as C
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 CONFIG = EXAMPLES / "extending.toml"

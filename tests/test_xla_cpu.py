@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from jgsmc import xla_cpu
-from jgsmc.app import xla_loops
-from jgsmc.app.errors import ConfigError
+from jgsmc.config import xla_loops
+from jgsmc.config.errors import ConfigError
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -161,7 +161,7 @@ def test_host_devices_are_added_once_and_a_count_of_one_changes_nothing(monkeypa
 @pytest.mark.slow
 def test_a_fresh_command_process_sets_the_flag_and_a_bad_choice_is_one_line(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", xla_cpu.ENV)}
-    code = "import os; from jgsmc.app import xla_loops; xla_loops.apply('simulate', None); "
+    code = "import os; from jgsmc.config import xla_loops; xla_loops.apply('simulate', None); "
     code += "print(os.environ['XLA_FLAGS'])"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr

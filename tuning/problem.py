@@ -6,7 +6,7 @@ the plant, the sampler of uncertain scenarios, the simulation); ``objective``
 gives its jitted loss and gradient, ``datasets`` / ``validation_set`` /
 ``held_out_draws`` its arms, and ``solve`` runs ``tuning.optimize.tune`` on them.
 ``TuningSettings`` holds what a config's ``[tuning]`` section says; the
-application (``jgsmc.app.tuning``) reads and checks that section and calls these.
+config package (``jgsmc.config.tuning``) reads and checks that section and calls these.
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def make_problem(
 
     Args:
       spec: the controller to tune and its starting gains (anything with ``label``,
-        ``law``, ``controller`` and ``gains``, as ``jgsmc.app.config.ControllerSpec``).
+        ``law``, ``controller`` and ``gains``, as ``jgsmc.config.ControllerSpec``).
       plant: the plant its rollouts simulate.
       sampler: the ``jgsmc.distributions.Sampler`` of uncertain scenarios.
       sim: the rollouts' ``Sim`` (dt, steps, solver, control, divergence bound).

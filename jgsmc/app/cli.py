@@ -18,9 +18,9 @@ from pathlib import Path
 from jgsmc import __version__
 from jgsmc.app import faults, interrupt, streams
 from jgsmc.app.bounds import DEFAULT_BUDGET_HOURS
-from jgsmc.app.errors import ConfigError
 from jgsmc.app.runs import RESOLVED_CONFIG, partial_path
 from jgsmc.app.writes import DISK_ERRORS
+from jgsmc.config.errors import ConfigError
 
 # command -> (module, one-line help)
 COMMANDS = {
@@ -31,7 +31,7 @@ COMMANDS = {
     "pareto": ("jgsmc.app.pareto", "Pareto front of tracking against effort"),
     "worst": ("jgsmc.app.worst", "the worst arm of the uncertainty set, by gradient and baselines"),
     "report": ("jgsmc.app.report", "print a finished simulate run's tables"),
-    "plot": ("jgsmc.app.plots", "redraw a finished simulate run's figures"),
+    "plot": ("jgsmc.app.replot", "redraw a finished simulate or compare run's figures"),
     "export": ("jgsmc.app.export", "serialize a (tuned) controller with jax.export"),
 }
 DESCRIPTION = "Simulate, stress-test and tune sliding-mode controllers of robot manipulators."
@@ -106,7 +106,8 @@ def _command(args) -> int:
     """The chosen command, after choosing how XLA:CPU runs its loops (before JAX
     starts: XLA reads that once). In the worker thread of ``interrupt.run``, so a
     Ctrl-C during these imports is answered at once too."""
-    from jgsmc.app import faults, xla_loops
+    from jgsmc.app import faults
+    from jgsmc.config import xla_loops
 
     faults.at("before-import")
     xla_loops.apply(args._name, _config_path(args))
@@ -148,7 +149,7 @@ def _hours(text: str) -> float:
 
 
 def _config_path(args) -> Path | None:
-    """The config the command will load, for jgsmc.app.xla_loops to read first."""
+    """The config the command will load, for jgsmc.config.xla_loops to read first."""
     if getattr(args, "config", None):
         return Path(args.config)
     if getattr(args, "resume", False) and getattr(args, "out", None):

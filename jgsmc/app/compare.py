@@ -147,13 +147,14 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from jgsmc.app import config as C
+    from jgsmc import config as C
     from jgsmc.app import guards, interrupt
-    from jgsmc.app.errors import config_errors
     from jgsmc.app.mc_plots import save
     from jgsmc.app.runs import RunFolder, fingerprint
-    from jgsmc.app.tuning import build_problem, parse_tuning, say_diagonal_start
+    from jgsmc.app.tuning import say_diagonal_start
     from jgsmc.app.writes import write_json
+    from jgsmc.config.errors import config_errors
+    from jgsmc.config.tuning import build_problem, parse_tuning
     from tuning.compare import run_comparison
 
     out = Path(args.out)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from jgsmc.app.errors import ConfigError
+from jgsmc.config.errors import ConfigError
 
 TUNED, RESOLVED = "config.tuned.toml", "config.resolved.toml"
 
@@ -29,9 +29,9 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from jgsmc.app import config as C
-    from jgsmc.app.fields import choice
+    from jgsmc import config as C
     from jgsmc.app.writes import atomic_write
+    from jgsmc.config.fields import choice
 
     try:
         import flatbuffers  # noqa: F401 - jax.export's serialization needs it
@@ -47,7 +47,7 @@ def run(args) -> int:
         raise ConfigError("--out", f"{out} exists", "choose another name or add --force")
     if not out.parent.is_dir():
         raise ConfigError("--out", f"folder {out.parent} does not exist", "create it first")
-    names = [c["name"] for c in cfg.raw["controller"]]
+    names = cfg.controller_names
     label = choice(args.controller or default or names[0], "--controller", names)
     C.apply_precision(cfg)
     spec = next(s for s in C.build_controllers(cfg) if s.label == label)
@@ -59,13 +59,13 @@ def run(args) -> int:
 
 def _source(path: Path):
     """(the config, the controller to export by default) of CONFIG or RUN."""
-    from jgsmc.app import config as C
+    from jgsmc import config as C
 
     if not path.is_dir():
         return C.load_config(path), None
     if (path / TUNED).is_file():
         cfg = C.load_config(path / TUNED)
-        return cfg, cfg.raw["controller"][-1]["name"]  # tune puts the tuned one last
+        return cfg, cfg.controller_names[-1]  # tune puts the tuned one last
     if (path / RESOLVED).is_file():
         return C.load_config(path / RESOLVED), None
     raise ConfigError(str(path), "is not a jgsmc run folder (no config)", "give a config or a run")

@@ -36,7 +36,7 @@ import os
 import signal
 import sys
 
-from jgsmc.app.errors import ConfigError
+from jgsmc.config.errors import ConfigError
 
 ENV = "JGSMC_FAULT"
 POINTS = ("before-import", "write", "after-chunk", "after-checkpoint", "before-replace")

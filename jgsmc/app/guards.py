@@ -1,20 +1,13 @@
-"""Size guards and the run-relative divergence bound, from a config, before any work.
+"""Size guards of each command, from a config, before any work.
 
-Sizes: ``jgsmc.rollout`` indexes its steps with int32, so Monte-Carlo and
+Steps: ``jgsmc.rollout`` indexes its steps with int32, so Monte-Carlo and
 tuning horizons past 2**31 - 1 steps are refused; ``simulate`` runs in
 segments (``jgsmc.segments``) with int64 step indices in
-float64 (float32 keeps int32), up to 2**53 steps, where t = k dt stays exact.
-And what a run holds in memory (its step index, trajectories, sampled
-scenarios, chunk results) is estimated from the config and compared with the
-memory this machine has available. Either is refused in one line naming the
-size and the fix, before JAX compiles anything.
-
-Divergence: the kernel flags a state with |q| or |dq| past ``Sim.blowup``.
-Its default, 1e6, lets an arm spin to 690 rad at 2e4 rad/s unflagged; the
-application's bound is relative to the run instead: ``BOUND_FACTOR`` times
-(1 + the largest of the reference's |position| and |velocity| and the initial
-state's), 135 for the paper's arm. A state past it is far outside anything a
-tracking controller does on that reference.
+float64 (float32 keeps int32), up to 2**53 steps, where t = k dt stays exact
+(``jgsmc.config.limits.check_steps``). And what a run holds in memory (its step
+index, trajectories, sampled scenarios, chunk results) is estimated from the
+config and compared with the memory this machine has available. Either is
+refused in one line naming the size and the fix, before JAX compiles anything.
 """
 
 from __future__ import annotations
@@ -23,51 +16,11 @@ import math
 import os
 
 from jgsmc.app import bounds
-from jgsmc.app.errors import ConfigError
+from jgsmc.config.errors import ConfigError
+from jgsmc.config.limits import EXACT_MAX, INT32_MAX, check_steps
 
-INT32_MAX = 2**31 - 1
-EXACT_MAX = 2**53  # steps: past this k dt (float64) no longer names every step
-BOUND_FACTOR = 100.0
 # Floats per saved point of a Trajectory: t, and q, dq, q_ref, e, tau, surface per joint.
 _TRAJ_FLOATS = (1, 6)
-
-
-def blowup_bound(raw: dict) -> float:
-    """The divergence bound of a resolved config (``Config.raw``), in rad and rad/s."""
-    scn = raw["scenario"]
-    ref = scn["reference"]
-    if ref["kind"] == "sinusoid":
-        q = max(abs(o) + abs(a) for o, a in zip(ref["offset"], ref["amplitude"], strict=True))
-        dq = max(abs(a * w) for a, w in zip(ref["amplitude"], ref["frequency"], strict=True))
-    else:  # quintic: positions between start and goal, peak speed 1.875 |goal - start| / T
-        q = max(max(abs(s), abs(g)) for s, g in zip(ref["start"], ref["goal"], strict=True))
-        span = max(abs(g - s) for s, g in zip(ref["start"], ref["goal"], strict=True))
-        dq = 1.875 * span / ref["duration"]
-    q = max(q, *(abs(x) for x in scn["q0"]))
-    dq = max(dq, *(abs(x) for x in scn["dq0"]))
-    return BOUND_FACTOR * (1.0 + max(q, dq))
-
-
-def run_sim(cfg, sim=None):
-    """The ``Sim`` a command runs for ``cfg``: ``sim`` (default the config's
-    ``[simulation]``) with the run-relative divergence bound."""
-    sim = cfg.simulation if sim is None else sim
-    return sim._replace(blowup=blowup_bound(cfg.raw))
-
-
-def check_steps(
-    steps: float, dt: float, horizon: float, where: str, limit: int = INT32_MAX
-) -> None:
-    """Refuse a step count (horizon / dt, or its rounding) past ``limit``: the
-    one-shot rollout's int32 step index by default; also inf, from a subnormal dt."""
-    if not steps <= limit + 0.5:
-        index = {INT32_MAX: "int32 step index", EXACT_MAX: "float64 time grid"}
-        raise ConfigError(
-            where,
-            f"{horizon:g} s at dt = {dt:g} s is {steps:.3g} steps, past the rollout's "
-            f"{index.get(limit, 'step limit')} ({limit:.3g} steps)",
-            f"raise dt or shorten the horizon to at most {limit * dt:.4g} s",
-        )
 
 
 def simulate_step_limit(cfg) -> int:
@@ -133,7 +86,7 @@ def scenario_floats(cfg) -> int:
     """Leaves of one sampled ``Scenario``: nominal arm, uncertainty, reference,
     initial state, torque limit, noise key."""
     n = cfg.n_joints
-    ref = cfg.raw["scenario"]["reference"]
+    ref = cfg.scenario["reference"]
     ref_floats = 4 * n if ref["kind"] == "sinusoid" else 2 * n + 2
     if cfg.is_chain:  # ChainParams, then ChainUncertainty (offsets, payload and its mount)
         return (11 * n + 3) + (17 * n + 23) + ref_floats + 3 * n + 2
@@ -207,17 +160,11 @@ def check_tune(cfg, settings) -> None:
 
 
 __all__ = [
-    "BOUND_FACTOR",
-    "EXACT_MAX",
-    "INT32_MAX",
     "available_memory",
-    "blowup_bound",
     "check_memory",
     "check_montecarlo",
     "check_simulate",
-    "check_steps",
     "check_tune",
     "human_bytes",
-    "run_sim",
     "simulate_step_limit",
 ]

@@ -37,11 +37,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from jgsmc.app.bounds import check_seed, file_stem
-from jgsmc.app.errors import ConfigError
-from jgsmc.app.fields import check_keys, integer, type_name
+from jgsmc.app.bounds import file_stem
 from jgsmc.app.runs import RESOLVED_CONFIG, read_manifest
 from jgsmc.app.writes import atomic_write
+from jgsmc.config.errors import ConfigError
+from jgsmc.config.fields import check_keys, integer, type_name
+from jgsmc.config.limits import check_seed
 
 KEYS = (
     "samples",
@@ -79,7 +80,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     """The command. 0 done; 2 bad input (ConfigError, nothing run); 130 interrupted."""
-    from jgsmc.app import config as C
+    from jgsmc import config as C
     from jgsmc.app import guards, interrupt
     from jgsmc.app.runs import fingerprint, resumable_folder
 
@@ -151,7 +152,7 @@ def _check_same_study(folder, manifest: dict) -> None:
 
 
 def _config_path(args, folder):
-    from jgsmc.app.config import builtin_config_path
+    from jgsmc.config.load import builtin_config_path
 
     if args.config:
         return args.config
@@ -165,7 +166,7 @@ def _config_path(args, folder):
 
 
 class Study(NamedTuple):
-    cfg: object  # jgsmc.app.config.Config
+    cfg: object  # jgsmc.config.Config
     plant: object
     controllers: list  # [ControllerSpec]
     sampler: object  # jgsmc.distributions.Sampler
@@ -185,8 +186,8 @@ class Study(NamedTuple):
 
 def load_study(cfg) -> Study:
     """Validate ``cfg.sections['montecarlo']`` and build everything a run needs."""
-    from jgsmc.app import config as C
-    from jgsmc.app.distributions import parse_distributions
+    from jgsmc import config as C
+    from jgsmc.config.distributions import parse_distributions
 
     t = cfg.sections.get("montecarlo", {})
     if not isinstance(t, dict):
@@ -215,7 +216,7 @@ def load_study(cfg) -> Study:
 
 
 def _divisor(steps: int, target: int) -> int:
-    from jgsmc.app.config import divisor_near
+    from jgsmc.config.load import divisor_near
 
     return divisor_near(steps, target)
 
@@ -266,7 +267,7 @@ def _headline(names) -> tuple[str, ...]:
 
 
 def _tolerances(items) -> tuple[tuple[str, float], ...]:
-    from jgsmc.app.fields import Field, check_keys, number
+    from jgsmc.config.fields import Field, check_keys, number
 
     if not isinstance(items, (list, tuple)):
         raise ConfigError(
@@ -290,24 +291,16 @@ def _tolerances(items) -> tuple[tuple[str, float], ...]:
 
 
 def _noise(t: dict, sampler, cfg) -> bool:
-    from jgsmc.app.config import uses_measurement_noise
-    from jgsmc.distributions import centre, support
+    from jgsmc.config.noise import measurement_noise
 
-    if "measurement_noise" in t:
-        if not isinstance(t["measurement_noise"], bool):
-            v = t["measurement_noise"]
-            raise ConfigError(
-                "montecarlo.measurement_noise",
-                f"is {type_name(v)} {v!r}, expected true or false",
-                "write measurement_noise = true or measurement_noise = false",
-            )
-        return t["measurement_noise"]
-    sampled = any(
-        np.any(support(d, centre(sampler.base, d.field))[1] > 0)
-        for d in sampler.dists
-        if d.field in ("noise_q", "noise_dq")
-    )
-    return sampled or uses_measurement_noise(cfg)
+    given = t.get("measurement_noise")
+    if given is not None and not isinstance(given, bool):
+        raise ConfigError(
+            "montecarlo.measurement_noise",
+            f"is {type_name(given)} {given!r}, expected true or false",
+            "write measurement_noise = true or measurement_noise = false",
+        )
+    return measurement_noise(cfg.scenario, sampler, override=given)
 
 
 # ---------------------------------------------------------------------------
@@ -450,7 +443,7 @@ def compute_chunk(study: Study, spec, scn, start: int, stop: int) -> dict[str, n
 def study_sim(study: Study):
     """The ``Sim`` of every rollout of the study: the config's, with the study's
     save interval and measurement noise."""
-    from jgsmc.app.guards import run_sim
+    from jgsmc.config.build import run_sim
     from jgsmc.sim import SaveAt
 
     sim = run_sim(study.cfg)

@@ -59,12 +59,12 @@ def front_figure(fronts: dict, starts: dict, tracking_label: str):
 def study(config: str | None, out: Path, mode: str | None = None, force: bool = False) -> dict:
     """The sweep of ``[tuning.pareto]`` for each of its controllers; writes out/
     (a run folder: staged, moved into place when complete)."""
-    from jgsmc.app import config as C
+    from jgsmc import config as C
     from jgsmc.app import guards, interrupt
     from jgsmc.app.mc_plots import save
     from jgsmc.app.runs import RunFolder, fingerprint
-    from jgsmc.app.tuning import build_problem, parse_tuning
     from jgsmc.app.writes import write_json
+    from jgsmc.config.tuning import build_problem, parse_tuning
     from tuning.params import unconstrain
     from tuning.problem import datasets, objective
 
@@ -132,7 +132,7 @@ def _loss_for(loss, problem):
 
 
 def _controller_doc(problem, points, start, wall) -> dict:
-    from jgsmc.app.config import gains_to_dict
+    from jgsmc.config.toml import gains_to_dict
     from tuning.params import constrain
 
     def gains(theta):

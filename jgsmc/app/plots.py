@@ -5,6 +5,7 @@ names, laws (C,), t (T,), q_ref (T, n), and q, e, tau (C, T, n) in rad and N m,
 t_window (), diverged_time (C,) (NaN if the controller did not diverge). Per joint j of n:
 fig{j} tracking, fig{n + j} tracking error, fig{2n + j} torque, so a two-link
 run numbers them as the paper does; plus ``overview.png``, a 3 x n grid.
+``jgsmc plot`` (``jgsmc.app.replot``) redraws them from a finished run.
 
 Matplotlib's ``Figure`` is used without pyplot: no global backend is set and
 nothing is drawn on screen (the Agg canvas renders the PNGs). No JAX here.
@@ -181,70 +182,3 @@ def select(arrays: dict, names: list[str]) -> dict:
     index = [list(map(str, arrays["names"])).index(n) for n in names]
     per_controller = ("names", "laws", "diverged_time", "q", "dq", "e", "tau", "surface")
     return {k: (np.asarray(v)[index] if k in per_controller else v) for k, v in arrays.items()}
-
-
-def add_arguments(parser) -> None:
-    parser.add_argument(
-        "run",
-        type=Path,
-        metavar="RUN",
-        help="a finished simulate run folder (it holds trajectories.npz)",
-    )
-    parser.add_argument(
-        "--only", metavar="NAMES", help="comma-separated controller names (default: all)"
-    )
-    parser.add_argument(
-        "--out",
-        type=Path,
-        metavar="DIR",
-        help="where to write the figures (default: the run folder); a folder that "
-        "holds files is refused without --force",
-    )
-    parser.add_argument(
-        "--force",
-        action="store_true",
-        help="write the figures into a --out DIR that holds files (replacing figures of "
-        "the same names, keeping every other file)",
-    )
-
-
-def run(args) -> int:
-    """Redraw a run's figures."""
-    from jgsmc.app.errors import ConfigError
-    from jgsmc.app.runfiles import read_trajectories
-
-    path = args.run / "trajectories.npz"
-    if not path.is_file():
-        raise ConfigError(
-            "RUN", f"{args.run} holds no trajectories.npz", "give a simulate run folder"
-        )
-    arrays = read_trajectories(path)
-    if args.only:
-        names = [s.strip() for s in args.only.split(",")]
-        known = [str(n) for n in arrays["names"]]
-        for n in names:
-            if n not in known:
-                raise ConfigError("--only", f"no controller named {n!r}", f"choose from {known}")
-        arrays = select(arrays, names)
-    out = args.out or args.run
-    if args.out is not None:
-        _check_out(args.out, args.force)
-    for p in write_figures(out, arrays):
-        print(p)
-    return 0
-
-
-def _check_out(out: Path, force: bool) -> None:
-    """--out DIR follows the run folders' rule: a folder holding files is not
-    written into without --force, and --force deletes nothing."""
-    from jgsmc.app.errors import ConfigError
-
-    if out.exists() and not out.is_dir():
-        raise ConfigError("--out", f"{out} exists and is not a folder", "choose another path")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise ConfigError(
-            "--out",
-            f"{out} already holds files",
-            "pass --force to write the figures among them (other files are kept), "
-            "or choose another --out",
-        )

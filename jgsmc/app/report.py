@@ -255,8 +255,8 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     """A finished run's tables, printed."""
-    from jgsmc.app.errors import ConfigError
     from jgsmc.app.runfiles import damaged, read_json
+    from jgsmc.config.errors import ConfigError
 
     path = args.run / "metrics.json"
     if not path.is_file():

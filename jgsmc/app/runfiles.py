@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jgsmc.app.bounds import read_config_text
-from jgsmc.app.errors import ConfigError
+from jgsmc.config.errors import ConfigError
+from jgsmc.config.limits import read_config_text
 
 # trajectories.npz (jgsmc.app.simulate.run_arrays): per controller (C), per saved
 # point (T), per joint (n).

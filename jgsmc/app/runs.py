@@ -45,8 +45,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from jgsmc.app import faults, interrupt, locks
-from jgsmc.app.errors import ConfigError
 from jgsmc.app.writes import DISK_ERRORS, write_json
+from jgsmc.config.errors import ConfigError
 
 MANIFEST = "manifest.json"
 COMMANDS = ("simulate", "montecarlo", "tune", "compare", "pareto")

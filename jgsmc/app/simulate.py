@@ -36,7 +36,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from jgsmc.app import config as C
+    from jgsmc import config as C
     from jgsmc.app import guards, interrupt
     from jgsmc.app.runs import RunFolder, default_run_dir
 
@@ -44,7 +44,7 @@ def run(args) -> int:
     out = Path(args.out) if args.out else default_run_dir("simulate")
     folder = RunFolder("simulate", out, force=args.force, config=args.config)
     folder.check()  # refuse before minutes of simulation, not after
-    guards.check_simulate(cfg, len(cfg.raw["controller"]))
+    guards.check_simulate(cfg, len(cfg.controllers))
     if args.check:
         return _print_check(cfg, out)
     C.apply_precision(cfg)
@@ -67,7 +67,7 @@ def _fingerprint(cfg) -> str:
 def _print_check(cfg, out: Path) -> int:
     sim = cfg.simulation
     print(
-        f"ok: {len(cfg.raw['controller'])} controllers x {sim.steps:,} steps of dt = {sim.dt:g} s "
+        f"ok: {len(cfg.controllers)} controllers x {sim.steps:,} steps of dt = {sim.dt:g} s "
         f"({sim.horizon:g} s), {sim.steps // sim.save.every + 1:,} saved points each, "
         f"divergence bound {_bound(cfg):.4g}; would write {out}"
     )
@@ -75,9 +75,9 @@ def _print_check(cfg, out: Path) -> int:
 
 
 def _bound(cfg) -> float:
-    from jgsmc.app.guards import blowup_bound
+    from jgsmc.config.build import blowup_bound
 
-    return blowup_bound(cfg.raw)
+    return blowup_bound(cfg)
 
 
 # Steps per rollout segment: a few tenths of a second of a 2-link run, so
@@ -89,10 +89,10 @@ def run_controllers(cfg) -> list:
     """[(ControllerSpec, Result as numpy)] for every controller of ``cfg``, in order."""
     import jax
 
-    from jgsmc.app import config as C
+    from jgsmc import config as C
     from jgsmc.app import interrupt
-    from jgsmc.app.guards import run_sim
     from jgsmc.app.progress import Progress
+    from jgsmc.config.build import run_sim
 
     plant, scenario, sim = C.build_plant(cfg), C.build_scenario(cfg), run_sim(cfg)
     specs = C.build_controllers(cfg)
@@ -173,7 +173,7 @@ def write_run(folder: Path, cfg, runs, rows) -> None:
     """metrics.json/.csv/.md, config.resolved.toml, trajectories.npz and the figures."""
     import numpy as np
 
-    from jgsmc.app import config as C
+    from jgsmc import config as C
     from jgsmc.app import plots, report
     from jgsmc.app.runs import RESOLVED_CONFIG
     from jgsmc.app.writes import atomic_write, write_json
@@ -184,7 +184,7 @@ def write_run(folder: Path, cfg, runs, rows) -> None:
         "config": str(cfg.path),
         "precision": cfg.precision,
         "steps": sim.steps,
-        **cfg.raw["simulation"],
+        **cfg.simulation_table,
     }
     write_json(folder / "metrics.json", report.metrics_document(rows, meta))
     atomic_write(folder / "metrics.csv", report.to_csv(rows))

@@ -14,7 +14,7 @@ import contextlib
 import sys
 from pathlib import Path
 
-from jgsmc.app.errors import ConfigError
+from jgsmc.config.errors import ConfigError
 
 CHECKPOINT = "checkpoint.json"
 
@@ -37,11 +37,12 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from jgsmc.app import config as C
+    from jgsmc import config as C
     from jgsmc.app import faults, guards, interrupt
     from jgsmc.app.runs import RESOLVED_CONFIG, fingerprint, resumable_folder
-    from jgsmc.app.tuning import build_problem, parse_tuning, say_diagonal_start
+    from jgsmc.app.tuning import say_diagonal_start
     from jgsmc.app.writes import atomic_write
+    from jgsmc.config.tuning import build_problem, parse_tuning
     from tuning.problem import solve
 
     folder = resumable_folder("tune", args, lambda work: (work / CHECKPOINT).is_file())
@@ -202,7 +203,7 @@ def tuned_spec(problem, theta):
 
 def write_outputs(out: Path, cfg, settings, problem, result) -> None:
     """Everything but the checkpoint: TOML, JSON, the report and its figures."""
-    from jgsmc.app import config as C
+    from jgsmc import config as C
     from jgsmc.app.writes import atomic_write, write_json
 
     spec = tuned_spec(problem, result.best_theta)
@@ -300,7 +301,7 @@ def _figures(out: Path, cfg, problem, spec, result) -> list[str]:
     """loss.png, and before/after on the config's own scenario (the distribution's centre)."""
     import jax
 
-    from jgsmc.app import config as C
+    from jgsmc import config as C
     from jgsmc.app import plots
     from jgsmc.app.mc_plots import save
     from jgsmc.app.simulate import run_arrays
@@ -308,7 +309,7 @@ def _figures(out: Path, cfg, problem, spec, result) -> list[str]:
     from jgsmc.rollout import rollout
 
     save(loss_figure(result.history, result.tests), out / "loss.png")
-    from jgsmc.app.guards import run_sim
+    from jgsmc.config.build import run_sim
 
     scenario, s = C.build_scenario(cfg), run_sim(cfg)
     runs = []

@@ -34,11 +34,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from jgsmc.app.bounds import check_seed
-from jgsmc.app.errors import ConfigError
-from jgsmc.app.fields import Field, check_keys, choice, integer, number
 from jgsmc.app.runs import RESOLVED_CONFIG
 from jgsmc.app.writes import atomic_write
+from jgsmc.config.errors import ConfigError
+from jgsmc.config.fields import Field, check_keys, choice, integer, number
+from jgsmc.config.limits import check_seed
 
 KEYS = (
     "controllers",
@@ -99,7 +99,7 @@ class Study(NamedTuple):
 
 def run(args) -> int:
     """The command. 0 done; 2 bad input (nothing run); 130 interrupted."""
-    from jgsmc.app import config as C
+    from jgsmc import config as C
     from jgsmc.app import interrupt
     from jgsmc.app.montecarlo import _check_same_study
     from jgsmc.app.runs import fingerprint, resumable_folder
@@ -153,7 +153,7 @@ def run(args) -> int:
 
 
 def _config_path(args, folder):
-    from jgsmc.app.config import builtin_config_path
+    from jgsmc.config.load import builtin_config_path
 
     if args.config:
         return args.config
@@ -211,9 +211,9 @@ def _metric_names() -> tuple[str, ...]:
 
 def load_study(cfg) -> Study:
     """Validate ``cfg.sections['worst']`` and build everything a run needs."""
-    from jgsmc.app import config as C
-    from jgsmc.app.distributions import parse_distributions
+    from jgsmc import config as C
     from jgsmc.app.montecarlo import _select
+    from jgsmc.config.distributions import parse_distributions
     from jgsmc.worstcase import box
     from jgsmc.worstcase_baselines import METHODS, installed
 
@@ -287,7 +287,7 @@ def _check_time(study: Study) -> None:
 
 
 def study_sim(study: Study):
-    from jgsmc.app.guards import run_sim
+    from jgsmc.config.build import run_sim
     from jgsmc.sim import Checkpoint
 
     sim = run_sim(study.cfg)
@@ -384,7 +384,7 @@ def write_controller(study: Study, spec, work: Path) -> None:
 
 def worst_config(study: Study, spec, b, u) -> str:
     """The config with the worst arm as its [scenario] and this controller alone."""
-    from jgsmc.app.config import resolved_toml, to_toml
+    from jgsmc.config.toml import resolved_toml, to_toml
     from jgsmc.worstcase import arm_values
 
     doc = tomllib.loads(resolved_toml(study.cfg))

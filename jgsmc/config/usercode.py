@@ -18,8 +18,8 @@ import sys
 import typing
 from pathlib import Path
 
-from jgsmc.app.errors import ConfigError
-from jgsmc.app.fields import type_name
+from jgsmc.config.errors import ConfigError
+from jgsmc.config.fields import type_name
 
 _FACTORIES: dict = {}  # (spec, folder) -> the factory's (model, params)
 
@@ -92,7 +92,7 @@ def law_classes(spec: str, where: str, folder: str):
 
 def law_table(t: dict, where: str, n: int, config_path) -> dict:
     """A ``[[controller]]`` with a user law, resolved: name, law, path, gains."""
-    from jgsmc.app.fields import check_keys, table
+    from jgsmc.config.fields import check_keys, table
 
     check_keys(t, ("name", "law", "path", "gains"), where, f"law '{t['law']}'")
     folder = folder_of(t, where, config_path)

@@ -32,3 +32,8 @@ def config_errors() -> Iterator[None]:
         field, _, rest = str(e).partition(": ")
         problem, _, fix = rest.partition("; ")
         raise ConfigError(field, problem or str(e), fix) from None
+
+
+def one_line(err: Exception) -> str:
+    """An exception's message on one line (a parser's or a loader's, inside a ``ConfigError``)."""
+    return " ".join(str(err).split())

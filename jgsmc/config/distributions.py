@@ -19,10 +19,10 @@ import math
 
 import numpy as np
 
-from jgsmc.app.config import CHAIN_UNCERTAINTY_FIELDS, UNCERTAINTY_FIELDS
-from jgsmc.app.errors import ConfigError
-from jgsmc.app.fields import BOUNDS, Field, check_keys, vector
-from jgsmc.app.fields import number as check_number
+from jgsmc.config.errors import ConfigError
+from jgsmc.config.fields import BOUNDS, Field, check_keys, vector
+from jgsmc.config.fields import number as check_number
+from jgsmc.config.schema import CHAIN_UNCERTAINTY_FIELDS, UNCERTAINTY_FIELDS
 from jgsmc.distributions import KINDS, FieldDist, Sampler, centre, fields_of, support
 from jgsmc.scenario import ChainUncertainty, Scenario
 

@@ -11,7 +11,7 @@ import math
 from collections.abc import Iterable
 from typing import NamedTuple
 
-from jgsmc.app.errors import ConfigError
+from jgsmc.config.errors import ConfigError
 
 
 class Field(NamedTuple):

@@ -40,8 +40,8 @@ import tomllib
 from pathlib import Path
 
 from jgsmc import xla_cpu
-from jgsmc.app.config import CHAIN_MODELS
-from jgsmc.app.errors import ConfigError
+from jgsmc.config.errors import ConfigError
+from jgsmc.config.schema import CHAIN_MODELS
 
 DIFFERENTIATING = ("tune", "compare", "pareto")
 SHARDED = ("montecarlo",)  # commands whose batches are split over one device per core
@@ -113,7 +113,7 @@ def _table(raw: dict, key: str) -> dict:
 def _peek(config: Path | None) -> dict:
     if config is None:
         return {}
-    from jgsmc.app.bounds import read_config_text
+    from jgsmc.config.limits import read_config_text
 
     try:  # within the config file's bounds: a FIFO or /dev/zero is not read here either
         return tomllib.loads(read_config_text(Path(config)))
