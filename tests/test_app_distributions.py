@@ -75,3 +75,44 @@ def test_a_chains_bad_distributions_are_refused():
         parse_distributions({"payload_mass": {"dist": "uniform", "low": -1.5, "high": 0}}, base)
     with pytest.raises(ConfigError, match="unknown key"):
         parse_distributions({"payload": {"dist": "uniform", "low": 0, "high": 1}}, base)
+
+
+NOISE = {"noise_q": {"dist": "uniform", "low": 0.0, "high": 1e-3}}
+
+
+@pytest.mark.parametrize(
+    "levels, table, override, on",
+    [
+        ([0.0, 0.0], {}, None, False),  # nothing noisy
+        ([0.0, 1e-3], {}, None, True),  # the config's own level
+        ([0.0, 0.0], NOISE, None, True),  # a draw can be noisy
+        ([0.0, 0.0], {"noise_q": {"dist": "fixed", "value": 0.0}}, None, False),  # never noisy
+        ([0.0, 0.0], {"mass_offset": {"dist": "uniform", "low": 0, "high": 0.1}}, None, False),
+        ([0.0, 1e-3], NOISE, False, False),  # [montecarlo] measurement_noise = false
+        ([0.0, 0.0], {}, True, True),
+    ],
+)
+def test_measurement_noise_is_on_where_a_level_can_be_above_zero(levels, table, override, on):
+    from jgsmc.config.noise import measurement_noise
+
+    scenario = {"uncertainty": {"noise_q": levels, "noise_dq": [0.0, 0.0]}}
+    sampler = parse_distributions(table, paper_scenario()) if table else None
+    assert measurement_noise(scenario, sampler, override) is on
+
+
+def test_tuning_and_montecarlo_decide_measurement_noise_alike():
+    """``build_problem`` and ``jgsmc montecarlo`` both ask jgsmc.config.noise."""
+    from pathlib import Path
+
+    from jgsmc import config as C
+    from jgsmc.app.montecarlo import load_study
+
+    doc = C.read_toml(Path(__file__).resolve().parents[1] / "configs/tune.toml")
+    doc["tuning"]["distributions"] = dict(NOISE)
+    doc["montecarlo"] = {"samples": 4, "distributions": dict(NOISE)}
+    cfg = C.config_from_dict(doc)
+    assert not cfg.simulation.control.measurement_noise  # the config's own arm is exact
+    C.apply_precision(cfg)
+    problem = C.build_problem(cfg, C.parse_tuning(cfg))
+    assert problem.task.sim.control.measurement_noise
+    assert load_study(cfg).noise

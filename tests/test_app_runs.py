@@ -552,6 +552,37 @@ def test_plot_out_a_folder_of_the_users_files_is_refused_without_force(
     assert (tmp_path / "new" / "f" / "overview.png").is_file()
 
 
+def compare_doc(baselines: bool) -> dict:
+    """A compare.json's fields the figures read: each method's curve and held-out arms."""
+    arms = {"test_per_arm": [0.5, 0.25, 1.0]}
+    curve = {
+        "curve": [
+            {"rollouts": 1, "wall": 0.1, "best": 2.0},
+            {"rollouts": 9, "wall": 0.4, "best": 1.0},
+        ]
+    }
+    doc = {"start": dict(arms), "gradient": arms | curve}
+    if baselines:
+        doc["cma-es"] = arms | curve
+    return doc
+
+
+@pytest.mark.parametrize("baselines", [True, False])
+def test_plot_redraws_a_compare_runs_figures(tmp_path, capsys, baselines):
+    run = tmp_path / "compare"
+    run.mkdir()
+    (run / "compare.json").write_text(json.dumps(compare_doc(baselines)))
+    out = tmp_path / "figures"
+    assert cli.main(["plot", str(run), "--out", str(out), "--title", "a study"]) == 0
+    drawn = sorted(p.name for p in out.iterdir())
+    assert drawn == (["compare.png", "ecdf.png"] if baselines else ["ecdf.png"])
+    assert all((out / name).read_bytes()[:4] == b"\x89PNG" for name in drawn)
+    capsys.readouterr()
+    refused(["plot", str(run), "--only", "GSMC"], capsys, "--only")
+    (run / "compare.json").write_text("{")
+    refused(["plot", str(run)], capsys, "compare.json cannot be read")
+
+
 def fake_listed_run(folder: Path, command: str) -> dict:
     """A finished run whose manifest lists its files, as jgsmc writes it now."""
     fake_run(folder, command, files=3)
