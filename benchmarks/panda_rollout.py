@@ -34,7 +34,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import via_app  # noqa: E402  benchmarks/via_app.py: this script's folder is on sys.path
 
-from jgsmc.rollout import rollout  # noqa: E402
+from jgsmc.scan import rollout  # noqa: E402
 from jgsmc.sim import METHODS, SaveAt, Sim, Solver  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

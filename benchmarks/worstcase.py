@@ -58,7 +58,7 @@ def timed(f):
 
 def arm_metrics(law, scenario, sim) -> dict:
     """Every ``Metrics`` field of one rollout of the found arm (which joint, Eq. 16, ...)."""
-    from jgsmc.rollout import rollout
+    from jgsmc.scan import rollout
     from jgsmc.sim import SaveAt
 
     m = jax.device_get(rollout(*law, scenario, sim._replace(save=SaveAt(None))).metrics)

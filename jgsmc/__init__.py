@@ -9,8 +9,6 @@ command line's ``--help`` and bad-input answers do not wait for JAX to load.
 """
 
 import importlib
-import sys
-import types
 
 __version__ = "0.1.0"
 _MODULES = ("controllers", "dynamics", "plants", "reference", "scenario")
@@ -35,10 +33,8 @@ _HOMES = {
         "jgsmc.plants",
     ),
     **dict.fromkeys(("Quintic", "RefPoint", "Sinusoid", "paper_reference"), "jgsmc.reference"),
-    **dict.fromkeys(
-        ("Result", "RolloutState", "Segments", "SimState", "Trajectory", "rollout", "segments"),
-        "jgsmc.rollout",
-    ),
+    **dict.fromkeys(("Result", "SimState", "Trajectory", "rollout"), "jgsmc.scan"),
+    **dict.fromkeys(("RolloutState", "Segments", "segments"), "jgsmc.segmented"),
     **dict.fromkeys(
         ("Scenario", "chain_scenario", "paper_scenario", "paper_uncertainty"), "jgsmc.scenario"
     ),
@@ -61,20 +57,6 @@ def __getattr__(name: str):
     value = module if name in _MODULES else getattr(module, name)
     globals()[name] = value  # later look-ups skip this function
     return value
-
-
-class _Package(types.ModuleType):
-    """``jgsmc.rollout`` is the function, as it was with eager imports: importing
-    the submodule ``jgsmc.rollout`` sets the package's attribute to the module,
-    and this puts the function of that name there instead."""
-
-    def __setattr__(self, name, value):
-        if name == "rollout" and isinstance(value, types.ModuleType):
-            value = value.rollout
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
 
 
 def __dir__():

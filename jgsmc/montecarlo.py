@@ -28,7 +28,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from jgsmc.metrics import Metrics
-from jgsmc.rollout import Result, rollout
+from jgsmc.scan import Result, rollout
 from jgsmc.sim import SaveAt, Sim, check_sim
 
 AXIS = "batch"

@@ -14,7 +14,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
-from jgsmc.rollout import SimState, _clip_torque, _vector_field
+from jgsmc.scan import SimState, _clip_torque, _vector_field
 from jgsmc.scenario import Scenario, static_true_params
 
 

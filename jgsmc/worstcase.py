@@ -45,7 +45,7 @@ from jgsmc.distributions import Sampler, centre, support
 from jgsmc.errors import invalid
 from jgsmc.metrics import Metrics
 from jgsmc.montecarlo import HIGHER_IS_BETTER
-from jgsmc.rollout import rollout
+from jgsmc.scan import rollout
 from jgsmc.scenario import Scenario
 from jgsmc.sim import SaveAt, Sim
 

@@ -10,7 +10,7 @@ from jax.flatten_util import ravel_pytree
 from scipy.integrate import solve_ivp
 
 import jgsmc as J
-from jgsmc.rollout import SimState, _vector_field
+from jgsmc.scan import SimState, _vector_field
 from jgsmc.scenario import static_true_params
 
 # The slow tier (docs/architecture.md#tests): every test compiles closed-loop rollouts.

@@ -68,7 +68,7 @@ print(json.dumps({{"found": found, "imported": sorted(m for m in sys.modules if 
 
 
 def test_the_kernel_is_every_module_outside_the_app():
-    assert "jgsmc.rollout" in KERNEL and "tuning.loss" in KERNEL and "jgsmc" in KERNEL
+    assert "jgsmc.scan" in KERNEL and "tuning.loss" in KERNEL and "jgsmc" in KERNEL
     assert not any(m.startswith("jgsmc.app") or m == "jgsmc.__main__" for m in KERNEL)
 
 

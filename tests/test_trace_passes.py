@@ -12,7 +12,6 @@ docs/performance.md). This counts the passes (no timing).
 """
 
 import collections
-import importlib
 
 import jax
 import jax.numpy as jnp
@@ -21,8 +20,7 @@ from jax._src.interpreters import ad, batching
 
 import jgsmc as J
 from jgsmc import integrators
-
-rollout_module = importlib.import_module("jgsmc.rollout")  # jgsmc.rollout is also the function
+from jgsmc import scan as rollout_module
 
 
 def _size(jaxpr) -> int:

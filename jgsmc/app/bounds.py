@@ -14,7 +14,7 @@ bounds") lists them for users with how each is derived:
   as n**3 (the mass matrix's LDL solve) and its compile time with it;
 - a control delay: at most the horizon, and at most ``MAX_DELAY`` samples
   (each sample of delay is one buffer of the step loop's carry,
-  ``jgsmc.rollout.Sampled.queue``, so the compiled loop grows with it);
+  ``jgsmc.scan.Sampled.queue``, so the compiled loop grows with it);
 - a run's time: before it starts, a floor from the operations its steps take
   at least and the machine's peak rate (``check_time_floor``); once units of
   work (steps, chunks, segments) are timed, the whole run's estimated from

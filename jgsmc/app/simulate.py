@@ -113,8 +113,8 @@ def run_controllers(cfg) -> list:
 def _rollout_in_segments(args, progress):
     """``rollout(*args)``, in segments of about ``SEGMENT_STEPS`` for a long run:
     progress after each, and a stop between them."""
+    from jgsmc import rollout, segments
     from jgsmc.app import interrupt
-    from jgsmc.rollout import rollout, segments
 
     sim = args[-1]
     if sim.steps <= SEGMENT_STEPS:

@@ -405,7 +405,7 @@ def tracking_arrays(study: Study, spec, worst_scn):
     """The nominal arm's objective value, and {t, e_nominal, e_worst} [deg] for the figure."""
     import jax
 
-    from jgsmc.rollout import rollout
+    from jgsmc.scan import rollout
     from jgsmc.sim import SaveAt
     from jgsmc.worstcase import objective_value
 

@@ -1,7 +1,6 @@
-# Longer than 500 lines: the closed-loop field, the scan and its segmented form (rollout_init /
-# update / finish) share private helpers; the segmented rollout becomes its own object with
-# issue 35's item 3.
 """The closed-loop vector field and the jitted fixed-step RK4 rollout (``lax.scan``).
+
+``jgsmc.segmented`` runs the same loop in segments (``jgsmc.segments``).
 
 ``rollout`` is pure: plant and controller are static (hashable) structure;
 gains and scenario are pytrees of arrays. So ``jax.vmap`` over a batched
@@ -11,7 +10,6 @@ tuning, through the same function.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from functools import partial
 from typing import Any, NamedTuple
 
@@ -246,120 +244,18 @@ def rollout(plant: Plant, controller, gains, scenario: Scenario, sim: Sim) -> Re
             f"Sim.steps: {sim.steps} is past rollout's int32 step index; run it in "
             "segments (jgsmc.segments) with x64 enabled"
         )
-    static, traced = _split(sim)
+    static, traced = split_sim(sim)
     return _rollout(plant, controller, static, gains, scenario, *traced)
 
 
-class RolloutState(NamedTuple):
-    """A rollout part-way (``Segments.init``/``Segments.update``): the scan carry
-    (per-scalar ``SimState`` and ``StepStats``) after ``k`` steps."""
-
-    carry: Any
-    k: Array
-
-
-class Segments(NamedTuple):
-    """A rollout run in segments, for progress reports and interruption between
-    them, and for horizons past 2**31 steps. Built once by ``segments`` with
-    what it simulates, then used as optax's (init, update) pair is::
-
-        seg = segments(plant, controller, gains, scenario, sim)
-        state, saved = seg.init(), []
-        while int(state.k) < sim.steps:
-            state, part = seg.update(state, 1000)
-            saved.append(part)
-        result = seg.finish(state, saved)  # the Result that rollout gives
-
-    The same step function as ``rollout``; forward only (``Sim.checkpoint`` is
-    ignored). The step index is int64 where x64 is enabled, else int32.
-
-    Attributes:
-        init: ``() -> RolloutState``, the state at t = 0 (``k = 0``).
-        update: ``(state, steps) -> (state, saved)``: ``steps`` more steps (a
-            multiple of ``sim.save.every``, at most those left; one compiled
-            program per distinct count), and the segment's saved step-start
-            values (None with ``SaveAt(every=None)``).
-        finish: ``(state, saved) -> Result`` once all ``sim.steps`` are done,
-            ``saved`` being every ``update``'s, in order.
-    """
-
-    init: Callable[[], RolloutState]
-    update: Callable[[RolloutState, int], tuple[RolloutState, Any]]
-    finish: Callable[[RolloutState, list], Result]
-
-
-def segments(plant: Plant, controller, gains, scenario: Scenario, sim: Sim) -> Segments:
-    """The rollout of ``rollout``'s arguments as ``Segments`` (init, update, finish).
-
-    Args:
-        plant, controller, gains, scenario, sim: as for ``rollout``.
-
-    Returns:
-        A ``Segments`` holding them.
-    """
-    check_sim(sim)
-    index = jax.dtypes.canonicalize_dtype(jnp.int64)
-    if sim.steps > jnp.iinfo(index).max:
-        raise ValueError(
-            f"Sim.steps: {sim.steps} is past the {index} step index; enable x64 "
-            "(jax.config.update('jax_enable_x64', True)) for int64 step indices"
-        )
-    static, traced = _split(sim)
-    args = (plant, controller, static)
-
-    def init() -> RolloutState:
-        return _init(*args, gains, scenario, *traced)
-
-    def update(state: RolloutState, steps: int):
-        every, done = sim.save.every, int(state.k)
-        if not isinstance(steps, int) or steps < 1 or (every and steps % every):
-            raise ValueError(f"steps: {steps!r} must be an integer >= 1 and a multiple of {every}")
-        if done + steps > sim.steps:
-            raise ValueError(f"steps: {steps} would pass Sim.steps={sim.steps} ({done} done)")
-        return _update(*args, steps, gains, scenario, *traced, state)
-
-    def finish(state: RolloutState, saved) -> Result:
-        if int(state.k) != sim.steps:
-            raise ValueError(f"state: {int(state.k)} of Sim.steps={sim.steps} steps done")
-        if sim.save.every is None:
-            saved = None
-        else:
-            saved = jax.tree.map(lambda *parts: jnp.concatenate(parts), *saved)
-        return _finish(*args, gains, scenario, *traced, state.carry, saved)
-
-    return Segments(init, update, finish)
-
-
-def _split(sim: Sim):
+def split_sim(sim: Sim):
     """(the static structure of ``sim``, its traced fields)."""
     return sim._replace(dt=None, t_window=None, blowup=None), (sim.dt, sim.t_window, sim.blowup)
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2))
-def _init(plant, controller, static, gains, scenario, dt, t_window, blowup) -> RolloutState:
-    loop = _closed_loop(plant, controller, static, gains, scenario, dt, t_window, blowup)
-    index = jax.dtypes.canonicalize_dtype(jnp.int64)
-    return RolloutState(loop.init(index), jnp.zeros((), index))
-
-
-@partial(jax.jit, static_argnums=(0, 1, 2, 3))
-def _update(plant, controller, static, steps, gains, scenario, dt, t_window, blowup, state):
-    loop = _closed_loop(plant, controller, static, gains, scenario, dt, t_window, blowup)
-    ks = state.k + jnp.arange(steps, dtype=state.k.dtype)
-    every, unroll = static.save.every, static.solver.unroll
-    carry, traj = _scan_block(loop.step, state.carry, ks, every, unroll)
-    return RolloutState(carry, state.k + steps), None if traj is None else stack_last(traj)
-
-
-@partial(jax.jit, static_argnums=(0, 1, 2))
-def _finish(plant, controller, static, gains, scenario, dt, t_window, blowup, carry, saved):
-    loop = _closed_loop(plant, controller, static, gains, scenario, dt, t_window, blowup)
-    return loop.finish(*carry, saved)
-
-
-@partial(jax.jit, static_argnums=(0, 1, 2))
 def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blowup) -> Result:
-    loop = _closed_loop(plant, controller, static, gains, scenario, dt, t_window, blowup)
+    loop = make_loop(plant, controller, static, gains, scenario, dt, t_window, blowup)
     ck = static.checkpoint
     carry, traj = _scan_steps(
         loop.step,
@@ -368,12 +264,11 @@ def _rollout(plant, controller, static: Sim, gains, scenario, dt, t_window, blow
         static.save.every,
         static.solver.unroll,
         int(ck.segment),
-        int(ck.keep_last),
     )
     return loop.finish(*carry, None if traj is None else stack_last(traj))
 
 
-class _Loop(NamedTuple):
+class Loop(NamedTuple):
     """The closed loop of one rollout, traced: ``step(carry, k)`` is one scan step;
     ``init(index dtype)`` the carry ``(SimState, StepStats, Sampled or None)``
     at t = 0; ``finish(*carry, saved)`` the ``Result`` from the last carry and
@@ -384,7 +279,7 @@ class _Loop(NamedTuple):
     finish: Any
 
 
-def _closed_loop(plant, controller, static: Sim, gains, scenario, dt, t_window, blowup) -> _Loop:
+def make_loop(plant, controller, static: Sim, gains, scenario, dt, t_window, blowup) -> Loop:
     noisy, hold = static.control.measurement_noise, static.control.held
     dtype = jnp.result_type(scenario.q0)
     n = scenario.q0.shape[-1]
@@ -453,40 +348,23 @@ def _closed_loop(plant, controller, static: Sim, gains, scenario, dt, t_window, 
         diverged_time = jnp.where(stats.bad_step >= 0, (stats.bad_step + 1) * dt, jnp.nan)
         return Result(traj, metrics, x_final, metrics.diverged, diverged_time)
 
-    return _Loop(step, init, finish)
+    return Loop(step, init, finish)
 
 
-def _scan_steps(step, carry0, steps, save_every, unroll, remat, keep_last=0):
-    """Run ``steps`` steps; keep the step-start values of every ``save_every``-th.
-
-    The first steps - keep_last are checkpointed as ``remat`` says, the rest
-    are not (``_scan_block`` without ``jax.checkpoint``). Reverse mode then
-    transposes the tail from its stored intermediates and recomputes only the
-    head: a share keep_last / steps less recomputation for keep_last steps'
-    worth of intermediates (docs/performance.md)."""
-    ks = jnp.arange(steps, dtype=jnp.int32)  # rollout refuses steps past int32
-    if not remat or not keep_last or keep_last == steps:
-        return _scan_head(step, carry0, ks, save_every, unroll, 0 if keep_last else remat)
-    head, tail = ks[: steps - keep_last], ks[steps - keep_last :]
-    carry, traj = _scan_head(step, carry0, head, save_every, unroll, remat)
-    carry, traj_tail = _scan_block(step, carry, tail, save_every, unroll)
-    if traj is not None:
-        traj_tail = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), traj, traj_tail)
-    return carry, traj_tail
-
-
-def _scan_head(step, carry0, ks, save_every, unroll, remat):
-    """Steps ``ks`` checkpointed as ``remat`` says (0: not at all; 1: each step).
+def _scan_steps(step, carry0, steps, save_every, unroll, remat):
+    """Run ``steps`` steps checkpointed as ``remat`` says (0: not at all; 1: each
+    step); keep the step-start values of every ``save_every``-th.
 
     remat > 1: an outer scan over checkpointed segments of ``remat`` steps. Its
     reverse pass recomputes one segment at a time, keeping that segment's
     intermediates, so memory is (steps / remat) carries + remat steps' worth of
-    intermediates: sqrt(steps) for both at remat ~ sqrt(steps)."""
+    intermediates."""
+    ks = jnp.arange(steps, dtype=jnp.int32)  # rollout refuses steps past int32
     if remat <= 1:
-        return _scan_block(jax.checkpoint(step) if remat else step, carry0, ks, save_every, unroll)
+        return scan_block(jax.checkpoint(step) if remat else step, carry0, ks, save_every, unroll)
 
     def segment(carry, ks_segment):
-        return _scan_block(step, carry, ks_segment, save_every, unroll)
+        return scan_block(step, carry, ks_segment, save_every, unroll)
 
     carry, traj = jax.lax.scan(jax.checkpoint(segment), carry0, ks.reshape(-1, remat))
     if traj is not None:
@@ -494,7 +372,7 @@ def _scan_head(step, carry0, ks, save_every, unroll, remat):
     return carry, traj
 
 
-def _scan_block(step, carry0, ks, save_every, unroll):
+def scan_block(step, carry0, ks, save_every, unroll):
     """Steps ``ks`` in one scan; the saved values of every ``save_every``-th step."""
     if save_every is None:
         carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry0, ks, unroll=unroll)
@@ -536,13 +414,14 @@ def _to_trajectory(traj, t_end, x_final: SimState, aux_end: StepAux) -> Trajecto
 
 __all__ = [
     "ControlOutput",
+    "Loop",
     "Metrics",
     "Result",
-    "RolloutState",
     "SimState",
     "StepStats",
     "Trajectory",
-    "Segments",
+    "make_loop",
     "rollout",
-    "segments",
+    "scan_block",
+    "split_sim",
 ]
