@@ -31,7 +31,8 @@ class SaveAt(NamedTuple):
 
 
 class Checkpoint(NamedTuple):
-    """Reverse mode's memory plan (``jax.checkpoint`` over the step loop).
+    """Reverse mode's memory plan (``jax.checkpoint`` over the step loop): the one
+    object a tuning spec hands down to the rollout (``tuning.loss.make_loss``).
 
     Attributes:
         segment: steps per checkpointed segment. 0: none, every stage's
@@ -39,12 +40,6 @@ class Checkpoint(NamedTuple):
             divisor of the steps, and a multiple of ``SaveAt.every``): an outer
             scan over segments of K steps stores one carry per segment and
             recomputes one segment at a time.
-        keep_last: with ``segment >= 1``, the last steps (a multiple of the
-            segment) that are not checkpointed: their intermediates are stored
-            by the forward pass and never recomputed, so memory buys back that
-            share of the recomputation (with ``stages``, only the stages'
-            inputs are stored and each stage is recomputed once when it is
-            transposed). ``jgsmc.checkpoint.plan`` sizes it from a memory budget.
         stages: with ``Solver(method='rk4-loop')``, each RK4 stage under
             ``jax.checkpoint`` as well: reverse mode keeps a stage's inputs
             instead of its intermediates and recomputes the stage when it
@@ -55,7 +50,6 @@ class Checkpoint(NamedTuple):
     """
 
     segment: int = 0
-    keep_last: int = 0
     stages: bool = False
 
 
@@ -162,19 +156,13 @@ def _check_control(c: Control) -> None:
 
 
 def _check_checkpoint(c: Checkpoint, steps: int, every: int | None) -> None:
-    segment, keep = int(c.segment), int(c.keep_last)
+    segment = int(c.segment)
     if segment < 0 or (segment > 1 and steps % segment):
         raise ValueError(f"Checkpoint.segment: {segment} must be 0, 1 or a divisor of {steps}")
     if segment > 1 and every is not None and segment % every:
         raise ValueError(
             f"Checkpoint.segment: {segment} must be a multiple of SaveAt.every={every}"
         )
-    if not 0 <= keep <= steps or keep % max(segment, 1):
-        raise ValueError(
-            f"Checkpoint.keep_last: {keep} must be a multiple of segment={segment} in [0, {steps}]"
-        )
-    if every is not None and keep % every:
-        raise ValueError(f"Checkpoint.keep_last: {keep} must be a multiple of SaveAt.every={every}")
 
 
 __all__ = [

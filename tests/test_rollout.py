@@ -12,7 +12,7 @@ from scipy.integrate import solve_ivp
 import jgsmc as J
 from jgsmc import dynamics
 from jgsmc.controllers import Passive
-from jgsmc.rollout import SimState, _vector_field
+from jgsmc.scan import SimState, _vector_field
 from jgsmc.scenario import no_uncertainty, static_true_params
 
 GSMC_TANH = J.GSMC(smoothing="tanh")
@@ -207,19 +207,18 @@ def test_grad_matches_central_differences():
 
 @pytest.mark.slow
 def test_every_checkpoint_plan_gives_the_same_gradient():
-    # Each step checkpointed; segments of 10 for the first 60 steps with the
-    # last 40 kept (what tuning's remat_memory sets up: the segmented head and
-    # the kept tail). Both against no checkpointing, computed once. The plans wrap
+    # Each step checkpointed, and segments of 10: both against no checkpointing,
+    # computed once. The plans wrap
     # whichever step the solver takes; RK4's stages looped compile in half the
     # time of the unrolled ones (18 s against 35 s for the three gradients).
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
 
-    def loss(gains, segment, keep):
+    def loss(gains, segment):
         sim = J.Sim(
             dt=1e-3,
             steps=100,
             save=J.SaveAt(None),
-            checkpoint=J.Checkpoint(segment=segment, keep_last=keep),
+            checkpoint=J.Checkpoint(segment=segment),
             solver=J.Solver("rk4-loop"),
         )
         return jnp.sum(J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, sim).final.cost.ise)
@@ -228,44 +227,39 @@ def test_every_checkpoint_plan_gives_the_same_gradient():
     # and backward apart. This test alone took 31.5 and 22.8 s so, 18.2 and 21.7 s
     # jitted (python benchmarks/suite_compile.py -- -n 0
     # tests/test_rollout.py::test_every_checkpoint_plan_gives_the_same_gradient).
-    grad = jax.jit(jax.grad(loss), static_argnums=(1, 2))
-    g0 = ravel_pytree(grad(gains, 0, 0))[0]
-    for segment, keep in ((1, 0), (10, 40)):
-        g1 = ravel_pytree(grad(gains, segment, keep))[0]
+    grad = jax.jit(jax.grad(loss), static_argnums=1)
+    g0 = ravel_pytree(grad(gains, 0))[0]
+    for segment in (1, 10):
+        g1 = ravel_pytree(grad(gains, segment))[0]
         err = float(jnp.max(jnp.abs(g0 - g1)))
-        assert err <= 1e-12 * float(jnp.max(jnp.abs(g0))), (segment, keep, err)
+        assert err <= 1e-12 * float(jnp.max(jnp.abs(g0))), (segment, err)
 
 
 @pytest.mark.slow
 def test_segmented_rollout_keeps_the_same_trajectory():
     scn, gains = J.paper_scenario(), J.paper_gsmc_gains()
 
-    def run(segment, keep_last=0):
-        sim = J.Sim(
-            1e-3, 100, save=J.SaveAt(5), checkpoint=J.Checkpoint(segment, keep_last), solver=LOOP
-        )
+    def run(segment):
+        sim = J.Sim(1e-3, 100, save=J.SaveAt(5), checkpoint=J.Checkpoint(segment), solver=LOOP)
         return J.rollout(J.TWO_LINK, J.GSMC(), gains, scn, sim)
 
     plain = run(0)
-    for segmented in (run(20), run(20, keep_last=40)):
+    for segmented in (run(1), run(20)):
         assert segmented.traj.q.shape == plain.traj.q.shape == (21, 2)
         np.testing.assert_array_equal(np.asarray(segmented.traj.q), np.asarray(plain.traj.q))
         np.testing.assert_array_equal(np.asarray(segmented.traj.tau), np.asarray(plain.traj.tau))
 
 
 @pytest.mark.parametrize(
-    "remat, save_every, keep, match",
+    "remat, save_every, match",
     [
-        (30, None, 0, "Checkpoint.segment: 30 must be 0, 1 or a divisor of 100"),
-        (-1, None, 0, "divisor"),
-        (10, 4, 0, "multiple of SaveAt.every=4"),
-        (10, None, 15, r"keep_last: 15 must be a multiple of segment=10 in \[0, 100\]"),
-        (10, None, 110, "keep_last: 110 must be a multiple"),
-        (1, 4, 10, "keep_last: 10 must be a multiple of SaveAt.every=4"),
+        (30, None, "Checkpoint.segment: 30 must be 0, 1 or a divisor of 100"),
+        (-1, None, "divisor"),
+        (10, 4, "multiple of SaveAt.every=4"),
     ],
 )
-def test_bad_remat_segment_is_refused(remat, save_every, keep, match):
-    plan = J.Checkpoint(segment=remat, keep_last=keep)
+def test_bad_remat_segment_is_refused(remat, save_every, match):
+    plan = J.Checkpoint(segment=remat)
     with pytest.raises(ValueError, match=match):
         paper_gsmc_rollout(J.Sim(dt=1e-3, steps=100, save=J.SaveAt(save_every), checkpoint=plan))
 
