@@ -2,7 +2,6 @@
 
     python benchmarks/gradient.py                    # B = 64 and 1024, 10 s at 1 ms
     python benchmarks/gradient.py --batches 1024 --steps 2000
-    python benchmarks/gradient.py --batches 1024 --memory 12   # 12 GiB kept
     python benchmarks/gradient.py --batches 64 --kinds reverse-recompute --segment 500
     python benchmarks/gradient.py --batches 16 --steps 2500 --dt 0.002 --shared-leaves
     python benchmarks/gradient.py --config configs/tune-4link.toml --batches 32 --steps 2500 \
@@ -33,14 +32,22 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-KINDS = ("forward-only", "reverse", "forward-mode")
-# reverse: segments of ~sqrt(steps) steps under jax.checkpoint (remat = true) except
-# the last steps whose intermediates fit in --memory GiB (remat_memory; default 0:
-# none); reverse-recompute: every segment checkpointed (memory 0); reverse-steps: a
-# checkpoint per step (remat = 1, what the 2-D tuning configs use);
-# reverse-noremat: no jax.checkpoint, memory grows with every stage of every step.
-EXTRA = ("reverse-recompute", "reverse-steps", "reverse-noremat")
-REMAT = {"reverse": True, "reverse-recompute": True, "reverse-steps": 1, "reverse-noremat": False}
+KINDS = ("forward-only", "reverse-steps", "forward-mode")
+# reverse-steps: a checkpoint per step (remat = 1, what the tuning configs use);
+# reverse-recompute: segments of --segment steps under jax.checkpoint (default: the
+# divisor of the steps nearest sqrt(steps), the least memory that recomputes each
+# step once); reverse-noremat: no jax.checkpoint, memory grows with every stage of
+# every step; forward-mode: jax.jacfwd, one tangent per free gain.
+EXTRA = ("reverse-recompute", "reverse-noremat")
+REMAT = {"reverse-recompute": None, "reverse-steps": 1, "reverse-noremat": 0}
+
+
+def segment_near_sqrt(steps: int, multiple: int = 1) -> int:
+    """The divisor of ``steps`` nearest sqrt(steps) that is a multiple of ``multiple``
+    (ties to the smaller): stored carries and one segment's intermediates then both
+    grow as sqrt(steps)."""
+    fits = [k for k in range(multiple, steps + 1, multiple) if steps % k == 0]
+    return min(fits, key=lambda k: (max(k * k, steps) / min(k * k, steps), k))
 
 
 def measure(
@@ -49,7 +56,6 @@ def measure(
     steps: int,
     dt: float,
     repeats: int,
-    memory: float,
     segment=None,
     shared=False,
     config: Path = ROOT / "configs" / "tune.toml",
@@ -62,7 +68,8 @@ def measure(
     import jax.numpy as jnp
     import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
-    from tuning.loss import make_loss, planned_checkpoint
+    from jgsmc.sim import Checkpoint
+    from tuning.loss import make_loss
     from tuning.optimize import make_gradient
     from tuning.params import unconstrain
     from tuning.problem import varying, with_solver
@@ -85,21 +92,18 @@ def measure(
     mask = varying(problem) if shared else None  # what jgsmc tune passes (--shared-leaves)
     task, gm, spec = problem.task, problem.gm, settings.loss
     looped = task.sim.solver.method == "rk4-loop"  # only its stages can be checkpointed
-    by_stage = looped and {"config": settings.optim.remat_stages, "on": True, "off": False}[stages]
+    by_stage = looped and {"config": settings.checkpoint.stages, "on": True, "off": False}[stages]
     forward = jax.jit(make_loss(task, gm, spec, varying=mask))
     if kind == "forward-only":
         fn = forward
     elif kind == "forward-mode":
-        fn = make_gradient(task, gm, spec, "forward", varying=mask)
+        fn = _forward_mode(make_loss(task, gm, spec, varying=mask))
     else:
-        budget = memory * 2**30 if kind == "reverse" else None
-        remat = segment if segment and kind in ("reverse", "reverse-recompute") else REMAT[kind]
-        fn = make_gradient(task, gm, spec, "reverse", remat, budget, mask, by_stage)
+        segment = (segment or segment_near_sqrt(steps)) if kind == "reverse-recompute" else None
+        remat = REMAT[kind] if segment is None else segment
+        fn = make_gradient(task, gm, spec, Checkpoint(remat, by_stage), mask)
     args = (theta, scn, lam)
     kept = steps if kind == "reverse-noremat" else 0
-    if kind == "reverse":
-        plan = planned_checkpoint(task, gm, spec, remat, budget, *args, mask, by_stage)
-        kept = plan.keep_last
     t = time.perf_counter()
     compiled = fn.lower(*args).compile()
     compile_s = time.perf_counter() - t
@@ -113,10 +117,9 @@ def measure(
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB -> MiB on Linux
     return {
         "kind": kind,
-        "memory_gib": memory if kind == "reverse" else None,
         "shared_leaves": shared,
         "kept_steps": kept,
-        "segment": segment if kind in ("reverse", "reverse-recompute") else None,
+        "segment": segment if kind == "reverse-recompute" else None,
         "solver": problem.task.sim.solver.method,
         "stages_checkpointed": bool(by_stage) and kind.startswith("reverse"),
         "batch": batch,
@@ -148,8 +151,25 @@ def _interleaved(f, forward, args, repeats: int):
     return times, fwd_times
 
 
+def _forward_mode(loss):
+    """jitted (loss, jax.jacfwd of the loss, aux): one tangent per free gain."""
+    import jax
+
+    def with_value(theta, scenarios, lam):
+        value, aux = loss(theta, scenarios, lam)
+        return value, (value, aux)
+
+    jf = jax.jacfwd(with_value, has_aux=True)
+
+    def f(theta, scenarios, lam):
+        grad, (value, aux) = jf(theta, scenarios, lam)
+        return value, grad, aux
+
+    return jax.jit(f)
+
+
 def run_child(
-    kind, batch, steps, dt, repeats, memory, segment, shared, config, solver, stages, sigma_weight
+    kind, batch, steps, dt, repeats, segment, shared, config, solver, stages, sigma_weight
 ) -> dict:
     cmd = (
         [
@@ -165,8 +185,6 @@ def run_child(
             str(dt),
             "--repeats",
             str(repeats),
-            "--memory",
-            str(memory),
         ]
         + (["--segment", str(segment)] if segment else [])
         + (["--shared-leaves"] if shared else [])
@@ -200,12 +218,11 @@ def table(records: list[dict]) -> str:
 
 
 def _label(r: dict) -> str:
-    memory = f" ({r['memory_gib']:g} GiB)" if r.get("memory_gib") is not None else ""
     segment = f", segments of {r['segment']}" if r.get("segment") else ""
     shared = ", shared leaves once" if r.get("shared_leaves") else ""
     solver = f", {r['solver']}" if r.get("solver", "rk4") != "rk4" else ""
     stages = ", stages checkpointed" if r.get("stages_checkpointed") else ""
-    return r["kind"] + memory + segment + shared + solver + stages
+    return r["kind"] + segment + shared + solver + stages
 
 
 def main(argv=None) -> int:
@@ -215,15 +232,7 @@ def main(argv=None) -> int:
     p.add_argument("--dt", type=float, default=1e-3)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--kinds", nargs="+", choices=KINDS + EXTRA, default=list(KINDS))
-    p.add_argument(
-        "--memory",
-        type=float,
-        default=0.0,
-        help="reverse: GiB of intermediates kept (remat_memory; jgsmc tune's default 0)",
-    )
-    p.add_argument(
-        "--segment", type=int, help="reverse, reverse-recompute: steps per checkpointed segment"
-    )
+    p.add_argument("--segment", type=int, help="reverse-recompute: steps per checkpointed segment")
     p.add_argument(
         "--shared-leaves",
         action="store_true",
@@ -276,7 +285,7 @@ def main(argv=None) -> int:
 
         xla_cpu.enable_fused_loops(vector_width=args.vector_width or xla_cpu.VECTOR_WIDTH)
     if args.one:
-        one = (args.one, args.batches[0], args.steps, args.dt, args.repeats, args.memory)
+        one = (args.one, args.batches[0], args.steps, args.dt, args.repeats)
         rec = measure(
             *one,
             args.segment,
@@ -298,7 +307,6 @@ def main(argv=None) -> int:
                     args.steps,
                     args.dt,
                     args.repeats,
-                    args.memory,
                     args.segment,
                     args.shared_leaves,
                     args.config.resolve(),

@@ -49,7 +49,10 @@ cfg = C.load_config(C.builtin_config_path("tune.toml"))
 C.apply_precision(cfg)
 settings = parse_tuning(cfg)
 problem = build_problem(cfg, settings)
-vg, _ = objective(problem, settings.loss, settings.optim._replace(mode=mode))
+if hasattr(settings, "checkpoint"):  # reverse mode only, its Checkpoint from the config
+    vg, _ = objective(problem, settings.loss, settings.checkpoint)
+else:  # before the optimiser's options were split
+    vg, _ = objective(problem, settings.loss, settings.optim._replace(mode=mode))
 arms = problem.sampler.sample(jax.random.key(settings.data.seed), batch)
 theta, lam = jnp.asarray(unconstrain(problem.gm)), jnp.asarray(settings.loss.effort_weight)
 t = time.perf_counter()

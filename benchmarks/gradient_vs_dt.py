@@ -63,7 +63,7 @@ def gradient_table(cfg, base, args) -> None:
             problem = via_app.problem(cfg, settings)
             theta = jnp.asarray(point(problem, args.compare, args.method))
             train = datasets(problem, settings.data)[0](0)  # the tuning run's first batch
-            fn = make_gradient(problem.task, problem.gm, loss, "reverse", True)
+            fn = make_gradient(problem.task, problem.gm, loss)
             value, grad, _ = fn(theta, train, jnp.asarray(loss.effort_weight))
             grad = np.asarray(grad)
             top = np.argsort(-np.abs(grad))[:3]

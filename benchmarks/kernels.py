@@ -53,7 +53,8 @@ def gradient_census(
     import jax.numpy as jnp
     import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
-    from tuning.loss import make_loss, remat_segment
+    from jgsmc.sim import Checkpoint
+    from tuning.loss import make_loss
     from tuning.params import unconstrain
     from tuning.problem import varying, with_solver
 
@@ -70,14 +71,15 @@ def gradient_census(
         problem.sampler.sample(jax.random.key(0), batch),
         jnp.asarray(st.loss.effort_weight),
     )
-    segment = remat_segment(True, steps, st.loss.sigma_every if st.loss.sigma_weight else 1)
+    every = st.loss.sigma_every if st.loss.sigma_weight else 1
+    segment = _segment_near_sqrt(steps, every)
     looped = problem.task.sim.solver.method == "rk4-loop"
-    by_stage = looped and {"config": st.optim.remat_stages, "on": True, "off": False}[stages]
+    by_stage = looped and {"config": st.checkpoint.stages, "on": True, "off": False}[stages]
     programs = {
         "forward": ("forward loss", None),
         "none": ("reverse, no checkpoint", False),
         "1": ("reverse, a checkpoint per step", 1),
-        "segments": (f"reverse, segments of {segment} steps", True),
+        "segments": (f"reverse, segments of {segment} steps", segment),
     }
     for label, remat in (programs[k] for k in remats):
         mask = varying(problem) if shared else None
@@ -85,9 +87,8 @@ def gradient_census(
             problem.task,
             problem.gm,
             st.loss,
-            remat=remat or False,
+            checkpoint=Checkpoint(remat or 0, bool(by_stage and remat is not None)),
             varying=mask,
-            remat_stages=bool(by_stage and remat is not None),
         )
         fn = jax.jit(loss if remat is None else jax.value_and_grad(loss, has_aux=True))
         hlo = fn.lower(*args).compile().as_text()
@@ -100,6 +101,13 @@ def gradient_census(
         print(
             f"  of which copies: {copies}; writing a [4, ...] buffer (a stage per row): {stacked}"
         )
+
+
+def _segment_near_sqrt(steps: int, multiple: int) -> int:
+    """benchmarks/gradient.py's reverse-recompute segment: the divisor of ``steps``
+    nearest sqrt(steps) that is a multiple of ``multiple`` (ties to the smaller)."""
+    fits = [k for k in range(multiple, steps + 1, multiple) if steps % k == 0]
+    return min(fits, key=lambda k: (max(k * k, steps) / min(k * k, steps), k))
 
 
 def _count(body, keep) -> int:

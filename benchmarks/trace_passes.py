@@ -17,7 +17,6 @@ medians are printed.
 from __future__ import annotations
 
 import argparse
-import importlib
 import statistics
 import time
 from pathlib import Path
@@ -39,21 +38,21 @@ def main() -> None:
     import via_app  # benchmarks/via_app.py: this script's folder is on sys.path
 
     from jgsmc import integrators
+    from jgsmc import scan as rollout_module
     from tuning.optimize import as_weight
     from tuning.params import unconstrain
     from tuning.problem import datasets, objective
 
-    rollout_module = importlib.import_module("jgsmc.rollout")
     cfg = via_app.load(args.config, precision=False)
     settings = via_app.settings(cfg)
     problem = via_app.problem(cfg, settings)
     arms = jax.tree.map(lambda a: a[: args.arms], datasets(problem, settings.data)[0](0))
     theta = jnp.asarray(unconstrain(problem.gm))
     lam = as_weight(settings.loss.effort_weight)
-    optim = settings.optim
+    ck = settings.checkpoint
     programs = {  # what jgsmc tune runs: its forward loss and its loss-and-gradient
-        "loss": lambda: objective(problem, settings.loss, optim)[1],
-        "gradient": lambda: objective(problem, settings.loss, optim)[0],
+        "loss": lambda: objective(problem, settings.loss, ck)[1],
+        "gradient": lambda: objective(problem, settings.loss, ck)[0],
     }
     shipped = integrators.tied
 
@@ -74,7 +73,7 @@ def main() -> None:
     integrators.tied = rollout_module.tied = shipped
 
     print(
-        f"{Path(args.config).name}: {args.arms} arms, {optim.mode} mode, remat = {optim.remat!r},"
+        f"{Path(args.config).name}: {args.arms} arms, reverse mode, remat = {ck.segment!r},"
         f" {args.repeats} repeats"
     )
     print("| program | tied [s] | untied [s] | untied / tied |")

@@ -324,24 +324,32 @@ def load(config: str, overrides: dict):
     return cfg
 
 
+def optimizer(settings, steps: int | None = None):
+    """The config's optimiser for a run of ``steps`` (default the config's)."""
+    from tuning.optimize import make_optimizer
+
+    return make_optimizer(settings.optim, steps or settings.loop.steps)
+
+
 def fresh_gradient(problem, settings) -> dict:
     """The gradient alone on fresh training draws, picked on validation arms."""
     import jax
     import jax.numpy as jnp
     import numpy as np
 
-    from tuning.optimize import as_weight, tune
+    from tuning.optimize import Batches, as_weight, tune
     from tuning.params import unconstrain
     from tuning.problem import datasets, objective
 
-    vg, evaluate = objective(problem, settings.loss, settings.optim)
+    vg, evaluate = objective(problem, settings.loss, settings.checkpoint)
     train, test = datasets(problem, settings.data)
     sample = jax.jit(problem.sampler.sample, static_argnums=1)
     validation = sample(jax.random.key(2), 64)
     lam = as_weight(settings.loss.effort_weight)
     theta0 = jnp.asarray(unconstrain(problem.gm))
     t = time.perf_counter()
-    result = tune(vg, evaluate, theta0, settings.optim, train=train, test=validation, lam=lam)
+    opt, batches = optimizer(settings), Batches(train, test=validation, fresh=settings.data.fresh)
+    result = tune(vg, evaluate, theta0, opt, settings.loop, batches, lam=lam)
     wall = time.perf_counter() - t
     doc = {}
     for name, theta in (("gradient", result.best_theta), ("start", theta0)):
@@ -381,18 +389,19 @@ def worst_arm(name: str, steps: int) -> None:
 
     from jgsmc.integrators import REAL_AXIS_LIMIT
     from tuning.loss import start_rates
-    from tuning.optimize import as_weight, tune
+    from tuning.optimize import Batches, as_weight, tune
     from tuning.params import constrain, unconstrain
     from tuning.problem import datasets, held_out_draws, objective, validation_set
 
     settings, problem = prepared(name)
-    optim = settings.optim._replace(steps=steps, fresh_samples=False)
-    vg, evaluate = objective(problem, settings.loss, optim)
+    loop = settings.loop._replace(steps=steps)
+    vg, evaluate = objective(problem, settings.loss, settings.checkpoint)
     train, test = datasets(problem, settings.data._replace(fresh=False))
     lam = as_weight(settings.loss.effort_weight)
     theta0 = jnp.asarray(unconstrain(problem.gm))
     validation = validation_set(problem, settings.data)  # picked as jgsmc compare picks
-    result = tune(vg, evaluate, theta0, optim, train=train, validation=validation, lam=lam)
+    batches = Batches(train, validation=validation)
+    result = tune(vg, evaluate, theta0, optimizer(settings, steps), loop, batches, lam=lam)
     theta = jnp.asarray(result.best_theta)
     draws = held_out_draws(problem, settings.data, test)
     auxes = [evaluate(theta, d, lam)[1] for d in draws]
@@ -437,7 +446,7 @@ def worst_arm(name: str, steps: int) -> None:
     # the arm's, not RK4's (a loop past its stability limit would change with dt).
     # (Not the per-arm loss: the margin term scales with dt.)
     _, fine = prepared(name, dt=problem.task.sim.dt / 4)
-    _, fine_eval = objective(fine, settings.loss, optim)
+    _, fine_eval = objective(fine, settings.loss, settings.checkpoint)
     f = fine_eval(theta, batch, lam)[1]
     print(
         f"  the worst arm at dt / 4: tracking {float(f.tracking[arm]):.6g}, effort"
@@ -459,13 +468,13 @@ def held_out_path(name: str, steps: int) -> None:
     import numpy as np
 
     from tuning.budgets import best_prefix
-    from tuning.optimize import as_weight, tune
+    from tuning.optimize import Batches, as_weight, tune
     from tuning.params import unconstrain
     from tuning.problem import datasets, held_out_draws, objective
 
     settings, problem = prepared(name)
-    optim = settings.optim._replace(steps=steps, fresh_samples=False)
-    vg, evaluate = objective(problem, settings.loss, optim)
+    loop = settings.loop._replace(steps=steps)
+    vg, evaluate = objective(problem, settings.loss, settings.checkpoint)
     train, test = datasets(problem, settings.data._replace(fresh=False))
     draws = held_out_draws(problem, settings.data, test)
     sample = jax.jit(problem.sampler.sample, static_argnums=1)
@@ -481,9 +490,11 @@ def held_out_path(name: str, steps: int) -> None:
         return vg(theta, scenarios, lam)
 
     theta0 = jnp.asarray(unconstrain(problem.gm))
-    result = tune(recorded, evaluate, theta0, optim, train=train, lam=lam)
+    result = tune(
+        recorded, evaluate, theta0, optimizer(settings, steps), loop, Batches(train), lam=lam
+    )
     print(
-        f"{name}: the best training point after every {optim.test_every} evaluations;"
+        f"{name}: the best training point after every {loop.test_every} evaluations;"
         f" validation on {size} arms of seeds {seeds[0]} and {seeds[1]}"
     )
     print(
@@ -491,7 +502,7 @@ def held_out_path(name: str, steps: int) -> None:
         "  worst of all"
     )
     for n in range(1, len(points) + 1):
-        if n % optim.test_every and n != len(points):
+        if n % loop.test_every and n != len(points):
             continue
         best, theta = best_prefix(result, points, n)  # as jgsmc compare takes it
         x = jnp.asarray(theta)
@@ -511,7 +522,7 @@ def surface_in_layers(problem, gains):
     import jax
     import jax.numpy as jnp
 
-    from jgsmc.rollout import rollout
+    from jgsmc.scan import rollout
     from jgsmc.sim import SaveAt
 
     sim = problem.task.sim._replace(save=SaveAt(5))
@@ -536,7 +547,7 @@ def redraw(name: str, seeds: list[int]) -> None:
 
     doc = json.loads((OUT / name / "compare.json").read_text())
     settings, problem = prepared(name)
-    _, evaluate = objective(problem, settings.loss, settings.optim)
+    _, evaluate = objective(problem, settings.loss, settings.checkpoint)
     sample = jax.jit(problem.sampler.sample, static_argnums=1)
     lam = as_weight(settings.loss.effort_weight)
     like = problem.gm.unravel(jnp.asarray(problem.gm.base))  # the start, as a gains tuple

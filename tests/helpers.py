@@ -24,7 +24,6 @@ import jax.numpy as jnp
 import numpy as np
 
 import jgsmc as J
-from jgsmc.checkpoint import residual_bytes as checkpoint_residual_bytes
 from jgsmc.distributions import FieldDist, Sampler, centre
 from jgsmc.plants.chain import IDENTITY, ChainModel, ChainPlant, chain_params
 from jgsmc.scenario import ChainUncertainty, no_chain_uncertainty
@@ -71,17 +70,8 @@ def batch(seed, n=2):
     return SAMPLE(jax.random.key(seed), n)
 
 
-def residual_bytes(task, gm, spec, theta, scenarios, lam):
-    """Bytes per step the loss's reverse mode stores (``jgsmc.checkpoint``)."""
-
-    def loss_of_sim(s):
-        return lambda *a: make_loss(task._replace(sim=s), gm, spec)(*a)[0]
-
-    return checkpoint_residual_bytes(loss_of_sim, task.sim, theta, scenarios, lam)
-
-
 class Store:
-    """What ``tune``'s on_checkpoint callback was last given (a run folder's file)."""
+    """What ``tune``'s on_snapshot callback was last given (a run folder's file)."""
 
     def __init__(self):
         self.text = None
@@ -99,7 +89,7 @@ def pd_problem():
     # the gradient compiles in about 60 % of the unrolled stages' time.
     task = Task(J.TWO_LINK, J.ComputedTorquePD(), J.Sim(DT, STEPS, solver=J.Solver("rk4-loop")))
     spec = LossSpec(effort_weight=1e-4)
-    vg = make_gradient(task, gm, spec, "reverse")
+    vg = make_gradient(task, gm, spec)
     evaluate = jax.jit(make_loss(task, gm, spec))
     # Compile both here, for the batches of 2 the tests use, so that the cost lands on
     # the fixture that shares them and not on whichever test happens to run first.
@@ -126,8 +116,7 @@ def small_config(tmp_path: Path, **tuning) -> Path:
     doc["controller"].append({"name": "PD", "law": "ctc_pd", "gains": {"kp": 100.0, "kd": 20.0}})
     t = doc["tuning"]
     t["controller"] = "PD"
-    # Forward mode here (the other tests use reverse): it also compiles faster.
-    t["optimizer"] |= {"steps": 2, "checkpoint_every": 1, "test_every": 1, "mode": "forward"}
+    t["optimizer"] |= {"steps": 2, "snapshot_every": 1, "test_every": 1}
     t["data"] |= {"train_batch": 2, "test_batch": 3, "validation_batch": 0}
     t["loss"] |= {"t_window": 0.1}
     for key, value in tuning.items():  # a table's keys are added to the shipped ones

@@ -450,7 +450,7 @@ def test_a_tuning_run_in_a_log_shows_progress_and_stops_past_its_budget(
     from helpers import small_config
 
     monkeypatch.setattr(progress, "EVERY", 0.0)
-    opt = {"steps": 1000, "checkpoint_every": 500}
+    opt = {"steps": 1000, "snapshot_every": 500}
     cfg = small_config(tmp_path, optimizer=opt, loss={"margin_weight": 0.0})
     code = cli.main(["tune", str(cfg), "--out", str(tmp_path / "o"), "--budget", "1e-7"])
     line, err = capsys.readouterr().err.splitlines()

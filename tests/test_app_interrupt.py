@@ -1,6 +1,6 @@
 """Ctrl-C, SIGTERM and kill -9 with real subprocesses, each landing at an exact point
 (issue #37): the command's fault hook (``JGSMC_FAULT``, jgsmc/app/faults.py) raises
-the signal at itself after the N-th chunk or checkpoint is durable, inside a write,
+the signal at itself after the N-th chunk or snapshot is durable, inside a write,
 or before the final replace. So every test states where the fault lands, and
 asserts the exact state left (which files, which lock) and the result of --resume,
 on any machine, however fast or loaded: no test polls the file system or sleeps to
@@ -217,7 +217,7 @@ def tune_text() -> str:
     text = looped_stages_text(text)
     for key, value in (
         ("steps", "3"),
-        ("checkpoint_every", "1"),
+        ("snapshot_every", "1"),
         ("train_batch", "2"),
         ("test_batch", "4"),
         ("validation_batch", "4"),  # the test set's shape: no second forward compiled
@@ -228,17 +228,17 @@ def tune_text() -> str:
     return text
 
 
-def test_tune_ctrl_c_after_checkpoint_1_resumes_to_the_same_gains(tmp_path):
-    """Ctrl-C right after tune's first checkpoint is durable: exit 130, one line
-    naming the step it holds and the --resume command; the checkpoint is kept, the
+def test_tune_ctrl_c_after_snapshot_1_resumes_to_the_same_gains(tmp_path):
+    """Ctrl-C right after tune's first snapshot is durable: exit 130, one line
+    naming the step it holds and the --resume command; the snapshot is kept, the
     lock released; --resume ends with the gains of an uninterrupted run."""
     (tmp_path / "c.toml").write_text(tune_text())
     argv = ["tune", "c.toml", "--out", "out", "--quiet"]
-    code, err = run(argv, tmp_path, "after-checkpoint:1:sigint")
+    code, err = run(argv, tmp_path, "after-snapshot:1:sigint")
     last = interrupted_cleanly(code, err, "tune")
     part = partial_path(tmp_path / "out")
-    step = json.loads((part / "checkpoint.json").read_text())["step"]
-    assert f"the checkpoint after step {step} of 3 is kept" in last, last
+    step = json.loads((part / "snapshot.json").read_text())["step"]
+    assert f"the snapshot after step {step} of 3 is kept" in last, last
     assert "jgsmc tune --out out --resume" in last, last
     assert sorted(p.name for p in tmp_path.iterdir()) == [".out.partial", "c.toml"]
     assert cli.main(["tune", "--out", str(tmp_path / "out"), "--resume", "--quiet"]) == 0

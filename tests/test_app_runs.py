@@ -637,9 +637,9 @@ def test_a_damaged_chunk_is_computed_again_on_resume(tmp_path, capsys):
     assert study["config"] == str(out / "config.resolved.toml")
 
 
-def test_a_damaged_checkpoint_is_refused_saying_what_to_do(tmp_path, capsys, no_compute):
+def test_a_damaged_snapshot_is_refused_saying_what_to_do(tmp_path, capsys, no_compute):
     out = interrupted_partial(tmp_path, "tune", TUNE)
-    write(partial_path(out) / "checkpoint.json", '{"spec": {"lr": 0.0')
+    write(partial_path(out) / "snapshot.json", '{"spec": {"lr": 0.0')
     before = listing(partial_path(out))
-    refused(["tune", "--out", str(out), "--resume"], capsys, "checkpoint", "damaged", "--force")
+    refused(["tune", "--out", str(out), "--resume"], capsys, "snapshot", "damaged", "--force")
     assert listing(partial_path(out)) == before

@@ -110,20 +110,31 @@ def test_a_start_on_gamma_equals_kappa_is_noted_per_joint(tmp_path, capsys):
 
 def test_remat_setting_is_read_and_checked(tmp_path):
     settings = parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": False})))
-    assert settings.optim.remat is False and settings.optim.mode == "forward"  # the others kept
-    with pytest.raises(ConfigError, match="tuning.optimizer.remat"):
-        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": "no"})))
-    with pytest.raises(ConfigError, match="tuning.optimizer.remat_memory"):
-        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat_memory": -1.0})))
-    assert (
-        parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": 10}))).optim.remat
-        == 10
-    )
+    assert settings.checkpoint == J.Checkpoint(0, stages=False)
+    assert settings.optim.learning_rate == 1.0  # the others kept
+    for bad in ("no", True):  # true (segments near sqrt(steps)) is no longer a setting
+        with pytest.raises(ConfigError, match="tuning.optimizer.remat: is"):
+            parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": bad})))
+    ten = parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": 10})))
+    assert ten.checkpoint == J.Checkpoint(10)
     # 0.2 s at 4 ms is 50 steps: 7 does not divide them, and the fix names one that does.
     with pytest.raises(
-        ConfigError, match=r"remat: 7 is not a divisor of the 50 steps; use e.g. remat = 5"
+        ConfigError, match=r"remat: 7 is not a divisor of the 50 steps; use e.g. remat = 1"
     ):
         parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": 7})))
+
+
+@pytest.mark.parametrize(
+    "key, value", [("remat_memory", 0.0), ("mode", "reverse"), ("checkpoint_every", 5)]
+)
+def test_a_deleted_optimizer_key_is_refused_in_one_line(tmp_path, capsys, key, value):
+    # remat_memory (the kept final steps), mode (forward mode) and checkpoint_every
+    # (now snapshot_every) are gone: a config that still sets one gets exit 2 and
+    # one line naming the field, before any work.
+    cfg = small_config(tmp_path, optimizer={key: value})
+    assert jgsmc_main(["tune", str(cfg), "--out", str(tmp_path / "out"), "--check"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"tuning.optimizer.{key}: unknown key" in err[0], err
 
 
 def test_remat_stages_is_read_and_needs_the_looped_solver(tmp_path):
@@ -134,16 +145,15 @@ def test_remat_stages_is_read_and_needs_the_looped_solver(tmp_path):
     with pytest.raises(ConfigError, match="tuning.optimizer.remat_stages"):
         parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat_stages": "yes"})))
     four = parse_tuning(C.load_config(ROOT / "configs" / "tune-4link.toml"))
-    assert four.optim.remat_stages is True
-    assert parse_tuning(C.load_config(ROOT / "configs" / "tune.toml")).optim.remat_stages is False
+    assert four.checkpoint == J.Checkpoint(1, stages=True)
+    assert parse_tuning(C.load_config(ROOT / "configs" / "tune.toml")).checkpoint == J.Checkpoint(1)
 
 
 def test_remat_setting_must_hold_whole_sigma_sampling_periods(tmp_path):
-    # (remat = true's own choice of such a segment: tests/test_tuning_loss.py.)
     loss = {"sigma_weight": 1.0, "sigma_every": 10}
     msg = (
         r"remat: 25 is not a divisor of the 50 steps and a multiple of sigma_every = 10; "
-        r"use e\.g\. remat = 10"
+        r"use e\.g\. remat = 1"
     )
     with pytest.raises(ConfigError, match=msg):
         parse_tuning(C.load_config(small_config(tmp_path, optimizer={"remat": 25}, loss=loss)))
@@ -231,7 +241,7 @@ def test_tune_cli_writes_gains_that_load_back_through_the_config(tmp_path):
         "history.json",
         "error_joint1.png",
         "torque_joint2.png",
-        "checkpoint.json",
+        "snapshot.json",
     ):
         assert (out / name).is_file(), name
     tuned = json.loads((out / "gains.json").read_text())["tuned"]
@@ -294,7 +304,7 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
     # Two gradients do not buy one population of 16 random-search candidates x 2 arms.
     with pytest.raises(ValueError, match="tuning.optimizer.steps: the gradient run.s budget"):
         run_comparison(problem, settings, log=lambda s: None)
-    settings = settings._replace(optim=settings.optim._replace(steps=20))
+    settings = settings._replace(loop=settings.loop._replace(steps=20))
     doc = run_comparison(problem, settings, log=lambda s: None)
     # The gradient on the config's looped stages, the searches on the unrolled ones.
     assert doc["solvers"] == {"gradient": "rk4-loop", "searches": "rk4"}

@@ -8,7 +8,7 @@ gains (gamma, kappa, l, rho per joint and zeta, every one free, zeta bounded); a
 flange payload and joint friction the nominal model lacks, 2 arms sampled around
 that (payload mass, viscous and Coulomb friction, the start 0.5 deg off), 40 RK4
 steps of 1 ms with the looped stages, the margin term active. The gradient is
-``tuning.optimize.make_gradient``'s (reverse mode, each step checkpointed), so
+``tuning.optimize.make_gradient``'s (each step checkpointed), so
 the whole path the tuner differentiates is checked: the gain
 map, the chain's true arm, the rollout, the metrics, the penalty and the risk.
 
@@ -115,8 +115,8 @@ def panda_problem():
 def test_chain_gsmc_loss_gradient_matches_central_differences():
     task, gm, spec, scn = panda_problem()
     # Each step checkpointed (remat = 1, as configs/tune-4link.toml); the config's
-    # segments (remat = true) give the same gradient (tests/test_rollout.py).
-    vg = make_gradient(task, gm, spec, "reverse", 1)
+    # segments (remat = 40) give the same gradient (tests/test_rollout.py).
+    vg = make_gradient(task, gm, spec)
     theta = jnp.asarray(unconstrain(gm)) + 0.05  # off the round starting values
     lam = as_weight(spec.effort_weight)
     value, grad, aux = vg(theta, scn, lam)

@@ -16,7 +16,7 @@ past RK4's limit. Its NaN gradients at a finite loss (steps 294 and 301) are the
 same overflow: the gradient of 1e-250 x the loss is finite there, and 1e250 times
 it is past the largest float64. Its step 351 had a finite gradient (entries up to
 4.9e199) whose plain norm overflowed; the guard reads it as exploding
-(``tuning.optimize.log_norm``).
+(``tuning.guard.log_norm``).
 """
 
 import tomllib
@@ -32,8 +32,9 @@ from helpers import looped_stages_text
 import jgsmc as J
 from jgsmc.integrators import REAL_AXIS_LIMIT
 from jgsmc.linalg import max_eigenvalue_sym, safe_sqrt
+from tuning.guard import log_norm
 from tuning.loss import LossSpec, margin_penalty, start_rates, tracking_term
-from tuning.optimize import OptimSpec, log_norm, tune
+from tuning.optimize import Batches, LoopSpec, OptimSpec, make_optimizer, tune
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -127,7 +128,7 @@ def test_tune_toml_as_shipped_tunes_without_a_rejected_step_when_shortened():
         horizon=50 * dt,
         steps=50,
         loss=settings.loss._replace(t_window=25 * dt),
-        optim=settings.optim._replace(steps=4, batch=2, test_every=100),
+        loop=settings.loop._replace(steps=4, test_every=100),
         data=settings.data._replace(train_batch=2, test_batch=2, validation_batch=2),
     )
     problem = build_problem(cfg, short)
@@ -166,8 +167,9 @@ def test_a_finite_gradient_whose_squares_overflow_is_exploding_not_non_finite():
         value_and_grad,
         None,
         jnp.zeros(9),
-        OptimSpec(optimizer="lbfgs", learning_rate=1.0, steps=2),
-        train=lambda k: None,
+        make_optimizer(OptimSpec(optimizer="lbfgs", learning_rate=1.0), 2),
+        LoopSpec(steps=2),
+        Batches(lambda k: None),
         log=said.append,
     )
     assert [h["accepted"] for h in r.history] == [True, False]

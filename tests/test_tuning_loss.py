@@ -1,6 +1,5 @@
-"""tuning.loss: the risk measures, the loss's gradients against finite differences
-(both modes), reverse mode's checkpoint plan under a memory budget, the remat
-segments, the checkpointed RK4 stages, the stability-margin penalty (GSMC's
+"""tuning.loss: the risk measures, the loss's gradients against finite differences,
+the checkpointed RK4 stages, the stability-margin penalty (GSMC's
 loop rates inside RK4's limit) and the sliding surface's penalty (sigma inside a
 fraction of the boundary layer)."""
 
@@ -10,10 +9,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import DT, SAMPLER, STEPS, batch, pd_problem, residual_bytes
+from helpers import DT, SAMPLER, STEPS, batch
 
 import jgsmc as J
-from jgsmc.checkpoint import kept_steps
 from jgsmc.distributions import varying
 from jgsmc.hlo import while_bodies
 from tuning.loss import (
@@ -21,8 +19,6 @@ from tuning.loss import (
     Task,
     cvar,
     margin_penalty,
-    planned_checkpoint,
-    remat_segment,
     sigma_penalty,
     smooth_max,
 )
@@ -76,10 +72,9 @@ def central_differences(vg, theta, scn, lam, h=1e-5):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("mode", ["reverse", "forward"])
-def test_gradient_matches_central_differences(gsmc_problem, mode):
+def test_gradient_matches_central_differences(gsmc_problem):
     gm, sim, spec, scn = gsmc_problem
-    vg = make_gradient(sim, gm, spec, mode)
+    vg = make_gradient(sim, gm, spec)
     theta = jnp.asarray(unconstrain(gm)) + 0.05  # off the round starting values
     lam = jnp.asarray(spec.effort_weight)
     value, grad, _ = vg(theta, scn, lam)
@@ -97,76 +92,15 @@ def test_sigma_penalty_gradient_matches_central_differences():
     gm = gain_map(J.paper_gsmc_gains(), bounds={"zeta": (0.05, 5.0)})
     task = Task(J.TWO_LINK, J.GSMC(), J.Sim(DT, STEPS, solver=J.Solver("rk4-loop")))
     spec = LossSpec(effort_weight=1e-5, sigma_weight=1.0, sigma_every=10, sigma_margin=0.01)
-    vg = make_gradient(task, gm, spec, "reverse")
+    vg = make_gradient(task, gm, spec)
     theta, scn, lam = jnp.asarray(unconstrain(gm)) + 0.05, batch(7, 2), jnp.asarray(1e-5)
     value, grad, _ = vg(theta, scn, lam)
-    quiet = make_gradient(task, gm, spec._replace(sigma_weight=0.0), "reverse")
+    quiet = make_gradient(task, gm, spec._replace(sigma_weight=0.0))
     penalty = float(value) - float(quiet(theta, scn, lam)[0])
     assert penalty > 0.1 * float(value)  # a share of the loss that the check would see
     fd = central_differences(vg, theta, scn, lam)
     rel = np.linalg.norm(np.asarray(grad) - fd) / np.linalg.norm(fd)
     assert rel < 1e-5, (rel, np.asarray(grad), fd)
-
-
-# ---------------------------------------------------------------------------
-# Reverse mode's memory: the steps kept under a budget (computed-torque PD)
-
-
-@pytest.fixture(scope="module")
-def pd():
-    return pd_problem()
-
-
-@pytest.mark.slow
-def test_memory_budget_keeps_the_final_steps_that_fit(pd):
-    gm, sim, spec, vg, _ = pd
-    theta, lam = jnp.asarray(unconstrain(gm)) + 0.1, jnp.asarray(1e-4)
-    two, four = batch(0, 2), batch(0, 4)
-    per2 = residual_bytes(sim, gm, spec, theta, two, lam)
-    per4 = residual_bytes(sim, gm, spec, theta, four, lam)
-    # Per step and linear in the batch: what the vjp stores does not depend on the horizon.
-    assert per2 > 0 and per4 / per2 == pytest.approx(2.0, rel=0.02)
-    segment = remat_segment(True, sim.sim.steps)
-    assert (
-        kept_steps(per4 * 23.5, per4, sim.sim.steps, segment) == 20
-    )  # 23 steps fit, 5 per segment
-    assert kept_steps(1e12, per4, sim.sim.steps, segment) == sim.sim.steps
-    assert kept_steps(0.0, per4, sim.sim.steps, segment) == 0
-    assert kept_steps(per4 * 23.5, per4, sim.sim.steps, segment, multiple=4) == 20  # lcm(5, 4)
-    # What make_loss(..., memory=) plans for this batch: the same count; none without a budget.
-    assert planned_checkpoint(sim, gm, spec, True, per4 * 23.5, theta, four, lam).keep_last == 20
-    assert planned_checkpoint(sim, gm, spec, True, None, theta, four, lam).keep_last == 0
-    assert planned_checkpoint(sim, gm, spec, False, 1e12, theta, four, lam).keep_last == 0
-
-
-@pytest.mark.slow
-def test_memory_budget_keeps_intermediates_not_the_result(pd):
-    # (Part of the steps kept: tests/test_rollout.py's keep_last tests.)
-    gm, sim, spec, vg, _ = pd
-    theta, scn, lam = jnp.asarray(unconstrain(gm)) + 0.1, batch(0, 4), jnp.asarray(1e-4)
-    per = residual_bytes(sim, gm, spec, theta, scn, lam)
-    kept = make_gradient(sim, gm, spec, "reverse", True, 1e12)  # all 50 steps fit: remat=False
-
-    def temp(fn):
-        return fn.lower(theta, scn, lam).compile().memory_analysis().temp_size_in_bytes
-
-    # XLA's plan grows by about the estimate; the value and gradient do not change.
-    grown = temp(kept) - temp(vg)
-    assert 0.5 * per * sim.sim.steps <= grown <= 1.2 * per * sim.sim.steps
-    (value, grad, _), (value_k, grad_k, _) = vg(theta, scn, lam), kept(theta, scn, lam)
-    assert float(value_k) == pytest.approx(float(value), rel=1e-14)
-    np.testing.assert_allclose(np.asarray(grad_k), np.asarray(grad), rtol=1e-11, atol=0)
-
-
-@pytest.mark.parametrize("steps, segment", [(2500, 50), (10000, 100), (50, 5), (97, 1), (1, 1)])
-def test_remat_true_picks_the_divisor_nearest_sqrt_steps(steps, segment):
-    assert remat_segment(True, steps) == segment
-    assert remat_segment(False, steps) == 0 and remat_segment(4, steps) == 4
-
-
-def test_remat_segments_hold_whole_sigma_sampling_periods():
-    # (The config's check of a remat setting against sigma_every: tests/test_app_tuning.py.)
-    assert remat_segment(True, 2500, 20) == 100  # 50 is nearer sqrt(2500) but not a multiple
 
 
 # ---------------------------------------------------------------------------
@@ -236,8 +170,8 @@ def test_shared_leaves_passed_once_give_the_same_loss_and_gradient(gsmc_problem)
     assert 0 < sum(jax.tree.leaves(mask)) < len(jax.tree.leaves(mask))
     theta = jnp.asarray(unconstrain(gm)) + 0.05
     lam = jnp.asarray(spec.effort_weight)
-    v_all, g_all, _ = make_gradient(sim, gm, spec, "reverse", 1)(theta, scn, lam)
-    v_once, g_once, _ = make_gradient(sim, gm, spec, "reverse", 1, varying=mask)(theta, scn, lam)
+    v_all, g_all, _ = make_gradient(sim, gm, spec)(theta, scn, lam)
+    v_once, g_once, _ = make_gradient(sim, gm, spec, varying=mask)(theta, scn, lam)
     assert abs(float(v_once - v_all)) <= 1e-13 * abs(float(v_all))
     np.testing.assert_allclose(np.asarray(g_once), np.asarray(g_all), rtol=1e-11, atol=0)
 
@@ -270,7 +204,7 @@ def test_checkpointed_stages_give_the_same_gradient_from_their_inputs_alone(gsmc
     theta = jnp.asarray(unconstrain(gm)) + 0.05
     lam = jnp.asarray(spec.effort_weight)
     runs = {
-        (remat, stages): make_gradient(task, gm, spec, "reverse", remat, remat_stages=stages)
+        (remat, stages): make_gradient(task, gm, spec, J.Checkpoint(remat, stages))
         for remat, stages in ((1, False), (1, True), (0, True))
     }
     v_ref, g_ref, _ = runs[1, False](theta, scn, lam)

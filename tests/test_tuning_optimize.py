@@ -1,20 +1,24 @@
-"""tuning.optimize: the guarded optimiser loop (the loss falls, NaN and spike
-rejection, L-BFGS, resume from a checkpoint) on computed-torque PD, the cheapest
-law to compile."""
+"""tuning.optimize and tuning.guard: the optimiser and its loop (the loss falls,
+NaN and spike rejection by the guard, the step limit, L-BFGS, resume from a
+snapshot) on computed-torque PD, the cheapest law to compile."""
 
 import json
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 from helpers import SAMPLE, Store, batch, pd_problem
 
+from tuning.guard import GuardState, guard, limit_step
 from tuning.optimize import (
+    Batches,
+    LoopSpec,
     OptimSpec,
-    advance,
     init_state,
     make_optimizer,
+    make_step,
     training_batches,
     tune,
 )
@@ -26,9 +30,17 @@ def pd():
     return pd_problem()
 
 
-def resumed_after_stop(vg, evaluate, theta0, opts, at: int, **args):
-    """(checkpoint text, result): a run stopped by Ctrl-C at step ``at``, then resumed
-    from its last checkpoint."""
+def run(vg, evaluate, theta0, batches, steps, optim=None, **args):
+    """``tune`` with ``make_optimizer(optim)`` and a ``LoopSpec`` of ``steps``;
+    args: LoopSpec's fields, then tune's keywords."""
+    loop_args = {k: args.pop(k) for k in LoopSpec._fields if k in args}
+    opt = make_optimizer(optim or OptimSpec(), steps)
+    return tune(vg, evaluate, theta0, opt, LoopSpec(steps, **loop_args), batches, **args)
+
+
+def resumed_after_stop(vg, evaluate, theta0, batches, steps, optim, at: int, **args):
+    """(snapshot text, result): a run stopped by Ctrl-C at step ``at``, then resumed
+    from its last snapshot."""
 
     def interrupt(rec):
         if rec["step"] == at:
@@ -36,21 +48,32 @@ def resumed_after_stop(vg, evaluate, theta0, opts, at: int, **args):
 
     saved = Store()
     with pytest.raises(KeyboardInterrupt):
-        tune(vg, evaluate, theta0, opts, on_step=interrupt, on_checkpoint=saved, **args)
-    return saved.text, tune(vg, evaluate, theta0, opts, resume_from=saved.text, **args)
+        run(
+            vg,
+            evaluate,
+            theta0,
+            batches,
+            steps,
+            optim,
+            on_step=interrupt,
+            on_snapshot=saved,
+            **args,
+        )
+    resumed = run(vg, evaluate, theta0, batches, steps, optim, resume_from=saved.text, **args)
+    return saved.text, resumed
 
 
 @pytest.mark.slow
 def test_loss_falls_on_a_small_problem(pd):
     gm, _, spec, vg, evaluate = pd
     train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
-    r = tune(
+    r = run(
         vg,
         evaluate,
         unconstrain(gm),
-        OptimSpec(steps=8, learning_rate=0.2),
-        train=train,
-        test=batch(1),
+        Batches(train, test=batch(1)),
+        8,
+        OptimSpec(learning_rate=0.2),
         lam=spec.effort_weight,
     )
     assert r.tests[0]["step"] == 0 and r.tests[-1]["final"]
@@ -61,43 +84,55 @@ def test_loss_falls_on_a_small_problem(pd):
 @pytest.mark.slow
 def test_lbfgs_loss_falls_and_resumes_to_the_same_point(pd):
     gm, _, spec, vg, evaluate = pd
-    opts = OptimSpec(optimizer="lbfgs", learning_rate=1.0, steps=6, checkpoint_every=2)
+    opts = OptimSpec(optimizer="lbfgs", learning_rate=1.0)
     train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
-    args = dict(train=train, lam=spec.effort_weight)
-    full = tune(vg, evaluate, unconstrain(gm), opts, **args)
+    args = dict(lam=spec.effort_weight, snapshot_every=2)
+    full = run(vg, evaluate, unconstrain(gm), Batches(train), 6, opts, **args)
     assert full.best_loss < 0.8 * full.history[0]["loss"]
-    _, resumed = resumed_after_stop(vg, evaluate, unconstrain(gm), opts, 3, **args)
+    _, resumed = resumed_after_stop(
+        vg, evaluate, unconstrain(gm), Batches(train), 6, opts, 3, **args
+    )
     np.testing.assert_array_equal(resumed.state.theta, full.state.theta)
 
 
 @pytest.mark.slow
-def test_advance_rejects_a_non_finite_gradient_without_applying_it():
-    opt = make_optimizer(OptimSpec())
+def test_the_guard_rejects_a_non_finite_gradient_without_applying_it():
+    opt = make_optimizer(OptimSpec(), 100)
+    step = make_step(opt)
     s0 = init_state(opt, jnp.array([1.0, 2.0]))
-    s1, ok1 = advance(opt, s0, 1.0, jnp.array([0.5, -0.5]), 0.5)
-    s2, ok2 = advance(opt, s1, jnp.nan, jnp.array([jnp.nan, 0.0]), 0.5)
+    s1, ok1 = step(s0, 1.0, jnp.array([0.5, -0.5]))
+    s2, ok2 = step(s1, jnp.nan, jnp.array([jnp.nan, 0.0]))
     assert bool(ok1) and not bool(ok2)
-    np.testing.assert_array_equal(s2.anchor, s1.anchor)
-    np.testing.assert_array_equal(s2.theta, s1.anchor + 0.5 * s1.update)  # same step, halved
-    for a, b in zip(jax.tree.leaves(s2.opt_state), jax.tree.leaves(s1.opt_state), strict=True):
+    g1, g2 = s1.opt_state, s2.opt_state
+    assert isinstance(g2, GuardState)
+    np.testing.assert_array_equal(g2.anchor, g1.anchor)
+    np.testing.assert_array_equal(s2.theta, g1.anchor + 0.5 * g1.update)  # same step, halved
+    for a, b in zip(jax.tree.leaves(g2.inner), jax.tree.leaves(g1.inner), strict=True):
         np.testing.assert_array_equal(a, b)  # the NaN never reached Adam's moments
     # An exploding (finite) gradient is rejected the same way, a calm one accepted.
-    s3, ok3 = advance(opt, s2, 1.0, jnp.array([1e6, 0.0]), 0.5, spike=1e3)
-    s4, ok4 = advance(opt, s2, 1.0, jnp.array([5.0, 0.0]), 0.5, spike=1e3)
-    assert not bool(ok3) and bool(ok4) and float(s3.scale) == 0.25
+    s3, ok3 = step(s2, 1.0, jnp.array([1e6, 0.0]))
+    s4, ok4 = step(s2, 1.0, jnp.array([5.0, 0.0]))
+    assert not bool(ok3) and bool(ok4) and float(s3.opt_state.scale) == 0.25
 
 
 @pytest.mark.slow
-def test_advance_limits_the_step_to_max_step_in_every_entry():
+def test_the_guard_and_the_limit_wrap_any_optax_optimiser():
+    # optax's way: init, update(grads, state, params, value=loss), apply_updates.
     # SGD at learning rate 10: the update is -10 g; max_step = 0.5 scales it down
     # as a whole (the direction kept), and a smaller update passes unchanged.
-    opt = make_optimizer(OptimSpec(optimizer="sgd", learning_rate=10.0))
-    s0 = init_state(opt, jnp.array([1.0, 2.0]))
-    big, _ = advance(opt, s0, 1.0, jnp.array([0.4, -0.1]), 0.5, max_step=0.5)
-    np.testing.assert_allclose(big.update, [-0.5, 0.125], rtol=1e-14)
-    np.testing.assert_allclose(big.theta, [0.5, 2.125], rtol=1e-14)
-    small, _ = advance(opt, s0, 1.0, jnp.array([0.01, -0.02]), 0.5, max_step=0.5)
-    np.testing.assert_allclose(small.update, [-0.1, 0.2], rtol=1e-14)
+    opt = guard(limit_step(optax.sgd(10.0), 0.5), backoff=0.5)
+    theta = jnp.array([1.0, 2.0])
+    state = opt.init(theta)
+    updates, state = opt.update(jnp.array([0.4, -0.1]), state, theta, value=1.0)
+    np.testing.assert_allclose(updates, [-0.5, 0.125], rtol=1e-14)
+    theta = optax.apply_updates(theta, updates)
+    np.testing.assert_allclose(theta, [0.5, 2.125], rtol=1e-14)
+    small, _ = limit_step(optax.sgd(10.0), 0.5).update(jnp.array([0.01, -0.02]), None, theta)
+    np.testing.assert_allclose(small, [-0.1, 0.2], rtol=1e-14)
+    # Rejected: back to the anchor plus half the step, nothing else moved.
+    updates, state = opt.update(jnp.array([jnp.inf, 0.0]), state, theta, value=1.0)
+    np.testing.assert_array_equal(optax.apply_updates(theta, updates), [0.75, 2.0625])
+    assert not bool(state.accepted) and float(state.scale) == 0.5
 
 
 def test_the_histories_gradient_norm_compiles_nothing_and_does_not_overflow(caplog):
@@ -125,12 +160,13 @@ def test_nan_in_a_rollout_is_reported_and_the_step_not_applied(pd):
         seen.append(np.asarray(theta))
         return vg(theta, scn, lam)
 
-    r = tune(
+    r = run(
         recording,
         evaluate,
         unconstrain(gm),
-        OptimSpec(steps=6, learning_rate=0.2),
-        train=lambda k: absurd if k == 3 else good,
+        Batches(lambda k: absurd if k == 3 else good),
+        6,
+        OptimSpec(learning_rate=0.2),
         lam=spec.effort_weight,
         log=messages.append,
     )
@@ -145,14 +181,13 @@ def test_nan_in_a_rollout_is_reported_and_the_step_not_applied(pd):
 @pytest.mark.slow
 def test_resume_equals_uninterrupted(pd):
     gm, _, spec, vg, evaluate = pd
-    opts = OptimSpec(
-        steps=6, learning_rate=0.2, checkpoint_every=2, test_every=2, fresh_samples=True
-    )
+    opts = OptimSpec(learning_rate=0.2)
     train = training_batches(SAMPLE, jax.random.key(3), 2, fresh=True)
-    args = dict(train=train, test=batch(1), lam=spec.effort_weight)
-    full = tune(vg, evaluate, unconstrain(gm), opts, **args)
-    text, resumed = resumed_after_stop(vg, evaluate, unconstrain(gm), opts, 3, **args)
-    assert json.loads(text)["step"] == 2  # the stopped run had checkpointed after step 2 only
+    batches = Batches(train, test=batch(1), fresh=True)
+    args = dict(lam=spec.effort_weight, snapshot_every=2, test_every=2)
+    full = run(vg, evaluate, unconstrain(gm), batches, 6, opts, **args)
+    text, resumed = resumed_after_stop(vg, evaluate, unconstrain(gm), batches, 6, opts, 3, **args)
+    assert json.loads(text)["step"] == 2  # the stopped run had a snapshot after step 2 only
     np.testing.assert_array_equal(resumed.best_theta, full.best_theta)
     np.testing.assert_array_equal(resumed.state.theta, full.state.theta)
     assert [h["loss"] for h in resumed.history] == [h["loss"] for h in full.history]
@@ -163,18 +198,13 @@ def test_resume_equals_uninterrupted(pd):
 def test_resume_refuses_other_settings(pd):
     gm, _, spec, vg, evaluate = pd
     train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
-    saved = Store()
-    first = tune(
-        vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, on_checkpoint=saved
-    )
+    saved, theta0, settings = Store(), unconstrain(gm), {"optimizer": "adam"}
+    first = run(vg, evaluate, theta0, Batches(train), 1, on_snapshot=saved, settings=settings)
     with pytest.raises(ValueError, match="other optimiser settings"):
-        tune(vg, evaluate, unconstrain(gm), OptimSpec(steps=2), train=train, resume_from=saved.text)
-    # A checkpoint from before a setting existed resumes with that setting's default.
-    doc = json.loads(saved.text)
-    del doc["spec"]["remat"]
-    again = tune(
-        vg, evaluate, unconstrain(gm), OptimSpec(steps=1), train=train, resume_from=json.dumps(doc)
-    )
+        run(vg, evaluate, theta0, Batches(train), 2, resume_from=saved.text, settings=settings)
+    with pytest.raises(ValueError, match="other optimiser settings"):
+        run(vg, evaluate, theta0, Batches(train), 1, resume_from=saved.text, settings={})
+    again = run(vg, evaluate, theta0, Batches(train), 1, resume_from=saved.text, settings=settings)
     assert again.best_loss == first.best_loss and len(again.history) == len(first.history)
 
 
@@ -185,10 +215,10 @@ def test_validation_picks_the_lowest_scored_check_and_resumes_to_it(pd):
     # holds the same checks. Scored on a batch the loss is not trained on, the
     # pick must equal an independent evaluate() of each check's point.
     gm, _, spec, vg, evaluate = pd
-    opts = OptimSpec(steps=7, learning_rate=0.2, checkpoint_every=2, test_every=3)
+    opts, theta0 = OptimSpec(learning_rate=0.2), unconstrain(gm)
     train = training_batches(SAMPLE, jax.random.key(0), 2, fresh=False)
-    args = dict(train=train, validation=batch(2), lam=spec.effort_weight)
-    full = tune(vg, evaluate, unconstrain(gm), opts, **args)
+    args = dict(lam=spec.effort_weight, snapshot_every=2, test_every=3)
+    full = run(vg, evaluate, theta0, Batches(train, validation=batch(2)), 7, opts, **args)
     assert [c["step"] for c in full.validations] == [3, 6, 7]  # and once at the end
     for c in full.validations:
         own = float(evaluate(jnp.asarray(c["theta"]), batch(2), spec.effort_weight)[0])
@@ -196,16 +226,18 @@ def test_validation_picks_the_lowest_scored_check_and_resumes_to_it(pd):
     scores = [c["loss"] for c in full.validations]
     best = full.validations[int(np.argmin(scores))]
     np.testing.assert_array_equal(full.best_theta, best["theta"])
-    plain = tune(vg, evaluate, unconstrain(gm), opts, train=train, lam=spec.effort_weight)
+    plain = run(vg, evaluate, theta0, Batches(train), 7, opts, **args)
     assert full.best_loss == plain.best_loss  # the training path is the same
     assert [c["train"] for c in full.validations] == sorted(
         [c["train"] for c in full.validations], reverse=True
     )  # each check's point is the best training point so far
     # The final test is of the point returned, not of the lowest training loss's.
-    tested = tune(vg, evaluate, unconstrain(gm), opts, test=batch(1), **args)
+    both = Batches(train, test=batch(1), validation=batch(2))
+    tested = run(vg, evaluate, theta0, both, 7, opts, **args)
     final = float(evaluate(jnp.asarray(tested.best_theta), batch(1), spec.effort_weight)[0])
     assert tested.tests[-1]["final"] and tested.tests[-1]["loss"] == pytest.approx(final)
-    _, resumed = resumed_after_stop(vg, evaluate, unconstrain(gm), opts, 4, **args)
+    checked = Batches(train, validation=batch(2))
+    _, resumed = resumed_after_stop(vg, evaluate, theta0, checked, 7, opts, 4, **args)
     assert [c["loss"] for c in resumed.validations] == scores
     np.testing.assert_array_equal(resumed.best_theta, full.best_theta)
 
@@ -225,10 +257,11 @@ def test_fresh_samples_pick_on_the_validation_arms_and_still_test_the_test_set(p
     # (not on the test set, which stays held out); the final test is of the point
     # returned.
     gm, _, spec, vg, evaluate = pd
-    opts = OptimSpec(steps=6, learning_rate=0.2, test_every=2, fresh_samples=True)
+    opts = OptimSpec(learning_rate=0.2)
     train = training_batches(SAMPLE, jax.random.key(3), 2, fresh=True)
     lam, test, valid = spec.effort_weight, batch(1), batch(2)
-    r = tune(vg, evaluate, unconstrain(gm), opts, train=train, test=test, validation=valid, lam=lam)
+    batches = Batches(train, test=test, validation=valid, fresh=True)
+    r = run(vg, evaluate, unconstrain(gm), batches, 6, opts, test_every=2, lam=lam)
     assert [t["step"] for t in r.tests] == [0, 2, 4, 6] and r.tests[-1]["final"]
     assert not r.validations  # no fixed-sample checks
     own = float(evaluate(jnp.asarray(r.best_theta), valid, lam)[0])
@@ -249,12 +282,12 @@ def test_a_converged_run_rejects_no_gradient_at_rounding_level():
         g = noise[min(batch, len(noise) - 1)]
         return jnp.asarray(1e-3), jnp.full_like(theta, g / np.sqrt(theta.size)), None
 
-    spec = OptimSpec(steps=len(noise), learning_rate=1e-3, spike=1e3)
-    r = tune(value_and_grad, None, jnp.zeros(2), spec, train=lambda k: k)
+    spec = OptimSpec(learning_rate=1e-3, spike=1e3)
+    r = run(value_and_grad, None, jnp.zeros(2), Batches(lambda k: k), len(noise), spec)
     assert [rec["accepted"] for rec in r.history] == [True] * len(noise)
-    assert float(r.state.scale) == 1.0
-    opt = make_optimizer(spec)
+    assert float(r.state.opt_state.scale) == 1.0
+    opt = make_optimizer(spec, len(noise))
     s = init_state(opt, jnp.zeros(2))
-    s, _ = advance(opt, s, 1e-3, jnp.array([1e-4, 0.0]), 0.5, spike=1e3)
-    s, ok = advance(opt, s, 1e-3, jnp.array([1.0, 0.0]), 0.5, spike=1e3)
+    s, _ = make_step(opt)(s, 1e-3, jnp.array([1e-4, 0.0]))
+    s, ok = make_step(opt)(s, 1e-3, jnp.array([1.0, 0.0]))
     assert not bool(ok)

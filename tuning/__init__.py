@@ -2,7 +2,8 @@
 
 The tuning maths, pure JAX like the simulator kernel: ``params`` (gains <->
 unconstrained vector), ``loss`` (the objective and risk measures),
-``optimize`` (the guarded, resumable optax loop), ``baselines`` (CMA-ES and
+``guard`` (the step guard and the step limit, optax wrappers), ``optimize``
+(the optimiser and the resumable loop), ``baselines`` (CMA-ES and
 random search at an equal budget), ``pareto`` (sweeps over the effort
 weight), ``problem`` (the tuning problem: its assembly, data, objective and
 ``solve``), ``compare`` (the gradient against CMA-ES and random search) and
@@ -13,11 +14,12 @@ Reading the ``[tuning]`` config section, run folders, reports and the
 """
 
 from tuning.loss import LossSpec, Task, make_loss
-from tuning.optimize import OptimSpec, make_gradient, tune
+from tuning.optimize import LoopSpec, OptimSpec, make_gradient, make_optimizer, tune
 from tuning.params import GainMap, constrain, gain_map, unconstrain
 
 __all__ = [
     "GainMap",
+    "LoopSpec",
     "LossSpec",
     "OptimSpec",
     "Task",
@@ -25,6 +27,7 @@ __all__ = [
     "gain_map",
     "make_gradient",
     "make_loss",
+    "make_optimizer",
     "tune",
     "unconstrain",
 ]

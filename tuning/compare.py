@@ -30,7 +30,7 @@ from tuning.budgets import (
     seed_spread,
     within_of_best,
 )
-from tuning.optimize import as_weight, tune
+from tuning.optimize import Batches, as_weight, make_optimizer, tune
 from tuning.params import constrain, gains_to_dict, unconstrain
 from tuning.problem import (
     Problem,
@@ -112,7 +112,7 @@ class Setup(NamedTuple):
 
 def setup(problem: Problem, settings: TuningSettings, log) -> Setup:
     """The comparison's shared parts, each compiled once."""
-    vg, evaluate = objective(problem, settings.loss, settings.optim)
+    vg, evaluate = objective(problem, settings.loss, settings.checkpoint)
     train, test = datasets(problem, settings.data._replace(fresh=False))
     draws = held_out_draws(problem, settings.data, test)  # the first is the test set
     validation = validation_set(problem, settings.data)
@@ -147,14 +147,10 @@ def _gradient_run(setup: Setup, settings: TuningSettings, log):
     evaluated."""
     recorded = Recording(setup.vg)
     t = time.perf_counter()
+    opt = make_optimizer(settings.optim, settings.loop.steps)
+    batches = Batches(setup.train, validation=setup.validation)
     result = tune(
-        recorded,
-        setup.evaluate,
-        setup.theta0,
-        settings.optim._replace(fresh_samples=False),
-        train=setup.train,
-        validation=setup.validation,
-        lam=setup.lam,
+        recorded, setup.evaluate, setup.theta0, opt, settings.loop, batches, lam=setup.lam
     )
     log(f"gradient: best {result.best_loss:.6g} in {time.perf_counter() - t:.0f} s")
     return result, recorded.points
@@ -264,7 +260,7 @@ def _check_budget(budget: int, settings, cma_popsize: int) -> None:
             "tuning.optimizer.steps",
             f"the gradient run's budget of {budget} rollouts is less than one population "
             f"of the baselines ({need} rollouts)",
-            f"raise steps to at least {settings.optim.steps * need // max(budget, 1) + 1}",
+            f"raise steps to at least {settings.loop.steps * need // max(budget, 1) + 1}",
         )
 
 

@@ -33,16 +33,20 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from jgsmc import checkpoint
 from jgsmc.integrators import REAL_AXIS_LIMIT
 from jgsmc.linalg import safe_sqrt
 from jgsmc.montecarlo import vmap_samples
-from jgsmc.rollout import rollout
+from jgsmc.scan import rollout
 from jgsmc.scenario import static_true_params
 from jgsmc.sim import Checkpoint, SaveAt, Sim
 from tuning.params import GainMap, constrain
 
 TRACKING = ("rms", "ise")
+# Reverse mode's plans by name: none (every intermediate kept), and a checkpoint
+# on each step, tuning's default and the faster at its batches
+# (docs/performance.md#gradient).
+NO_CHECKPOINT = Checkpoint()
+EACH_STEP = Checkpoint(1)
 EFFORT = ("effort", "uk")
 RISKS = ("mean", "cvar", "smoothmax")
 
@@ -165,35 +169,17 @@ def per_sample_loss(result, gains, spec: LossSpec, horizon, lam) -> tuple[Array,
     return jnp.where(result.diverged, jnp.nan, loss), track, effort
 
 
-def remat_segment(remat: bool | int, steps: int, multiple: int = 1) -> int:
-    """The ``Checkpoint.segment`` of a tuning setting: false -> 0 (none), true ->
-    ``jgsmc.checkpoint.segment_near_sqrt`` (a multiple of ``multiple``, the
-    rollout's save interval), an int K -> K."""
-    if isinstance(remat, bool):
-        return checkpoint.segment_near_sqrt(steps, multiple) if remat else 0
-    return int(remat)
-
-
-def loss_sim(task: Task, spec: LossSpec, segment: int = 0, keep: int = 0) -> Sim:
+def loss_sim(task: Task, spec: LossSpec, checkpoint: Checkpoint = NO_CHECKPOINT) -> Sim:
     """The ``Sim`` of the loss's rollouts: the task's, with the loss's window, a
-    trajectory only for the sigma penalty, and the checkpointing."""
+    trajectory only for the sigma penalty, and ``checkpoint`` (reverse mode's)."""
     every = spec.sigma_every if spec.sigma_weight else None
     if every is not None and task.sim.steps % every:
         raise ValueError(f"sigma_every: {every} must divide steps={task.sim.steps}")
-    return task.sim._replace(
-        t_window=spec.t_window, save=SaveAt(every), checkpoint=Checkpoint(segment, keep)
-    )
+    return task.sim._replace(t_window=spec.t_window, save=SaveAt(every), checkpoint=checkpoint)
 
 
 def make_loss(
-    task: Task,
-    gm: GainMap,
-    spec: LossSpec,
-    *,
-    remat: bool | int = False,
-    memory=None,
-    varying=None,
-    remat_stages: bool = False,
+    task: Task, gm: GainMap, spec: LossSpec, *, checkpoint: Checkpoint = NO_CHECKPOINT, varying=None
 ):
     """``loss(theta, scenarios, lam) -> (value, LossAux)``: the batch's risk measure.
 
@@ -203,62 +189,21 @@ def make_loss(
         task: the ``Task`` (plant, law, simulation).
         gm: the ``GainMap`` from theta to the law's gains.
         spec: the ``LossSpec``.
-        remat: reverse-mode checkpointing, as ``remat_segment`` reads it (false:
-            none; true: segments of about sqrt(steps) steps; K: segments of K).
-        memory: with remat, the bytes reverse mode may spend on stored
-            intermediates: the last steps that fit (``jgsmc.checkpoint.plan``,
-            worked out when the loss is traced, for the batch it is traced
-            with) are not checkpointed and not recomputed. None: none kept.
+        checkpoint: reverse mode's ``jgsmc.Checkpoint`` for every rollout
+            (segment 0: none; 1: each step; K: segments of K steps, a divisor
+            of the steps and a multiple of ``sigma_every`` with the sigma
+            penalty; ``stages``: each RK4 stage of 'rk4-loop' too).
         varying: a ``Scenario`` of booleans (``jgsmc.distributions.varying``
             of the sampler the batches come from): the leaves marked False are
             the same in every sample and are passed once (``vmap_samples``),
             so the reference and the unsampled constants are computed once per
             step, not per arm. None: every leaf batched.
-        remat_stages: with the task's solver 'rk4-loop', each RK4 stage
-            checkpointed as well (``jgsmc.Checkpoint.stages``).
 
     Returns:
         The loss; ``scenarios`` is a batched ``Scenario`` (leading axis B) and
         ``lam`` the effort weight (an argument, so a Pareto sweep can vmap it).
     """
-    sim = loss_sim(task, spec)
-    segment = remat_segment(remat, sim.steps, sim.save.every or 1)
-    if memory is None or not segment:
-        ck = Checkpoint(segment, stages=remat_stages)
-        return _batch_loss(task, gm, spec, sim._replace(checkpoint=ck), varying)
-
-    def loss(theta, scenarios, lam):
-        plan = planned_checkpoint(
-            task, gm, spec, remat, memory, theta, scenarios, lam, varying, remat_stages
-        )
-        batch_loss = _batch_loss(task, gm, spec, sim._replace(checkpoint=plan), varying)
-        return batch_loss(theta, scenarios, lam)
-
-    return loss
-
-
-def planned_checkpoint(
-    task: Task,
-    gm,
-    spec: LossSpec,
-    remat,
-    memory,
-    theta,
-    scenarios,
-    lam,
-    varying=None,
-    remat_stages=False,
-):
-    """The ``Checkpoint`` that ``make_loss(..., remat=remat, memory=memory)`` uses
-    for this batch (keep_last 0 without a budget or without checkpointing)."""
-    sim = loss_sim(task, spec)
-    segment = remat_segment(remat, sim.steps, sim.save.every or 1)
-    sim = sim._replace(checkpoint=Checkpoint(segment, stages=remat_stages))
-
-    def loss_of_sim(s):
-        return lambda *a: _batch_loss(task, gm, spec, s, varying)(*a)[0]
-
-    return checkpoint.plan(loss_of_sim, sim, memory, theta, scenarios, lam)
+    return _batch_loss(task, gm, spec, loss_sim(task, spec, checkpoint), varying)
 
 
 def _batch_loss(task: Task, gm: GainMap, spec: LossSpec, sim: Sim, varying=None):
@@ -281,7 +226,9 @@ def _batch_loss(task: Task, gm: GainMap, spec: LossSpec, sim: Sim, varying=None)
 
 
 __all__ = [
+    "EACH_STEP",
     "EFFORT",
+    "NO_CHECKPOINT",
     "RISKS",
     "TRACKING",
     "LossAux",
@@ -294,8 +241,6 @@ __all__ = [
     "make_loss",
     "margin_penalty",
     "per_sample_loss",
-    "planned_checkpoint",
-    "remat_segment",
     "sigma_penalty",
     "smooth_max",
     "start_rates",

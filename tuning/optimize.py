@@ -1,28 +1,16 @@
-# Longer than 500 lines: the spec, the guarded step rule and the loop are one piece until issue
-# 35's item 3 makes the guard and the step limit optax wrappers and the loop spec small.
-"""The gradient-descent loop: optax steps on theta, guarded, checkpointed, resumable.
+"""The gradient-descent loop: an optax optimiser on theta, guarded, tested, resumable.
 
-One step evaluates the loss and its gradient at the proposed point. A finite
-result accepts the point and the optimiser proposes the next one. A
-non-finite loss or gradient (a rollout diverged, or a sample was absurd) is
-reported and the point rejected: the loop goes back to the last accepted
-point and retries the same update at ``backoff`` times the step size. Nothing
-computed from a non-finite gradient is ever applied (``optax.apply_if_finite``
-skips such updates but cannot take back the step that led to a bad point).
+The optimiser is an optax transformation composed by ``make_optimizer``: the
+optimiser on its schedule, optional clipping, the step limit and the step guard
+(``tuning.guard``). The loop (``tune``) evaluates the loss and its gradient at
+the current point, hands both to the optimiser (the guard decides whether the
+point is accepted, or taken back and retried shorter) and applies its update;
+around that it adds the test set, the validation arms, early stopping, progress
+and snapshots of its state for ``resume_from``.
 
-An exploding gradient is rejected the same way: a norm more than ``spike``
-times the running (log-mean) norm of the accepted ones. It is what the loss
-shows near the integrator's stability limit (a loop gain close to what RK4 at
-this dt can hold): the loss stays finite and small while its gradient grows by
-tens of orders of magnitude, and a single such gradient accepted would leave
-Adam's second moment at inf and freeze every later step (docs/tuning.md).
-
-The step rule (``advance``) is a pure function of arrays, so the Pareto sweep
-vmaps it over several tunings at once; the Python loop around it (``tune``)
-adds the test set, early stopping, progress and checkpoints. Everything a step
-depends on is in the checkpoint (floats as exact JSON reprs) and the training
-batch of step k depends only on (seed, k), so ``resume`` reproduces an
-uninterrupted run bit for bit.
+Everything a step depends on is in the snapshot (floats as exact JSON reprs)
+and the training batch of step k depends only on (seed, k), so ``resume_from``
+reproduces an uninterrupted run bit for bit.
 """
 
 from __future__ import annotations
@@ -40,7 +28,9 @@ import optax
 from jax import Array
 
 from jgsmc.errors import invalid
-from tuning.loss import make_loss
+from jgsmc.sim import Checkpoint
+from tuning.guard import accepted, guard, guard_state, limit_step, log_norm
+from tuning.loss import EACH_STEP, make_loss
 
 
 def _lbfgs(learning_rate) -> optax.GradientTransformation:
@@ -61,33 +51,15 @@ OPTIMIZERS = {
 }
 ADAM_FAMILY = ("adam", "adamw", "adabelief")
 SCHEDULES = ("constant", "cosine", "exponential")
-MODES = ("reverse", "forward")
 
 
 class OptimSpec(NamedTuple):
-    """The loop's settings. b1, b2: the moment decays of the Adam family (adam, adamw,
-    adabelief; ignored by the others); decay: cosine's final fraction of the learning rate, or
-    exponential's factor over all steps; clip_norm: global-norm clipping (inf: off);
-    patience: stop after this many steps without a relative improvement of
-    min_delta in the monitored loss (0: never); backoff: step-size factor per
-    rejection; regrow: its factor per accepted step, back up to 1 (so one cliff
-    does not slow the rest of the run); spike: a gradient norm this many times the running norm is
-    rejected as exploding (inf: never); max_rejects: consecutive rejections
-    before giving up; remat: reverse-mode checkpointing of the rollout (an int
-    K: segments of K steps under ``jax.checkpoint``, 1 = each step, the default
-    and the fastest at tuning's batches, docs/performance.md#gradient; true: segments of
-    about sqrt(steps) steps; false: none, every step's
-    intermediates kept, a memory that grows with batch x steps;
-    docs/performance.md, ## Gradient); remat_memory: GiB of intermediates
-    the checkpointed gradient may keep anyway, to skip recomputing the last
-    steps that fit (0, the default: recompute every step, which is the faster
-    at tuning's batches: storing the per-scalar step's intermediates costs
-    more than recomputing them, docs/performance.md); remat_stages: with the
-    solver 'rk4-loop', each RK4 stage checkpointed too (``jgsmc.Checkpoint.stages``:
-    faster where the field is large,
-    docs/performance.md#checkpointed-stages-the-4-link-gradient); max_step: the largest
-    change of any entry of theta in one step (inf: no limit), ``advance``'s
-    trust region."""
+    """The optimiser ``make_optimizer`` builds. b1, b2: the moment decays of the Adam
+    family (adam, adamw, adabelief; ignored by the others); decay: cosine's final
+    fraction of the learning rate, or exponential's factor over all steps;
+    clip_norm: global-norm clipping (inf: off); backoff, spike, regrow: the step
+    guard's (``tuning.guard.guard``); max_step: the step limit's
+    (``tuning.guard.limit_step``; inf: none)."""
 
     optimizer: str = "adam"
     learning_rate: float = 0.05
@@ -97,35 +69,45 @@ class OptimSpec(NamedTuple):
     decay: float = 0.1
     warmup: int = 0
     clip_norm: float = math.inf
-    steps: int = 100
-    patience: int = 0
-    min_delta: float = 1e-4
     backoff: float = 0.5
     regrow: float = 1.1
     spike: float = 1e3
-    max_rejects: int = 10
-    mode: str = "reverse"
-    remat: bool | int = 1
-    remat_memory: float = 0.0
-    remat_stages: bool = False
     max_step: float = math.inf
-    batch: int = 16
-    fresh_samples: bool = False
-    checkpoint_every: int = 10
+
+
+class LoopSpec(NamedTuple):
+    """How long ``tune`` runs and when it tests. steps: loss-and-gradient
+    evaluations; patience: stop after this many steps without a relative
+    improvement of min_delta in the monitored loss (0: never); max_rejects:
+    consecutive rejected steps before giving up; test_every: accepted steps
+    between tests (and evaluations between validation checks); snapshot_every:
+    steps between snapshots (``on_snapshot``)."""
+
+    steps: int = 100
+    patience: int = 0
+    min_delta: float = 1e-4
+    max_rejects: int = 10
     test_every: int = 10
-    seed: int = 0
+    snapshot_every: int = 10
+
+
+class Batches(NamedTuple):
+    """What ``tune`` evaluates on. train: step -> the training batch
+    (``training_batches``); test: a held-out batch evaluated at the start, every
+    ``test_every`` accepted steps and at the end (None: none); validation: a
+    batch the point returned is picked on (None: none); fresh: whether ``train``
+    draws a new batch per step (then the best point is picked on the tests)."""
+
+    train: Callable[[int], Any]
+    test: Any = None
+    validation: Any = None
+    fresh: bool = False
 
 
 class StepState(NamedTuple):
-    """theta: the point to evaluate next; anchor: the last accepted point; update: the
-    optimiser's update from there; scale: step-size factor; log_norm: running mean
-    of log |gradient| over accepted steps (NaN before the first); opt_state: optax's."""
+    """theta: the point to evaluate next; opt_state: the optimiser's."""
 
     theta: Array
-    anchor: Array
-    update: Array
-    scale: Array
-    log_norm: Array
     opt_state: Any
 
 
@@ -143,9 +125,11 @@ class TuneResult(NamedTuple):
     validations: tuple | list = ()  # per validation check: step, evals, loss, train, theta
 
 
-def make_optimizer(spec: OptimSpec) -> optax.GradientTransformation:
-    """The optax transformation: optional clipping, then the optimiser on a schedule."""
-    lr, n = spec.learning_rate, max(spec.steps - spec.warmup, 1)
+def make_optimizer(spec: OptimSpec, steps: int) -> optax.GradientTransformationExtraArgs:
+    """The optimiser of ``spec`` for a run of ``steps`` steps (its schedule's
+    length): optional clipping, the optimiser on its schedule, the step limit,
+    and the step guard outermost (its ``update`` needs ``value=``, the loss)."""
+    lr, n = spec.learning_rate, max(steps - spec.warmup, 1)
     if spec.schedule == "cosine":
         sched = optax.cosine_decay_schedule(lr, n, alpha=spec.decay)
     elif spec.schedule == "exponential":
@@ -160,77 +144,26 @@ def make_optimizer(spec: OptimSpec) -> optax.GradientTransformation:
     opt = OPTIMIZERS[spec.optimizer](sched, **kwargs)
     if math.isfinite(spec.clip_norm):
         opt = optax.chain(optax.clip_by_global_norm(spec.clip_norm), opt)
-    return opt
+    if math.isfinite(spec.max_step):
+        opt = limit_step(opt, spec.max_step)
+    return guard(opt, spec.backoff, spec.spike, spec.regrow)
 
 
 def init_state(opt: optax.GradientTransformation, theta0) -> StepState:
     theta0 = jnp.asarray(theta0)
-    one, nan = jnp.ones((), theta0.dtype), jnp.full((), jnp.nan, theta0.dtype)
-    return StepState(theta0, theta0, jnp.zeros_like(theta0), one, nan, opt.init(theta0))
+    return StepState(theta0, opt.init(theta0))
 
 
-def log_norm(tree) -> Array:
-    """log ||tree||_2 of a tree of arrays, finite wherever every entry is.
+def make_step(opt: optax.GradientTransformation):
+    """``(state, loss, grad) -> (state, accepted)``: one optimiser step from the
+    loss and gradient at ``state.theta``. Pure (the Pareto sweep vmaps it)."""
 
-    The plain norm sums squares, which overflow to inf once an entry passes
-    sqrt(max float) (1.3e154 in float64): a finite gradient of huge entries
-    (past RK4's stability limit, docs/tuning.md#rejected-steps) then read as
-    non-finite instead of exploding. Only there the entries are divided by the
-    largest one first; elsewhere it is the plain norm (the same bits as before),
-    plus the smallest normal float so that 0 has a finite log.
-    """
-    x = jnp.concatenate([jnp.ravel(v) for v in jax.tree.leaves(tree)])
-    plain = optax.tree.norm(tree)
-    big = jnp.max(jnp.abs(x))
-    safe_big = jnp.where(jnp.isfinite(big) & (big > 0), big, 1.0)
-    rescaled = jnp.log(safe_big) + 0.5 * jnp.log(jnp.sum((x / safe_big) ** 2))
-    overflowed = jnp.isinf(plain) & jnp.isfinite(big)
-    return jnp.where(overflowed, rescaled, jnp.log(plain + jnp.finfo(x.dtype).tiny))
+    def step(state: StepState, loss, grad):
+        updates, opt_state = opt.update(grad, state.opt_state, state.theta, value=loss)
+        theta = optax.apply_updates(state.theta, updates)
+        return StepState(theta, opt_state), accepted(opt_state)
 
-
-def _noise_floor(loss, norm) -> Array:
-    """log of the gradient norm below which no spike is an explosion: sqrt(eps) |loss|.
-
-    Once the loss has converged its gradient is rounding noise, which jumps by
-    orders of magnitude from one step to the next; such a gradient moves no
-    moment of Adam's towards inf (what the spike guard is for), so rejecting it
-    would only halve the step at every jump. Below sqrt(eps) |loss| a unit move
-    of theta changes the loss by less than sqrt(eps) of itself."""
-    eps = jnp.finfo(jnp.result_type(norm)).eps
-    return jnp.log(jnp.sqrt(eps) * jnp.abs(loss))
-
-
-def advance(
-    opt, state: StepState, loss, grad, backoff, spike=jnp.inf, regrow=1.0, max_step=jnp.inf
-):
-    """One guarded step, given the loss and gradient at ``state.theta``. Pure.
-
-    Returns (next state, accepted). Rejected (non-finite, or a norm over spike x
-    the running norm): the optimiser state is untouched and the next point is
-    anchor + (backoff * scale) * update, the same step shorter. Accepted: the
-    scale grows by ``regrow`` towards 1. An update that would move some entry
-    of theta by more than ``max_step`` is scaled down to it (a trust region in
-    the max norm: a quasi-Newton step from ill-conditioned curvature pairs can
-    otherwise jump e^500 in a log-gain, into rollouts that all diverge). A norm
-    below ``_noise_floor`` is never a spike.
-    """
-    norm = log_norm(grad)
-    ref = state.log_norm
-    calm = jnp.isnan(ref) | (norm <= ref + jnp.log(spike)) | (norm <= _noise_floor(loss, norm))
-    ok = jnp.isfinite(loss) & jnp.isfinite(norm) & calm
-    update, opt_new = opt.update(jnp.where(ok, grad, 0.0), state.opt_state, state.theta)
-    largest = jnp.max(jnp.abs(update))
-    update = update * jnp.where(largest > max_step, max_step / largest, 1.0)
-    ref = jnp.where(ok, jnp.where(jnp.isnan(ref), norm, 0.8 * ref + 0.2 * norm), ref)
-
-    def pick(a, b):
-        return jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)
-
-    anchor = jnp.where(ok, state.theta, state.anchor)
-    update = jnp.where(ok, update, state.update)
-    scale = jnp.where(ok, jnp.minimum(state.scale * regrow, 1.0), state.scale * backoff)
-    opt_state = pick(opt_new, state.opt_state)
-    return StepState(anchor + scale * update, anchor, update, scale, ref, opt_state), ok
+    return step
 
 
 def as_weight(lam) -> Array:
@@ -239,60 +172,18 @@ def as_weight(lam) -> Array:
     return jnp.asarray(lam, jnp.result_type(float))
 
 
-def make_gradient(
-    task,
-    gm,
-    spec,
-    mode: str = "reverse",
-    remat: bool | int = 1,
-    memory: float | None = None,
-    varying=None,
-    remat_stages: bool = False,
-):
-    """jitted ``(theta, scenarios, lam) -> (loss, grad, LossAux)``.
+def make_gradient(task, gm, spec, checkpoint: Checkpoint = EACH_STEP, varying=None):
+    """jitted ``(theta, scenarios, lam) -> (loss, grad, LossAux)``: ``jax.value_and_grad``
+    through the rollout, checkpointed as ``checkpoint`` says (``jgsmc.Checkpoint``;
+    the default, a checkpoint on each step, is the fastest at tuning's batches,
+    docs/performance.md#gradient). varying: the leaves of the batches that differ
+    between arms (``loss.make_loss``)."""
+    loss = make_loss(task, gm, spec, checkpoint=checkpoint, varying=varying)
+    vg = jax.value_and_grad(loss, has_aux=True)
 
-    reverse: ``jax.value_and_grad`` through the rollout, checkpointed as
-    ``remat`` says (``loss.remat_segment``; 1, the default: the carry of every
-    step, each step recomputed once, the fastest at tuning's batches
-    (docs/performance.md#gradient); true: the carry every
-    ~sqrt(steps) steps and one segment's intermediates), except the last
-    steps whose intermediates fit in ``memory`` bytes (``loss.make_loss``;
-    None: none kept); forward:
-    ``jax.jacfwd``, one tangent per free gain (memory independent of the
-    horizon; the cost grows with the number of gains). varying: the leaves of
-    the batches that differ between arms (``loss.make_loss``). remat_stages:
-    reverse mode with the solver 'rk4-loop' checkpoints each RK4 stage too
-    (``jgsmc.Checkpoint.stages``).
-    """
-    if mode not in MODES:
-        raise invalid("tuning.optimizer.mode", f"unknown {mode!r}", f"use one of {MODES}")
-    reverse = mode == "reverse"
-    loss = make_loss(
-        task,
-        gm,
-        spec,
-        remat=remat if reverse else False,
-        memory=memory,
-        varying=varying,
-        remat_stages=remat_stages and reverse,
-    )
-    if reverse:
-        vg = jax.value_and_grad(loss, has_aux=True)
-
-        def f(theta, scenarios, lam):
-            (value, aux), grad = vg(theta, scenarios, lam)
-            return value, grad, aux
-    else:
-
-        def with_value(theta, scenarios, lam):
-            value, aux = loss(theta, scenarios, lam)
-            return value, (value, aux)
-
-        jf = jax.jacfwd(with_value, has_aux=True)
-
-        def f(theta, scenarios, lam):
-            grad, (value, aux) = jf(theta, scenarios, lam)
-            return value, grad, aux
+    def f(theta, scenarios, lam):
+        (value, aux), grad = vg(theta, scenarios, lam)
+        return value, grad, aux
 
     return jax.jit(f)
 
@@ -306,10 +197,86 @@ def training_batches(sample: Callable, key, batch: int, fresh: bool) -> Callable
     return lambda k: sample(jax.random.fold_in(key, k), batch)
 
 
-class _Loop:
-    """The mutable bookkeeping of ``tune`` (what a checkpoint stores)."""
+def tune(
+    value_and_grad: Callable,
+    evaluate: Callable,
+    theta0,
+    optimizer: optax.GradientTransformation,
+    loop: LoopSpec,
+    batches: Batches,
+    *,
+    lam=0.0,
+    resume_from: str | None = None,
+    settings=None,
+    on_step: Callable[[dict], None] | None = None,
+    on_snapshot: Callable[[str], None] | None = None,
+    log: Callable[[str], None] | None = None,
+) -> TuneResult:
+    """Minimise the loss from ``theta0`` for ``loop.steps`` steps (or until early stop).
 
-    def __init__(self, opt, theta0):
+    The best point is the lowest training loss with fixed samples, the lowest
+    test loss with fresh ones (a noisy batch would otherwise pick it). With a
+    validation batch and fixed samples the point returned is picked on it
+    instead (``TuneResult.validations``, ``best_check``): past the minimum the
+    training loss still falls while the loss on other arms rises (docs/tuning.md,
+    "Validation arms"). The validation's time is left out of the history's wall
+    clock, as ``jgsmc compare`` leaves it out of the baselines'.
+
+    Args:
+        value_and_grad: from ``make_gradient``.
+        evaluate: jitted ``(theta, scenarios, lam) -> (loss, aux)``, for the test set.
+        theta0: the start (``params.unconstrain``).
+        optimizer: an optax transformation, ``make_optimizer``'s (with the guard,
+            rejected steps are retried; without, every step is accepted).
+        loop: the ``LoopSpec``; batches: the ``Batches``.
+        lam: the effort weight.
+        resume_from: a snapshot's text (what ``on_snapshot`` was given); the
+            loop continues from it exactly as if never interrupted.
+        settings: anything JSON-able that built the optimizer (the caller's
+            specs): stored in each snapshot, and a resume must give the same.
+        on_step: called with each step's record (progress display).
+        on_snapshot: called with the loop's state as JSON text every
+            ``snapshot_every`` steps and at the end (the caller stores it).
+        log: called with a line for each rejected step.
+    """
+    run = _Run(optimizer, theta0, loop, settings)
+    if resume_from is not None:
+        run.restore(resume_from)
+    step_fn = jax.jit(make_step(optimizer))
+    # Compile the step before the clock starts (its result is discarded), so that
+    # the wall times in the history are the search's, not the compiler's.
+    jax.block_until_ready(step_fn(run.state, 0.0, jnp.zeros_like(run.state.theta)))
+    lam, say = as_weight(lam), log or (lambda line: None)
+    t0 = time.perf_counter() - run.wall
+    while run.step < loop.steps and not run.stopped:
+        k, theta = run.step, run.state.theta
+        value, grad, aux = value_and_grad(theta, batches.train(k), lam)
+        rec = run.advance(step_fn, theta, float(value), grad, aux, say)
+        t0 += run.test(evaluate, batches, theta, rec, lam)
+        run.wall = rec["wall"] = time.perf_counter() - t0
+        run.history.append(rec)
+        if loop.patience and run.since_best >= loop.patience and not run.stopped:
+            run.stopped = f"no improvement for {run.since_best} steps"
+        rec["best"] = run.best_loss
+        if on_step is not None:
+            on_step(rec)
+        if on_snapshot is not None and (run.step % loop.snapshot_every == 0):
+            on_snapshot(run.snapshot())
+    best_theta = run.finish(evaluate, batches, lam)
+    if on_snapshot is not None:
+        on_snapshot(run.snapshot())
+    return TuneResult(
+        best_theta, run.best_loss, run.history, run.tests, run.stopped, run.state, run.validations
+    )
+
+
+class _Run:
+    """The mutable bookkeeping of ``tune`` (what a snapshot stores)."""
+
+    KEEP = ("step", "best_loss", "since_best", "rejects", "wall", "evals", "history", "tests")
+
+    def __init__(self, opt, theta0, loop: LoopSpec, settings):
+        self.loop, self.settings = loop, settings
         self.state = init_state(opt, theta0)
         self.step = 0
         self.best_theta = np.asarray(theta0, np.float64)
@@ -323,32 +290,93 @@ class _Loop:
         self.validations: list = []
         self.stopped = ""
 
-    def to_json(self, spec: OptimSpec) -> str:
+    def advance(self, step_fn, theta, value: float, grad, aux, say) -> dict:
+        """Step from the loss and gradient at ``theta``; the step's record."""
+        k, grad_norm = self.step, _norm(grad)
+        before = guard_state(self.state.opt_state)
+        self.state, ok = step_fn(self.state, value, grad)
+        ok, after = bool(ok), guard_state(self.state.opt_state)
+        self.evals += 1
+        scale = 1.0 if after is None else float(after.scale)
+        rec = {
+            "step": k,
+            "loss": value,
+            "grad_norm": grad_norm,
+            "accepted": ok,
+            "scale": scale,
+            "evals": self.evals,
+        }
+        if ok:
+            self.rejects = 0
+        else:
+            self.rejects += 1
+            ref = math.exp(float(before.log_norm))  # the running norm before this step
+            say(
+                f"step {k}: {_why(value, grad_norm, ref, aux)}: rejected, step size "
+                f"x{float(after.scale) / float(before.scale):.3g} -> {scale:.3g}"
+            )
+            if self.rejects > self.loop.max_rejects:
+                self.stopped = f"{self.rejects} rejected steps in a row"
+        return rec
+
+    def test(self, evaluate, batches: Batches, theta, rec: dict, lam) -> float:
+        """The best point, the tests and the validation checks after step ``rec``;
+        the seconds of the validation (left out of the wall clock)."""
+        k, every, ok = rec["step"], self.loop.test_every, rec["accepted"]
+        # Fixed samples: the best training points are checked on the validation arms.
+        # Fresh ones: each tested point is scored on them (else on the test set), and
+        # the lowest score is the best point (a noisy batch would otherwise pick it).
+        select_on = batches.validation if batches.validation is not None else batches.test
+        if ok and not batches.fresh:
+            self._note_best(theta, rec["loss"])
+        if ok and (k % every == 0):
+            tested = None if batches.test is None else self._test(evaluate, theta, batches, lam, k)
+            if batches.fresh and select_on is not None:
+                if select_on is not batches.test:
+                    tested = float(evaluate(jnp.asarray(theta), select_on, lam)[0])
+                self._note_best(theta, tested, steps=every)
+        self.step = k + 1
+        if batches.validation is not None and not batches.fresh and self.step % every == 0:
+            return self._validate(evaluate, batches.validation, lam)
+        return 0.0
+
+    def finish(self, evaluate, batches: Batches, lam) -> np.ndarray:
+        """The last validation check and test; the point ``tune`` returns."""
+        self.stopped = self.stopped or f"{self.loop.steps} steps"
+        checks = None if batches.fresh else batches.validation
+        if checks is not None and (
+            not self.validations or self.validations[-1]["step"] != self.step
+        ):
+            self._validate(evaluate, checks, lam)
+        # The best check's point (with validation arms and a finite check), else the
+        # lowest training loss's. A snapshot's checks count only where this run
+        # has validation arms too.
+        best = best_check(self.validations) if checks is not None else None
+        theta = self.best_theta if best is None else np.asarray(best["theta"], np.float64)
+        if batches.test is not None and (not self.tests or self.tests[-1].get("final") is not True):
+            self._test(evaluate, theta, batches, lam, self.step, final=True)
+        return theta
+
+    def snapshot(self) -> str:
+        """The run so far as JSON text (``restore`` reads it back)."""
         leaves = [np.asarray(x).tolist() for x in jax.tree.leaves(self.state)]
-        keep = (
-            "step",
-            "best_loss",
-            "since_best",
-            "rejects",
-            "wall",
-            "evals",
-            "history",
-            "tests",
-            "validations",
-            "stopped",
+        doc = {k: getattr(self, k) for k in self.KEEP + ("validations", "stopped")}
+        doc.update(
+            loop=self.loop._asdict(),
+            settings=self.settings,
+            state=leaves,
+            best_theta=self.best_theta.tolist(),
         )
-        doc = {k: getattr(self, k) for k in keep}
-        doc.update(spec=spec._asdict(), state=leaves, best_theta=self.best_theta.tolist())
         return json.dumps(doc, allow_nan=True)
 
-    def load(self, text: str, spec: OptimSpec) -> None:
+    def restore(self, text: str) -> None:
         doc = json.loads(text)
-        # Settings added since the checkpoint was written take their defaults.
-        written = OptimSpec()._asdict() | doc["spec"]
-        if json.loads(json.dumps(written)) != json.loads(json.dumps(spec._asdict())):
+        mine = {"loop": self.loop._asdict(), "settings": self.settings}
+        written = {"loop": doc.get("loop"), "settings": doc.get("settings")}
+        if json.loads(json.dumps(written)) != json.loads(json.dumps(mine)):
             raise invalid(
                 "resume_from",
-                "the checkpoint was written with other optimiser settings",
+                "the snapshot was written with other optimiser settings",
                 "resume with the same settings, or start over",
             )
         template, treedef = jax.tree.flatten(self.state)
@@ -357,153 +385,52 @@ class _Loop:
         ]
         self.state = jax.tree.unflatten(treedef, leaves)
         self.best_theta = np.asarray(doc["best_theta"], np.float64)
-        for k in (
-            "step",
-            "best_loss",
-            "since_best",
-            "rejects",
-            "wall",
-            "evals",
-            "history",
-            "tests",
-            "stopped",
-        ):
+        for k in self.KEEP + ("stopped",):
             setattr(self, k, doc[k])
         self.validations = doc.get("validations", [])
 
+    def _note_best(self, theta, value: float, steps: int = 1) -> None:
+        first = not math.isfinite(self.best_loss)
+        if first or value < self.best_loss - self.loop.min_delta * abs(self.best_loss):
+            self.since_best = 0
+        else:
+            self.since_best += steps
+        if value < self.best_loss:
+            self.best_loss, self.best_theta = value, np.asarray(theta, np.float64)
 
-def tune(
-    value_and_grad: Callable,
-    evaluate: Callable,
-    theta0,
-    spec: OptimSpec,
-    *,
-    train: Callable[[int], Any],
-    test=None,
-    validation=None,
-    lam=0.0,
-    resume_from: str | None = None,
-    on_step: Callable[[dict], None] | None = None,
-    on_checkpoint: Callable[[str], None] | None = None,
-    log: Callable[[str], None] | None = None,
-) -> TuneResult:
-    """Minimise the loss from ``theta0`` for ``spec.steps`` steps (or until early stop).
-
-    The best point is the lowest training loss with fixed samples, the lowest
-    test loss with fresh ones (a noisy batch would otherwise pick it). With a
-    ``validation`` batch and fixed samples the point returned is picked on it
-    instead (``TuneResult.validations``, ``best_check``): past the minimum the training loss still
-    falls while the loss on other arms rises (docs/tuning.md, "Validation
-    arms").
-
-    Args:
-        value_and_grad: from ``make_gradient``.
-        evaluate: jitted ``(theta, scenarios, lam) -> (loss, aux)``, for the test set.
-        theta0: the start (``params.unconstrain``).
-        spec: the loop's ``OptimSpec``.
-        train: step -> training batch (``training_batches``).
-        test: a held-out batch, evaluated at the start, every ``test_every``
-            accepted steps and at the end (None: none).
-        validation: a batch the point returned is picked on (None: none): after
-            every ``test_every`` evaluations and at the end, the best training
-            point so far is scored on it, and the lowest score's point is
-            returned (the first of equals). Its time is left out of the
-            history's wall clock, as ``jgsmc compare`` leaves it out of the
-            baselines'. With fresh samples each tested point is scored on it
-            instead of on the test set, and the test set is still evaluated.
-        lam: the effort weight.
-        resume_from: a checkpoint's text (what ``on_checkpoint`` was given);
-            the loop continues from it exactly as if never interrupted.
-        on_step: called with each step's record (progress display).
-        on_checkpoint: called with the loop's state as JSON text every
-            ``checkpoint_every`` steps and at the end (the caller stores it).
-        log: called with a line for each rejected step.
-
-    Returns:
-        A ``TuneResult``.
-    """
-    opt = make_optimizer(spec)
-    guard = (spec.backoff, spec.spike, spec.regrow, spec.max_step)
-    step_fn = jax.jit(lambda s, loss, g: advance(opt, s, loss, g, *guard))
-    loop = _Loop(opt, theta0)
-    if resume_from is not None:
-        loop.load(resume_from, spec)
-    # Compile the step rule before the clock starts (its result is discarded), so
-    # that the wall times in the history are the search's, not the compiler's.
-    jax.block_until_ready(step_fn(loop.state, 0.0, jnp.zeros_like(loop.state.theta)))
-    # Fixed samples: the best training points are checked on the validation arms.
-    # Fresh ones: each tested point is scored on them (else on the test set), and
-    # the lowest score is the best point (a noisy batch would otherwise pick it).
-    checks = None if spec.fresh_samples else validation
-    select_on = (test if validation is None else validation) if spec.fresh_samples else None
-    lam = as_weight(lam)
-    say = log or (lambda line: None)
-    t0 = time.perf_counter() - loop.wall
-    while loop.step < spec.steps and not loop.stopped:
-        k = loop.step
-        theta = loop.state.theta
-        value, grad, aux = value_and_grad(theta, train(k), lam)
-        value, grad_norm = float(value), _norm(grad)
-        ref = math.exp(float(loop.state.log_norm))  # the running norm before this step
-        loop.state, ok = step_fn(loop.state, value, grad)
-        ok = bool(ok)
-        loop.evals += 1
+    def _test(self, evaluate, theta, batches: Batches, lam, k: int, final=False) -> float:
+        value, aux = evaluate(jnp.asarray(theta), batches.test, lam)
         rec = {
             "step": k,
-            "loss": value,
-            "grad_norm": grad_norm,
-            "accepted": ok,
-            "scale": float(loop.state.scale),
-            "evals": loop.evals,
+            "loss": float(value),
+            "tracking": float(jnp.mean(aux.tracking)),
+            "effort": float(jnp.mean(aux.effort)),
+            "wall": self.wall,
+            "evals": self.evals,
+            "final": final,
         }
-        if ok:
-            loop.rejects = 0
-            if select_on is None:
-                _note_best(loop, theta, value, spec)
+        self.tests.append(rec)
+        return rec["loss"]
+
+    def _validate(self, evaluate, validation, lam) -> float:
+        """Score the best training point so far on ``validation``; its seconds."""
+        t = time.perf_counter()
+        last = self.validations[-1] if self.validations else None
+        theta = self.best_theta
+        if last is not None and np.array_equal(np.asarray(last["theta"]), theta):
+            value = last["loss"]  # the same point: its score again, without a rollout
         else:
-            loop.rejects += 1
-            say(
-                f"step {k}: {_why(value, grad_norm, ref, aux)}: rejected, step size "
-                f"x{spec.backoff} -> {rec['scale']:.3g}"
-            )
-            if loop.rejects > spec.max_rejects:
-                loop.stopped = f"{loop.rejects} rejected steps in a row"
-        if ok and (k % spec.test_every == 0):
-            t_value = None if test is None else _test(loop, evaluate, theta, test, lam, k)
-            if select_on is not None:
-                if select_on is not test:
-                    t_value = float(evaluate(jnp.asarray(theta), select_on, lam)[0])
-                _note_best(loop, theta, t_value, spec, steps=spec.test_every)
-        loop.step = k + 1
-        if checks is not None and (loop.step % spec.test_every == 0):
-            t0 += _validate(loop, evaluate, checks, lam)
-        loop.wall = time.perf_counter() - t0
-        rec["wall"] = loop.wall
-        loop.history.append(rec)
-        if spec.patience and loop.since_best >= spec.patience and not loop.stopped:
-            loop.stopped = f"no improvement for {loop.since_best} steps"
-        rec["best"] = loop.best_loss
-        if on_step is not None:
-            on_step(rec)
-        if on_checkpoint is not None and (loop.step % spec.checkpoint_every == 0):
-            on_checkpoint(loop.to_json(spec))
-    loop.stopped = loop.stopped or f"{spec.steps} steps"
-    if checks is not None and (not loop.validations or loop.validations[-1]["step"] != loop.step):
-        _validate(loop, evaluate, checks, lam)
-    best_theta = _returned(loop, checks)
-    if test is not None and (not loop.tests or loop.tests[-1].get("final") is not True):
-        _test(loop, evaluate, best_theta, test, lam, loop.step, final=True)
-    if on_checkpoint is not None:
-        on_checkpoint(loop.to_json(spec))
-    return TuneResult(
-        best_theta,
-        loop.best_loss,
-        loop.history,
-        loop.tests,
-        loop.stopped,
-        loop.state,
-        loop.validations,
-    )
+            value = float(evaluate(jnp.asarray(theta), validation, lam)[0])
+        self.validations.append(
+            {
+                "step": self.step,
+                "evals": self.evals,
+                "loss": value,
+                "train": self.best_loss,  # the point's training loss
+                "theta": theta.tolist(),
+            }
+        )
+        return time.perf_counter() - t
 
 
 def best_check(checks: list) -> dict | None:
@@ -511,35 +438,6 @@ def best_check(checks: list) -> dict | None:
     no check is finite."""
     finite = [c for c in checks if math.isfinite(c["loss"])]
     return min(finite, key=lambda c: c["loss"]) if finite else None
-
-
-def _returned(loop: _Loop, checks) -> np.ndarray:
-    """The point ``tune`` returns: the best check's (with validation arms and a
-    finite check), else the lowest training loss's. A checkpoint's checks count
-    only where this run has validation arms too."""
-    best = best_check(loop.validations) if checks is not None else None
-    return loop.best_theta if best is None else np.asarray(best["theta"], np.float64)
-
-
-def _validate(loop: _Loop, evaluate, validation, lam) -> float:
-    """Score the best training point so far on ``validation``; its seconds."""
-    t = time.perf_counter()
-    last = loop.validations[-1] if loop.validations else None
-    theta = loop.best_theta
-    if last is not None and np.array_equal(np.asarray(last["theta"]), theta):
-        value = last["loss"]  # the same point: its score again, without a rollout
-    else:
-        value = float(evaluate(jnp.asarray(theta), validation, lam)[0])
-    loop.validations.append(
-        {
-            "step": loop.step,
-            "evals": loop.evals,
-            "loss": value,
-            "train": loop.best_loss,  # the point's training loss
-            "theta": theta.tolist(),
-        }
-    )
-    return time.perf_counter() - t
 
 
 def _norm(grad) -> float:
@@ -566,45 +464,20 @@ def _why(value: float, grad_norm: float, ref: float, aux) -> str:
     )
 
 
-def _note_best(loop: _Loop, theta, value: float, spec: OptimSpec, steps: int = 1) -> None:
-    first = not math.isfinite(loop.best_loss)
-    if first or value < loop.best_loss - spec.min_delta * abs(loop.best_loss):
-        loop.since_best = 0
-    else:
-        loop.since_best += steps
-    if value < loop.best_loss:
-        loop.best_loss, loop.best_theta = value, np.asarray(theta, np.float64)
-
-
-def _test(loop: _Loop, evaluate, theta, test, lam, k: int, final: bool = False) -> float:
-    value, aux = evaluate(jnp.asarray(theta), test, lam)
-    rec = {
-        "step": k,
-        "loss": float(value),
-        "tracking": float(jnp.mean(aux.tracking)),
-        "effort": float(jnp.mean(aux.effort)),
-        "wall": loop.wall,
-        "evals": loop.evals,
-        "final": final,
-    }
-    loop.tests.append(rec)
-    return rec["loss"]
-
-
 __all__ = [
-    "MODES",
     "OPTIMIZERS",
     "SCHEDULES",
+    "Batches",
+    "LoopSpec",
     "OptimSpec",
     "StepState",
     "TuneResult",
-    "advance",
     "as_weight",
     "best_check",
     "init_state",
-    "log_norm",
     "make_gradient",
     "make_optimizer",
+    "make_step",
     "training_batches",
     "tune",
 ]

@@ -1,9 +1,9 @@
 """Pareto sweeps: one tuning per effort weight lambda, and the front they give.
 
 ``sweep_vmap`` runs every lambda's tuning at once: the loss-and-gradient and
-the guarded step (``tuning.optimize.advance``) are vmapped over (theta,
+the optimiser's step (``tuning.optimize.make_step``) are vmapped over (theta,
 lambda), so each lane follows exactly the rule of a single ``tune`` (no
-checkpoints or early stopping: a sweep is short). ``sweep_sequential`` calls
+snapshots or early stopping: a sweep is short). ``sweep_sequential`` calls
 ``tune`` once per lambda. ``front`` judges each tuned point on a held-out
 batch: mean tracking term and mean effort, the two axes of the front.
 """
@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tuning.optimize import advance, as_weight, init_state, make_optimizer, tune
+from tuning.optimize import as_weight, init_state, make_step, tune
 
 
 class FrontPoint(NamedTuple):
@@ -29,25 +29,19 @@ class FrontPoint(NamedTuple):
     effort: float
 
 
-def sweep_vmap(value_and_grad, theta0, lambdas, spec, train) -> tuple[np.ndarray, np.ndarray]:
-    """Tune every lambda at once from theta0: (best thetas (L, k), best losses (L,)).
+def sweep_vmap(value_and_grad, theta0, lambdas, optimizer, steps: int, train):
+    """Tune every lambda at once from theta0 for ``steps`` steps of ``optimizer``
+    (``make_optimizer``'s): (best thetas (L, k), best losses (L,)).
 
     The best point of a lane is its lowest accepted training loss, as in ``tune``
     with fixed samples."""
-    opt = make_optimizer(spec)
     lams = as_weight(lambdas)
     vg = jax.jit(jax.vmap(value_and_grad, in_axes=(0, None, 0)))
-    step = jax.jit(
-        jax.vmap(
-            lambda s, loss, g: advance(
-                opt, s, loss, g, spec.backoff, spec.spike, spec.regrow, spec.max_step
-            )
-        )
-    )
+    step = jax.jit(jax.vmap(make_step(optimizer)))
     thetas = jnp.tile(jnp.asarray(theta0), (len(lambdas), 1))
-    state = jax.vmap(lambda th: init_state(opt, th))(thetas)
+    state = jax.vmap(lambda th: init_state(optimizer, th))(thetas)
     best, best_theta = np.full(len(lambdas), np.inf), np.array(thetas, np.float64)
-    for k in range(spec.steps):
+    for k in range(steps):
         evaluated = np.asarray(state.theta, np.float64)
         loss, grad, _ = vg(state.theta, train(k), lams)
         state, ok = step(state, loss, grad)
@@ -58,10 +52,12 @@ def sweep_vmap(value_and_grad, theta0, lambdas, spec, train) -> tuple[np.ndarray
     return best_theta, best
 
 
-def sweep_sequential(value_and_grad, evaluate, theta0, lambdas, spec, train):
-    """One ``tune`` per lambda: (best thetas (L, k), best losses (L,))."""
+def sweep_sequential(value_and_grad, evaluate, theta0, lambdas, optimizer, loop, batches):
+    """One ``tune`` per lambda (``LoopSpec``, ``Batches``): (best thetas (L, k), best
+    losses (L,))."""
     results = [
-        tune(value_and_grad, evaluate, theta0, spec, train=train, lam=lam) for lam in lambdas
+        tune(value_and_grad, evaluate, theta0, optimizer, loop, batches, lam=lam)
+        for lam in lambdas
     ]
     return np.stack([r.best_theta for r in results]), np.array([r.best_loss for r in results])
 

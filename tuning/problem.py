@@ -16,9 +16,17 @@ from typing import Any, NamedTuple
 import jax
 
 from jgsmc.distributions import varying as varying_leaves
-from jgsmc.sim import Sim
-from tuning.loss import LossSpec, Task, make_loss
-from tuning.optimize import OptimSpec, make_gradient, training_batches, tune
+from jgsmc.sim import Checkpoint, Sim
+from tuning.loss import EACH_STEP, LossSpec, Task, make_loss
+from tuning.optimize import (
+    Batches,
+    LoopSpec,
+    OptimSpec,
+    make_gradient,
+    make_optimizer,
+    training_batches,
+    tune,
+)
 from tuning.params import GainMap, gain_map, unconstrain
 
 
@@ -67,6 +75,10 @@ class ParetoSpec(NamedTuple):
 
 
 class TuningSettings(NamedTuple):
+    """What a config's ``[tuning]`` section says. optim: the optimiser
+    (``make_optimizer``); loop: how long to run and when to test; checkpoint:
+    reverse mode's ``jgsmc.Checkpoint`` for every rollout of the gradient."""
+
     controller: str
     dt: float
     horizon: float
@@ -80,6 +92,8 @@ class TuningSettings(NamedTuple):
     distributions: dict
     baselines: BaselineSpec
     pareto: ParetoSpec
+    loop: LoopSpec = LoopSpec()
+    checkpoint: Checkpoint = EACH_STEP
 
 
 class Problem(NamedTuple):
@@ -174,22 +188,11 @@ def held_out_draws(problem: Problem, data: DataSpec, test) -> list:
     ]
 
 
-def objective(problem: Problem, loss: LossSpec, optim: OptimSpec | None = None):
-    """(value_and_grad, evaluate): the jitted gradient ``optim`` asks for (its mode,
-    remat, remat_memory and remat_stages; default ``OptimSpec()``'s) and the forward loss, with
+def objective(problem: Problem, loss: LossSpec, checkpoint: Checkpoint = EACH_STEP):
+    """(value_and_grad, evaluate): the jitted gradient, its rollouts checkpointed as
+    ``checkpoint`` says (``TuningSettings.checkpoint``), and the forward loss, with
     the leaves the sampler does not draw passed once (``varying``)."""
-    optim = OptimSpec() if optim is None else optim
-    memory = optim.remat_memory * 2**30
-    vg = make_gradient(
-        problem.task,
-        problem.gm,
-        loss,
-        optim.mode,
-        optim.remat,
-        memory,
-        varying(problem),
-        optim.remat_stages,
-    )
+    vg = make_gradient(problem.task, problem.gm, loss, checkpoint, varying(problem))
     return vg, jax.jit(forward_loss(problem, loss))
 
 
@@ -214,21 +217,27 @@ def forward_loss(problem: Problem, loss: LossSpec):
 
 def solve(problem: Problem, settings: TuningSettings, *, lam=None, **options):
     """Tune ``problem`` as ``settings`` say (effort weight ``lam``, default the
-    config's); options go to ``tuning.optimize.tune`` (resume_from, on_step, ...)."""
-    vg, evaluate = objective(problem, settings.loss, settings.optim)
+    config's); options go to ``tuning.optimize.tune`` (resume_from, on_step,
+    on_snapshot, log)."""
+    vg, evaluate = objective(problem, settings.loss, settings.checkpoint)
     train, test = datasets(problem, settings.data)
+    batches = Batches(train, test, validation_set(problem, settings.data), settings.data.fresh)
     lam = settings.loss.effort_weight if lam is None else lam
-    return tune(
-        vg,
-        evaluate,
-        unconstrain(problem.gm),
-        settings.optim,
-        train=train,
-        test=test,
-        validation=validation_set(problem, settings.data),
-        lam=lam,
-        **options,
-    )
+    opt = make_optimizer(settings.optim, settings.loop.steps)
+    theta0 = unconstrain(problem.gm)
+    record = snapshot_settings(settings)
+    loop = settings.loop
+    return tune(vg, evaluate, theta0, opt, loop, batches, lam=lam, settings=record, **options)
+
+
+def snapshot_settings(settings: TuningSettings) -> dict:
+    """What a snapshot of ``solve`` records of the settings, and a resume must match:
+    the optimiser, the training data and the gradient's checkpointing."""
+    return {
+        "optimizer": settings.optim._asdict(),
+        "data": settings.data._asdict(),
+        "checkpoint": settings.checkpoint._asdict(),
+    }
 
 
 __all__ = [
@@ -244,6 +253,7 @@ __all__ = [
     "held_out_draws",
     "make_problem",
     "objective",
+    "snapshot_settings",
     "solve",
     "validation_set",
     "varying",

@@ -13,7 +13,7 @@ POINT, counted in this process from 1 (N, default 1):
   data in its temporary file;
 - ``after-chunk``: the N-th Monte-Carlo chunk (or ``jgsmc worst`` controller) this
   process computed is durable;
-- ``after-checkpoint``: the N-th tuning checkpoint is durable;
+- ``after-snapshot``: the N-th tuning snapshot (the resume file) is durable;
 - ``before-replace``: the run is complete, before its staging folder is
   renamed into place.
 
@@ -39,7 +39,7 @@ import sys
 from jgsmc.app.errors import ConfigError
 
 ENV = "JGSMC_FAULT"
-POINTS = ("before-import", "write", "after-chunk", "after-checkpoint", "before-replace")
+POINTS = ("before-import", "write", "after-chunk", "after-snapshot", "before-replace")
 SIGNALS = {"kill": signal.SIGKILL, "sigint": signal.SIGINT, "term": signal.SIGTERM}
 ERRORS = {"enospc": errno.ENOSPC, "efbig": errno.EFBIG, "eio": errno.EIO}
 ACTIONS = (*SIGNALS, *ERRORS, "ready", "pause")

@@ -181,10 +181,10 @@ def check_montecarlo(cfg, samples: int, chunk_size: int, save_every: int, contro
 
 
 def check_tune(cfg, settings) -> None:
-    """``jgsmc tune``: the tuning horizon's step index, the gradient's memory
-    budget (remat_memory), and the before/after trajectories on the config's run."""
+    """``jgsmc tune``: the tuning horizon's step index, the time floor of its
+    steps, and the memory of its batches and the before/after trajectories."""
     check_steps(settings.steps, settings.dt, settings.horizon, "tuning.horizon")
-    o, batch = settings.optim, settings.data.train_batch
+    o, batch = settings.loop, settings.data.train_batch
     runs = f"{o.steps:,} steps of {batch} x {settings.steps:,}-step rollouts"
     flops = o.steps * batch * settings.steps * bounds.step_flops(cfg.n_joints, gradient=True)
     bounds.check_time_floor(flops, "tuning.optimizer.steps", runs)
@@ -192,17 +192,16 @@ def check_tune(cfg, settings) -> None:
     check_steps(sim.steps, sim.dt, sim.horizon, "simulation.horizon")
     batch = max(settings.data.train_batch, min(settings.data.test_batch, 64))
     need = (
-        settings.optim.remat_memory * 2**30
-        + index_bytes(settings.steps) * 2
+        index_bytes(settings.steps) * 2
         + (1.0 + settings.data.test_draws) * settings.data.test_batch * scenario_floats(cfg) * 8
         + batch * 200.0 * cfg.n_joints * 8 * 8
         + 2 * trajectory_bytes(cfg, sim.steps, sim.save.every, 2)
     )
     check_memory(
         need,
-        f"{settings.optim.remat_memory:g} GiB for the gradient, {settings.steps:,} steps",
-        "tuning.optimizer.remat_memory",
-        "lower remat_memory, the batches or the horizon",
+        f"the tuning's batches, {settings.steps:,} steps",
+        "tuning.data.test_batch",
+        "lower the batches or the horizon",
     )
 
 

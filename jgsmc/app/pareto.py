@@ -1,8 +1,8 @@
 """Pareto fronts of tracking against effort: one tuning per effort weight lambda.
 
 'vmap' runs every lambda's tuning at once: the loss-and-gradient and the
-guarded step (``tuning.optimize.advance``) are vmapped over (theta, lambda), so
-each lane follows exactly the rule of a single ``tune`` (no checkpoints or
+optimiser's step (``tuning.optimize.make_step``) are vmapped over (theta, lambda),
+so each lane follows exactly the rule of a single ``tune`` (no snapshots or
 early stopping: a sweep is short). 'sequential' calls ``tune`` once per lambda.
 Each tuned point is then judged on the held-out test set: mean tracking term
 and mean effort, the two axes of the front.
@@ -22,6 +22,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
+from tuning.optimize import Batches, make_optimizer
 from tuning.pareto import front, sweep_sequential, sweep_vmap
 
 
@@ -94,22 +95,22 @@ def _sweep(settings, problems, mode, objective, datasets, unconstrain) -> dict:
     from jgsmc.app import interrupt
 
     ps = settings.pareto
-    spec = settings.optim._replace(steps=ps.steps or settings.optim.steps)
+    steps = ps.steps or settings.loop.steps
+    opt, fresh = make_optimizer(settings.optim, steps), settings.data.fresh
     mode = mode or ps.mode
-    if mode == "vmap":  # the budget is per traced tuning, and vmap runs them all at once
-        spec = spec._replace(remat_memory=spec.remat_memory / len(ps.lambdas))
     fronts, starts, doc = {}, {}, {"mode": mode, "lambdas": list(ps.lambdas), "controllers": {}}
     for label in ps.controllers:
         interrupt.check()
         problem = problems[label]
-        vg, evaluate = objective(problem, _loss_for(settings.loss, problem), spec)
+        vg, evaluate = objective(problem, _loss_for(settings.loss, problem), settings.checkpoint)
         train, test = datasets(problem, settings.data)
         theta0 = unconstrain(problem.gm)
         t0 = time.perf_counter()
         if mode == "vmap":
-            thetas, losses = sweep_vmap(vg, theta0, ps.lambdas, spec, train)
+            thetas, losses = sweep_vmap(vg, theta0, ps.lambdas, opt, steps, train)
         else:
-            thetas, losses = sweep_sequential(vg, evaluate, theta0, ps.lambdas, spec, train)
+            loop, batches = settings.loop._replace(steps=steps), Batches(train, fresh=fresh)
+            thetas, losses = sweep_sequential(vg, evaluate, theta0, ps.lambdas, opt, loop, batches)
         wall = time.perf_counter() - t0
         fronts[label] = front(evaluate, thetas, losses, ps.lambdas, test)
         _, aux = evaluate(jnp.asarray(theta0), test, 0.0)

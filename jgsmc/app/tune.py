@@ -1,6 +1,6 @@
 """``jgsmc tune [CONFIG] [--out DIR] [--resume] [--force]``: tune one controller's gains.
 
-load -> validate -> build -> tune (checkpointed into DIR) -> judge on the test
+load -> validate -> build -> tune (snapshots into DIR) -> judge on the test
 set -> write DIR: tuned.toml (the tuned ``[[controller]]``, as ``jgsmc simulate``
 and ``jgsmc montecarlo`` read it), config.tuned.toml (the config with the tuned
 controller added, ready to simulate), gains.json, history.json, report.md,
@@ -16,7 +16,7 @@ from pathlib import Path
 
 from jgsmc.app.errors import ConfigError
 
-CHECKPOINT = "checkpoint.json"
+SNAPSHOT = "snapshot.json"  # the loop's state, for --resume
 
 
 def add_arguments(parser) -> None:
@@ -26,7 +26,7 @@ def add_arguments(parser) -> None:
         parser,
         "tune",
         "TOML config with a [tuning] section (default: configs/tune.toml)",
-        "continue the interrupted run of DIR from its last checkpoint",
+        "continue the interrupted run of DIR from its last snapshot",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -44,7 +44,7 @@ def run(args) -> int:
     from jgsmc.app.writes import atomic_write
     from tuning.problem import solve
 
-    folder = resumable_folder("tune", args, lambda work: (work / CHECKPOINT).is_file())
+    folder = resumable_folder("tune", args, lambda work: (work / SNAPSHOT).is_file())
     out = folder.out
     if args.config:
         path = args.config
@@ -64,46 +64,46 @@ def run(args) -> int:
             "or start over with --force",
         )
     if args.resume:
-        _check_checkpoint(folder.partial / CHECKPOINT, out)
+        _check_snapshot(folder.partial / SNAPSHOT, out)
     if args.check:
         say_diagonal_start(problem)
         print(
             f"ok: {problem.spec.label}: {problem.gm.size} free gains "
-            f"({', '.join(problem.gm.free_names)}), {settings.optim.steps} steps of "
+            f"({', '.join(problem.gm.free_names)}), {settings.loop.steps} steps of "
             f"{settings.data.train_batch} x {settings.steps:,}-step rollouts; would write {out}"
         )
         return 0
-    steps = settings.optim.steps
+    steps = settings.loop.steps
     saved = {"step": None}
 
     def interrupted() -> str:
-        ckpt = folder.partial / CHECKPOINT
-        if not folder.kept() or not ckpt.is_file():
-            return "interrupted before the first checkpoint; nothing was kept" + _untouched(out)
-        step = saved["step"] if saved["step"] is not None else _checkpoint_step(ckpt)
+        snap = folder.partial / SNAPSHOT
+        if not folder.kept() or not snap.is_file():
+            return "interrupted before the first snapshot; nothing was kept" + _untouched(out)
+        step = saved["step"] if saved["step"] is not None else _snapshot_step(snap)
         return (
-            f"interrupted; the checkpoint after step {step} of {steps} is kept in "
+            f"interrupted; the snapshot after step {step} of {steps} is kept in "
             f"{folder.partial}{_untouched(out)}; continue with: jgsmc tune --out {out} --resume"
         )
 
-    def on_checkpoint(text: str) -> None:
-        atomic_write(ckpt, text)
-        saved["step"] = _checkpoint_step(ckpt)
-        faults.at("after-checkpoint")
+    def on_snapshot(text: str) -> None:
+        atomic_write(snap, text)
+        saved["step"] = _snapshot_step(snap)
+        faults.at("after-snapshot")
 
     interrupt.set_message(interrupted)
     with folder.staged({"fingerprint": fp}) as work:
         say_diagonal_start(problem)
-        ckpt = work / CHECKPOINT
+        snap = work / SNAPSHOT
         if not args.resume:
             atomic_write(work / RESOLVED_CONFIG, C.resolved_toml(cfg))
         with progress_bar(steps, args.quiet) as on_step:
             result = solve(
                 problem,
                 settings,
-                resume_from=ckpt.read_text() if ckpt.is_file() else None,
+                resume_from=snap.read_text() if snap.is_file() else None,
                 on_step=on_step,
-                on_checkpoint=on_checkpoint,
+                on_snapshot=on_snapshot,
                 log=lambda s: print(f"jgsmc: warning: {s}", file=sys.stderr),
             )
         interrupt.check()
@@ -136,28 +136,28 @@ def _untouched(out: Path) -> str:
     return f" ({out} is untouched)" if out.exists() else ""
 
 
-def _check_checkpoint(path: Path, out: Path) -> None:
-    """A damaged checkpoint (truncated, edited) is refused before any work: the
+def _check_snapshot(path: Path, out: Path) -> None:
+    """A damaged snapshot (truncated, edited) is refused before any work: the
     steps it held cannot be recomputed from anything else in the folder."""
     import json
 
     if not path.exists():
-        return  # interrupted before the first checkpoint: --resume starts at step 0
+        return  # interrupted before the first snapshot: --resume starts at step 0
     try:
         doc = json.loads(path.read_text())
-        ok = isinstance(doc, dict) and {"spec", "state", "best_theta", "step"} <= set(doc)
-        why = "" if ok else "not a tuning checkpoint"
+        ok = isinstance(doc, dict) and {"loop", "state", "best_theta", "step"} <= set(doc)
+        why = "" if ok else "not a tuning snapshot"
     except (OSError, ValueError) as e:
         why = " ".join(str(e).split())
     if why:
         raise ConfigError(
             "--resume",
-            f"the checkpoint {path} is damaged ({why})",
+            f"the snapshot {path} is damaged ({why})",
             f"start the run over with: jgsmc tune CONFIG --out {out} --force",
         )
 
 
-def _checkpoint_step(path: Path):
+def _snapshot_step(path: Path):
     import json
 
     try:
@@ -177,7 +177,7 @@ def progress_bar(steps: int, quiet: bool):
 
     def on_step(rec: dict) -> None:
         nonlocal bar
-        if bar is None:  # a resumed run starts at its checkpoint's step
+        if bar is None:  # a resumed run starts at its snapshot's step
             bar = Progress(steps, "tune", "step", "tuning.optimizer.steps", rec["step"], quiet)
         bar.set_postfix(loss=f"{rec['loss']:.4g}", best=f"{rec['best']:.4g}")
         bar.update(rec["step"] + 1 - bar.done)
@@ -201,7 +201,7 @@ def tuned_spec(problem, theta):
 
 
 def write_outputs(out: Path, cfg, settings, problem, result) -> None:
-    """Everything but the checkpoint: TOML, JSON, the report and its figures."""
+    """Everything but the snapshot: TOML, JSON, the report and its figures."""
     from jgsmc.app import config as C
     from jgsmc.app.writes import atomic_write, write_json
 
@@ -305,7 +305,7 @@ def _figures(out: Path, cfg, problem, spec, result) -> list[str]:
     from jgsmc.app.mc_plots import save
     from jgsmc.app.simulate import run_arrays
     from jgsmc.app.tuning_report import loss_figure
-    from jgsmc.rollout import rollout
+    from jgsmc.scan import rollout
 
     save(loss_figure(result.history, result.tests), out / "loss.png")
     from jgsmc.app.guards import run_sim
@@ -352,8 +352,8 @@ def _loss_line(settings) -> str:
 def _optim_line(settings) -> str:
     o = settings.optim
     return (
-        f"{o.optimizer}, lr {o.learning_rate:g} ({o.schedule}), {o.steps} steps, "
-        f"{o.mode}-mode gradients"
+        f"{o.optimizer}, lr {o.learning_rate:g} ({o.schedule}), {settings.loop.steps} steps, "
+        "reverse-mode gradients"
     )
 
 

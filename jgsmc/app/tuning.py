@@ -13,9 +13,9 @@ from jgsmc.app.bounds import check_seed
 from jgsmc.app.errors import ConfigError, config_errors
 from jgsmc.app.fields import Field, check_keys, choice, integer, number, table
 from jgsmc.controllers.base import HasLoopRates
-from jgsmc.sim import Sim
-from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec, remat_segment
-from tuning.optimize import MODES, OPTIMIZERS, SCHEDULES, OptimSpec
+from jgsmc.sim import Checkpoint, Sim
+from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec
+from tuning.optimize import OPTIMIZERS, SCHEDULES, LoopSpec, OptimSpec
 from tuning.params import TRANSFORMS
 from tuning.problem import (
     BaselineSpec,
@@ -95,6 +95,7 @@ def parse_tuning(cfg) -> TuningSettings:
             "is missing: nothing to sample the scenarios from",
             "add a [tuning.distributions] table (see configs/tune.toml)",
         )
+    optim, loop, remat = _optim(table(t, "optimizer", "tuning", required=False))
     settings = TuningSettings(
         controller=label,
         dt=dt,
@@ -104,23 +105,21 @@ def parse_tuning(cfg) -> TuningSettings:
         frozen=tuple(frozen),
         bounds=table(t, "bounds", "tuning", required=False),
         loss=_loss(table(t, "loss", "tuning", required=False), horizon),
-        optim=_optim(table(t, "optimizer", "tuning", required=False)),
+        optim=optim,
         data=_data(table(t, "data", "tuning", required=False)),
         distributions=dists,
         baselines=_baselines(table(t, "baselines", "tuning", required=False)),
         pareto=_pareto(table(t, "pareto", "tuning", required=False), names),
+        loop=loop,
     )
-    _remat(settings.optim.remat, steps, settings.loss)
-    if settings.optim.remat_stages and cfg.simulation.solver.method != "rk4-loop":
+    segment = _remat(remat["remat"], steps, settings.loss)
+    if remat["remat_stages"] and cfg.simulation.solver.method != "rk4-loop":
         raise ConfigError(
             "tuning.optimizer.remat_stages",
             f"checkpoints the stages of solver 'rk4-loop', not '{cfg.simulation.solver.method}'",
             'set [simulation] solver = "rk4-loop", or remat_stages = false',
         )
-    optim = settings.optim._replace(
-        batch=settings.data.train_batch, seed=settings.data.seed, fresh_samples=settings.data.fresh
-    )
-    return settings._replace(optim=optim)
+    return settings._replace(checkpoint=Checkpoint(segment, remat["remat_stages"]))
 
 
 def _read(t: dict, defaults: dict, where: str, kinds: dict) -> dict:
@@ -192,13 +191,12 @@ def _loss(t: dict, horizon: float) -> LossSpec:
     return spec
 
 
-def _optim(t: dict) -> OptimSpec:
+def _optim(t: dict) -> tuple[OptimSpec, LoopSpec, dict]:
+    """[tuning.optimizer]: the optimiser, the loop, and the raw remat keys."""
     kinds = {
         "name": tuple(OPTIMIZERS),
         "schedule": SCHEDULES,
-        "mode": MODES,
-        "remat": None,  # checked by _remat: true, false or a segment length
-        "remat_memory": _NONNEG,
+        "remat": None,  # checked by _remat: false or a segment length
         "remat_stages": bool,
         "learning_rate": _POS,
         "b1": Field(False, bound=">= 0"),
@@ -214,18 +212,20 @@ def _optim(t: dict) -> OptimSpec:
         "steps": int,
         "patience": int,
         "max_rejects": int,
-        "checkpoint_every": int,
+        "snapshot_every": int,
         "test_every": int,
     }
-    # The TOML says name = "adam"; batch, fresh_samples, seed come from [tuning.data].
-    defaults = OptimSpec()._asdict()
-    defaults["name"] = defaults.pop("optimizer")
-    for key in ("batch", "fresh_samples", "seed"):
-        del defaults[key]
-    values = _read(t, defaults, "tuning.optimizer", kinds)
+    # The TOML says name = "adam"; one table holds the optimiser's, the loop's and
+    # the gradient's checkpointing keys.
+    optim_keys = OptimSpec()._asdict()
+    optim_keys["name"] = optim_keys.pop("optimizer")
+    remat_keys = {"remat": 1, "remat_stages": False}
+    values = _read(t, optim_keys | LoopSpec()._asdict() | remat_keys, "tuning.optimizer", kinds)
+    loop = LoopSpec(**{k: values.pop(k) for k in LoopSpec._fields})
+    remat = {k: values.pop(k) for k in remat_keys}
     spec = OptimSpec(optimizer=values.pop("name"), **values)
-    for key in ("steps", "checkpoint_every", "test_every"):
-        if getattr(spec, key) < 1:
+    for key in ("steps", "snapshot_every", "test_every"):
+        if getattr(loop, key) < 1:
             raise ConfigError(f"tuning.optimizer.{key}", "must be >= 1", f"set {key} = 1 or more")
     for key in ("b1", "b2"):
         if not getattr(spec, key) < 1:
@@ -252,21 +252,21 @@ def _optim(t: dict) -> OptimSpec:
             f"is {spec.backoff}, must be in (0, 1)",
             "e.g. backoff = 0.5",
         )
-    return spec
+    return spec, loop, remat
 
 
-def _remat(v, steps: int, loss: LossSpec) -> None:
-    """remat: a bool, or a segment length dividing the steps (and a multiple of
-    sigma_every when the sigma penalty saves points)."""
+def _remat(v, steps: int, loss: LossSpec) -> int:
+    """remat: false (0), or a segment length dividing the steps (and a multiple of
+    sigma_every when the sigma penalty saves points); the ``Checkpoint.segment``."""
     path, every = "tuning.optimizer.remat", loss.sigma_every if loss.sigma_weight else 1
-    if isinstance(v, bool):
-        return
-    if not isinstance(v, int):
-        raise ConfigError(path, f"is {v!r}", "write true, false or a segment length in steps")
+    if v is False:
+        return 0
+    if v is True or not isinstance(v, int):
+        raise ConfigError(path, f"is {v!r}", "write false or a segment length in steps, e.g. 1")
     if v < 1 or steps % v or (v > 1 and v % every):
-        k = remat_segment(True, steps, every)
         what = f"the {steps} steps" + (f" and a multiple of sigma_every = {every}" * (every > 1))
-        raise ConfigError(path, f"{v} is not a divisor of {what}", f"use e.g. remat = {k}, or true")
+        raise ConfigError(path, f"{v} is not a divisor of {what}", "use e.g. remat = 1")
+    return v
 
 
 def _data(t: dict) -> DataSpec:
