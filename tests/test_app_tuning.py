@@ -295,13 +295,16 @@ def test_comparison_gives_every_method_the_gradients_budget_and_the_test_arms(tm
     from jgsmc.app.tuning import build_problem
     from tuning.compare import run_comparison
 
-    baselines = {"random_popsize": 16, "budgets": [10, 15, 40], "cma_seeds": 3}
+    # Populations of 8 (16 rollouts of the 2 arms): a reverse-mode gradient costs
+    # about a forward rollout (measured by the run), so one step does not buy a
+    # generation and 20 steps buy one or more.
+    baselines = {"popsize": 8, "random_popsize": 8, "budgets": [10, 15, 40], "cma_seeds": 3}
     data = {"validation_batch": 3}
-    path = small_config(tmp_path, optimizer={"steps": 2}, baselines=baselines, data=data)
+    path = small_config(tmp_path, optimizer={"steps": 1}, baselines=baselines, data=data)
     cfg = C.load_config(looped_stages(path))
     settings = parse_tuning(cfg)
     problem = build_problem(cfg, settings)
-    # Two gradients do not buy one population of 16 random-search candidates x 2 arms.
+    # One gradient does not buy one population of 8 candidates x 2 arms.
     with pytest.raises(ValueError, match="tuning.optimizer.steps: the gradient run.s budget"):
         run_comparison(problem, settings, log=lambda s: None)
     settings = settings._replace(loop=settings.loop._replace(steps=20))

@@ -196,7 +196,7 @@ def test_the_nan_gradient_of_step_294_is_float64_overflow_not_an_undefined_deriv
     # A checkpoint per step and RK4's stages looped: the same gradient
     # (tests/test_rollout.py), compiled in a fraction of the time.
     task = problem.task._replace(sim=problem.task.sim._replace(solver=J.Solver("rk4-loop")))
-    loss = make_loss(task, problem.gm, settings.loss, remat=1)
+    loss = make_loss(task, problem.gm, settings.loss, checkpoint=J.Checkpoint(1))
     lam = settings.loss.effort_weight
     vg = jax.jit(jax.value_and_grad(lambda th, c: c * loss(th, arm, lam)[0]))
     theta = jnp.asarray(THETA_294)

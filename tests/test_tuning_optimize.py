@@ -127,7 +127,8 @@ def test_the_guard_and_the_limit_wrap_any_optax_optimiser():
     np.testing.assert_allclose(updates, [-0.5, 0.125], rtol=1e-14)
     theta = optax.apply_updates(theta, updates)
     np.testing.assert_allclose(theta, [0.5, 2.125], rtol=1e-14)
-    small, _ = limit_step(optax.sgd(10.0), 0.5).update(jnp.array([0.01, -0.02]), None, theta)
+    limited = limit_step(optax.sgd(10.0), 0.5)
+    small, _ = limited.update(jnp.array([0.01, -0.02]), limited.init(theta), theta)
     np.testing.assert_allclose(small, [-0.1, 0.2], rtol=1e-14)
     # Rejected: back to the anchor plus half the step, nothing else moved.
     updates, state = opt.update(jnp.array([jnp.inf, 0.0]), state, theta, value=1.0)

@@ -56,8 +56,7 @@ def sweep_sequential(value_and_grad, evaluate, theta0, lambdas, optimizer, loop,
     """One ``tune`` per lambda (``LoopSpec``, ``Batches``): (best thetas (L, k), best
     losses (L,))."""
     results = [
-        tune(value_and_grad, evaluate, theta0, optimizer, loop, batches, lam=lam)
-        for lam in lambdas
+        tune(value_and_grad, evaluate, theta0, optimizer, loop, batches, lam=lam) for lam in lambdas
     ]
     return np.stack([r.best_theta for r in results]), np.array([r.best_loss for r in results])
 
