@@ -35,7 +35,7 @@ import jax.numpy as jnp  # noqa: E402
 
 from jgsmc import config as C  # noqa: E402
 from jgsmc.config.distributions import parse_distributions  # noqa: E402
-from jgsmc.rollout import rollout  # noqa: E402
+from jgsmc.scan import rollout  # noqa: E402
 from jgsmc.sim import METHODS, SaveAt, Sim, Solver  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,7 +14,7 @@ each is derived:
   as n**3 (the mass matrix's LDL solve) and its compile time with it;
 - a control delay: at most the horizon, and at most ``MAX_DELAY`` samples
   (each sample of delay is one buffer of the step loop's carry,
-  ``jgsmc.rollout.Sampled.queue``, so the compiled loop grows with it);
+  ``jgsmc.scan.Sampled.queue``, so the compiled loop grows with it);
 - step counts: the one-shot rollout indexes its steps with int32
   (``INT32_MAX``); ``simulate`` runs in segments with int64 step indices in
   float64, up to ``EXACT_MAX`` = 2**53 steps, where t = k dt stays exact.

@@ -1,7 +1,7 @@
 """Whether a run's rollouts add measurement noise: decided once, here, for every command.
 
 ``Control.measurement_noise`` switches on the noise the controller sees
-(``noise_q``/``noise_dq`` times a normal draw per step, jgsmc.rollout). It is on
+(``noise_q``/``noise_dq`` times a normal draw per step, jgsmc.scan). It is on
 where a noise level can be above zero: the config's own ``[scenario.uncertainty]``
 or any draw of the run's distributions (a Monte-Carlo or a tuning sampler); a
 ``[montecarlo] measurement_noise = true|false`` overrides that.
