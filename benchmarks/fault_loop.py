@@ -8,12 +8,15 @@ their verdict must not depend on the machine's speed or load. This runs them
 cores, and prints the count of runs and of failures for each, with every failed
 test's name. Exit status 0 only if no run failed. Not part of the test suite.
 
-The runs share one compilation cache (the suite's, kept across runs; pass
-``--fresh-cache`` for a new one per run): what the tests check is where a
-fault lands, not how long a compile takes.
+A series is one pytest process given the files ``--runs`` times over
+(``--keep-duplicates``): every fault still lands in a fresh ``jgsmc``
+subprocess, while the in-process resumed and reference runs, and the XLA
+cache shared by the subprocesses, are compiled once per series instead of
+once per run (``--process-per-run`` starts pytest afresh for each run). What
+the tests check is where a fault lands, not how long a compile takes.
 
-    python benchmarks/fault_loop.py                 # 20 idle + 20 loaded runs
-    python benchmarks/fault_loop.py --runs 2 --busy 2   # a smoke test
+    python benchmarks/fault_loop.py                      # 20 idle + 20 loaded runs
+    python benchmarks/fault_loop.py --runs 2 --busy 2    # a smoke test
 """
 
 from __future__ import annotations
@@ -21,28 +24,48 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import re
 import shutil
 import subprocess
 import sys
 import tempfile
+import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 TESTS = ("tests/test_app_interrupt.py", "tests/test_app_faults.py")
 
 
-def one_run(tests: list[str], cache: str | None) -> tuple[int, list[str]]:
-    """pytest on ``tests`` in one process (no xdist): its exit status and failures."""
-    env = {k: v for k, v in os.environ.items() if k != "JGSMC_TESTS_XLA_CACHE"}
-    if cache is not None:
-        env["JGSMC_TESTS_XLA_CACHE"] = cache
-    cmd = [sys.executable, "-m", "pytest", "--all", "-n0", "-p", "no:cacheprovider", *tests]
-    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
-    failed = re.findall(r"^(?:FAILED|ERROR) (\S+)", done.stdout, re.M)
-    if done.returncode != 0 and not failed:
-        failed = [f"pytest exit {done.returncode}: {done.stdout[-300:]!r}"]
-    return done.returncode, failed
+def pytest_once(tests: list[str], repeat: int, cache: str) -> list[tuple[str, bool]]:
+    """One pytest process (no xdist, both tiers) on ``tests`` given ``repeat`` times:
+    (test id, passed) for each test case in the order run."""
+    env = os.environ | {"JGSMC_TESTS_XLA_CACHE": cache}
+    with tempfile.TemporaryDirectory() as tmp:
+        xml = Path(tmp) / "junit.xml"
+        cmd = [sys.executable, "-m", "pytest", "--all", "-n0", "-p", "no:cacheprovider"]
+        cmd += ["--keep-duplicates", f"--junitxml={xml}", *(list(tests) * repeat)]
+        done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+        if not xml.exists():
+            raise SystemExit(
+                f"pytest wrote no report (exit {done.returncode}): {done.stdout[-500:]}"
+            )
+        cases = ET.parse(xml).getroot().iter("testcase")
+        return [
+            (
+                f"{c.get('classname')}::{c.get('name')}",
+                not any(c.iter("failure")) and not any(c.iter("error")),
+            )
+            for c in cases
+            if not any(c.iter("skipped"))
+        ]
+
+
+def per_run(results: list[tuple[str, bool]], runs: int) -> list[list[str]]:
+    """The failed test ids of each of ``runs`` equal consecutive runs."""
+    size, rest = divmod(len(results), runs)
+    if rest or not size:
+        raise SystemExit(f"{len(results)} test cases do not split into {runs} equal runs")
+    return [[t for t, ok in results[i * size : (i + 1) * size] if not ok] for i in range(runs)]
 
 
 @contextlib.contextmanager
@@ -58,20 +81,25 @@ def busy(count: int):
             p.wait()
 
 
-def series(label: str, runs: int, tests: list[str], fresh: bool) -> int:
+def series(label: str, runs: int, tests: list[str], process_per_run: bool) -> int:
     """``runs`` runs, one line each; returns the count of failed runs."""
-    cache = None if fresh else tempfile.mkdtemp(prefix="jgsmc-fault-loop-cache-")
-    bad = 0
+    cache = tempfile.mkdtemp(prefix="jgsmc-fault-loop-cache-")
+    start = time.perf_counter()
     try:
-        for i in range(runs):
-            code, failed = one_run(tests, cache)
-            bad += code != 0
-            print(f"{label} run {i + 1}/{runs}: exit {code}" + "".join(f"\n  {f}" for f in failed))
-            sys.stdout.flush()
+        if process_per_run:
+            failed = [per_run(pytest_once(tests, 1, cache), 1)[0] for _ in range(runs)]
+        else:
+            failed = per_run(pytest_once(tests, runs, cache), runs)
     finally:
-        if cache is not None:
-            shutil.rmtree(cache, ignore_errors=True)
-    print(f"{label}: {runs} runs, {bad} failed")
+        shutil.rmtree(cache, ignore_errors=True)
+    for i, names in enumerate(failed):
+        print(f"{label} run {i + 1}/{runs}: " + ("ok" if not names else "FAILED"))
+        for name in names:
+            print(f"  {name}")
+    bad = sum(bool(f) for f in failed)
+    wall = time.perf_counter() - start
+    print(f"{label}: {runs} runs, {bad} failed ({wall / 60:.1f} min)")
+    sys.stdout.flush()
     return bad
 
 
@@ -79,20 +107,24 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=20, help="runs idle, and again under load")
     parser.add_argument("--busy", type=int, default=2, help="busy processes for the loaded runs")
-    parser.add_argument("--fresh-cache", action="store_true", help="a new XLA cache per run")
+    parser.add_argument(
+        "--process-per-run", action="store_true", help="a fresh pytest process for each run"
+    )
     parser.add_argument(
         "--series", choices=("both", "idle", "loaded"), default="both", help="which series to run"
     )
     parser.add_argument("tests", nargs="*", default=list(TESTS), help="test files")
     args = parser.parse_args()
+    if args.runs < 1 or args.busy < 0:
+        parser.error("--runs must be >= 1 and --busy >= 0")
     bad = runs = 0
     if args.series != "loaded":
-        bad += series("idle", args.runs, args.tests, args.fresh_cache)
+        bad += series("idle", args.runs, args.tests, args.process_per_run)
         runs += args.runs
     if args.series != "idle":
         with busy(args.busy):
             label = f"loaded ({args.busy} busy processes)"
-            bad += series(label, args.runs, args.tests, args.fresh_cache)
+            bad += series(label, args.runs, args.tests, args.process_per_run)
         runs += args.runs
     print(f"total: {runs} runs, {bad} failed")
     return 1 if bad else 0
