@@ -221,6 +221,9 @@ class WorstCase(NamedTuple):
         value-and-gradient counts one; the last row is a forward pass).
     diverged: (starts,) the start met an arm whose rollout diverged (it stays at
         its last finite point: a diverged arm is a failure to report, not a value).
+    points: (starts, d) every start's last iterate, in unit coordinates (its value
+        is ``trace[-1]``): the local worst arms a min-max tuner keeps
+        (``tuning.minmax``) and warm-starts the next search from.
     """
 
     scenario: Scenario
@@ -229,6 +232,7 @@ class WorstCase(NamedTuple):
     trace: Array
     rollouts: Array
     diverged: Array
+    points: Array
 
 
 class _Static(NamedTuple):
@@ -269,6 +273,7 @@ def search(
     optimizer: optax.GradientTransformation | None = None,
     k_sigma: float | None = None,
     max_corners: int = 16,
+    init=None,
 ) -> WorstCase:
     """Projected gradient ascent of ``objective`` over the sampler's box, from many starts.
 
@@ -284,6 +289,10 @@ def search(
         optimizer: an optax transformation (default ``optax.adam(learning_rate)``).
         k_sigma: the bound of normal fields (``box``).
         max_corners: the box's corners are starts when there are at most this many.
+        init: None, or (m, d) unit coordinates (m <= starts) taken as the first
+            m starts in place of as many of the usual ones (a warm start from a
+            previous search's ``points``); clipped onto the box. The number of
+            starts, and so the compiled program, stays the same.
 
     Returns:
         A ``WorstCase``.
@@ -292,6 +301,11 @@ def search(
     b = box(sampler, k_sigma)
     key = key if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else jax.random.wrap_key_data(key)
     u0 = start_points(sampler, b, key, starts, max_corners)
+    if init is not None:
+        init = jnp.clip(jnp.asarray(init, u0.dtype).reshape(-1, u0.shape[1]), 0.0, 1.0)
+        if init.shape[0] > starts:
+            raise invalid("init", f"has {init.shape[0]} points", f"give at most {starts}")
+        u0 = u0.at[: init.shape[0]].set(init)
     opt = optax.adam(learning_rate) if optimizer is None else optimizer
     static = _Static(plant, law, sim, objective, b.fields, b.shapes, steps)
     return _search(static, opt, gains, sampler.base, b.low, b.high, u0)
@@ -327,7 +341,8 @@ def _search(static: _Static, opt, gains, base, low, high, u0) -> WorstCase:
     u_best = jax.lax.stop_gradient(points[k, i])
     value = f(gains, base, u_best)[1][0]
     rollouts = n * jnp.arange(1, static.steps + 2)
-    return WorstCase(arm(base, b, u_best), value, u_best, trace, rollouts, met | bad_last)
+    diverged = met | bad_last
+    return WorstCase(arm(base, b, u_best), value, u_best, trace, rollouts, diverged, u_last)
 
 
 def best_so_far(objective: Objective, trace: np.ndarray) -> np.ndarray:

@@ -66,6 +66,26 @@ class ParetoSpec(NamedTuple):
     steps: int = 0  # 0: the optimizer's steps
 
 
+class AdversarySpec(NamedTuple):
+    """``[tuning.adversary]``, read with ``[tuning.loss] risk = "worst"`` (min-max
+    tuning, ``tuning.minmax``). arms: adversarial arms kept in the training set;
+    every: gain steps between refreshes; starts, steps: each refresh's search
+    (the kept arms are the first starts, the rest drawn from the sampler);
+    learning_rate: the search's Adam step in unit coordinates of the box;
+    weight: the adversaries' share w of the loss (0 < w < 1); objective: the
+    ``Metrics`` field the search maximises (per-joint fields: the worst joint);
+    seed: the fresh starts' draws."""
+
+    arms: int = 4
+    every: int = 10
+    starts: int = 8
+    steps: int = 10
+    learning_rate: float = 0.05
+    weight: float = 0.5
+    objective: str = "rms_window"
+    seed: int = 0
+
+
 class TuningSettings(NamedTuple):
     controller: str
     dt: float
@@ -80,6 +100,7 @@ class TuningSettings(NamedTuple):
     distributions: dict
     baselines: BaselineSpec
     pareto: ParetoSpec
+    adversary: AdversarySpec = AdversarySpec()
 
 
 class Problem(NamedTuple):
@@ -232,6 +253,7 @@ def solve(problem: Problem, settings: TuningSettings, *, lam=None, **options):
 
 
 __all__ = [
+    "AdversarySpec",
     "BaselineSpec",
     "DataSpec",
     "ParetoSpec",

@@ -44,6 +44,8 @@ def run(args) -> int:
     from jgsmc.app.writes import atomic_write
     from tuning.problem import solve
 
+    if args.resume and args.config:
+        _refuse_minmax_resume(parse_tuning(C.load_config(args.config)), args.out)
     folder = resumable_folder("tune", args, lambda work: (work / CHECKPOINT).is_file())
     out = folder.out
     if args.config:
@@ -52,9 +54,14 @@ def run(args) -> int:
         path = folder.saved_config() if args.resume else C.builtin_config_path("tune.toml")
     cfg = folder.as_final(C.load_config(path))
     settings = parse_tuning(cfg)
+    if args.resume:
+        _refuse_minmax_resume(settings, out)
     guards.check_tune(cfg, settings)
     C.apply_precision(cfg)
     problem = build_problem(cfg, settings)
+    minmax = settings.loss.risk == "worst"
+    if minmax:
+        _check_box(problem)
     fp = fingerprint(cfg)
     if args.resume and (folder.manifest() or {}).get("fingerprint") != fp:
         raise ConfigError(
@@ -97,15 +104,19 @@ def run(args) -> int:
         ckpt = work / CHECKPOINT
         if not args.resume:
             atomic_write(work / RESOLVED_CONFIG, C.resolved_toml(cfg))
+        warn = lambda s: print(f"jgsmc: warning: {s}", file=sys.stderr)  # noqa: E731
         with progress_bar(steps, args.quiet) as on_step:
-            result = solve(
-                problem,
-                settings,
-                resume_from=ckpt.read_text() if ckpt.is_file() else None,
-                on_step=on_step,
-                on_checkpoint=on_checkpoint,
-                log=lambda s: print(f"jgsmc: warning: {s}", file=sys.stderr),
-            )
+            if minmax:
+                result = _minmax(problem, settings, on_step, warn)
+            else:
+                result = solve(
+                    problem,
+                    settings,
+                    resume_from=ckpt.read_text() if ckpt.is_file() else None,
+                    on_step=on_step,
+                    on_checkpoint=on_checkpoint,
+                    log=warn,
+                )
         interrupt.check()
         write_outputs(work, cfg, settings, problem, result)
     pick = picked_check(result)
@@ -115,6 +126,37 @@ def run(args) -> int:
         f"results in {out}"
     )
     return 0
+
+
+def _minmax(problem, settings, on_step, log):
+    """Min-max tuning (``[tuning.loss] risk = "worst"``, ``tuning.minmax``)."""
+    from tuning.minmax import tune_minmax
+
+    s = settings
+    return tune_minmax(problem, s.loss, s.optim, s.data, s.adversary, on_step=on_step, log=log)
+
+
+def _refuse_minmax_resume(settings, out) -> None:
+    """Min-max tuning keeps its adversarial arms in memory and writes no checkpoint,
+    so an interrupted run has nothing to continue from."""
+    if settings.loss.risk == "worst":
+        raise ConfigError(
+            "--resume",
+            'min-max tuning (risk = "worst") writes no checkpoint to resume from',
+            f"run it again from the start: jgsmc tune CONFIG --out {out} --force",
+        )
+
+
+def _check_box(problem) -> None:
+    """Min-max tuning searches the box of the sampler's support: a normal field has none."""
+    for d in problem.sampler.dists:
+        if d.kind == "normal":
+            raise ConfigError(
+                f"tuning.distributions.{d.field}",
+                'is normal: min-max tuning (risk = "worst") searches the box of the '
+                "support, and a normal field has none",
+                'make it uniform or truncnormal (dist = "truncnormal" with low and high)',
+            )
 
 
 def picked_check(result):
@@ -226,6 +268,7 @@ def write_outputs(out: Path, cfg, settings, problem, result) -> None:
             "history": result.history,
             "tests": result.tests,
             "validations": result.validations,
+            "adversary_rounds": getattr(result, "rounds", None),
         },
     )
     figures = _figures(out, cfg, problem, spec, result)
@@ -345,8 +388,18 @@ def _loss_line(settings) -> str:
         "mean": "mean",
         "cvar": f"CVaR at alpha = {ls.alpha}",
         "smoothmax": f"smooth max at T = {ls.temperature}",
+        "worst": _minmax_line(settings),
     }[ls.risk]
     return " + ".join([track, f"{ls.effort_weight:g} x {ls.effort}"] + extra) + f", {risk}"
+
+
+def _minmax_line(settings) -> str:
+    a = settings.adversary
+    return (
+        f"min-max: {1 - a.weight:g} x the mean over the sampled arms + {a.weight:g} x the mean "
+        f"over {a.arms} adversarial arms (worst {a.objective}, a {a.starts} x {a.steps} "
+        f"search every {a.every} steps, seed {a.seed})"
+    )
 
 
 def _optim_line(settings) -> str:

@@ -18,6 +18,7 @@ from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec, remat_segment
 from tuning.optimize import MODES, OPTIMIZERS, SCHEDULES, OptimSpec
 from tuning.params import TRANSFORMS
 from tuning.problem import (
+    AdversarySpec,
     BaselineSpec,
     DataSpec,
     ParetoSpec,
@@ -55,6 +56,7 @@ def parse_tuning(cfg) -> TuningSettings:
         "distributions",
         "baselines",
         "pareto",
+        "adversary",
     )
     check_keys(t, keys, "tuning")
     names = [c["name"] for c in cfg.raw["controller"]]
@@ -110,6 +112,8 @@ def parse_tuning(cfg) -> TuningSettings:
         baselines=_baselines(table(t, "baselines", "tuning", required=False)),
         pareto=_pareto(table(t, "pareto", "tuning", required=False), names),
     )
+    adversary = table(t, "adversary", "tuning", required=False)
+    settings = settings._replace(adversary=_adversary(adversary, settings))
     _remat(settings.optim.remat, steps, settings.loss)
     if settings.optim.remat_stages and cfg.simulation.solver.method != "rk4-loop":
         raise ConfigError(
@@ -148,7 +152,7 @@ def _loss(t: dict, horizon: float) -> LossSpec:
     kinds = {
         "tracking": TRACKING,
         "effort": EFFORT,
-        "risk": RISKS,
+        "risk": RISKS + ("worst",),
         "t_window": _NONNEG,
         "effort_weight": _NONNEG,
         "chattering_weight": _NONNEG,
@@ -320,6 +324,48 @@ def _data(t: dict) -> DataSpec:
             "give the validation arms their own seed",
         )
     return spec
+
+
+def _adversary(t: dict, settings: TuningSettings) -> AdversarySpec:
+    """``[tuning.adversary]``: min-max tuning's search (``tuning.minmax``), read only
+    with ``risk = "worst"``."""
+    where, worst = "tuning.adversary", settings.loss.risk == "worst"
+    if t and not worst:
+        raise ConfigError(
+            where,
+            f'is set but [tuning.loss] risk is "{settings.loss.risk}"',
+            'set risk = "worst" (min-max tuning), or remove the table',
+        )
+    if worst and settings.optim.mode != "reverse":
+        raise ConfigError(
+            "tuning.optimizer.mode",
+            'is "forward"; min-max tuning (risk = "worst") takes reverse-mode gradients',
+            'set mode = "reverse"',
+        )
+    kinds = dict.fromkeys(("arms", "every", "starts", "steps", "seed"), int)
+    kinds |= {"learning_rate": _POS, "weight": Field(False, bound="> 0")}
+    spec = AdversarySpec(**_read(t, AdversarySpec()._asdict(), where, kinds))
+    for key in ("arms", "every", "steps"):
+        if getattr(spec, key) < 1:
+            raise ConfigError(f"{where}.{key}", "must be >= 1", f"set {key} = 1 or more")
+    if spec.starts <= spec.arms:
+        raise ConfigError(
+            f"{where}.starts",
+            f"is {spec.starts}, not more than arms = {spec.arms}: the kept arms take "
+            "that many starts, and no fresh start would be left",
+            f"set starts = {spec.arms + 4} or more, or fewer arms",
+        )
+    if not spec.weight < 1:
+        raise ConfigError(
+            f"{where}.weight",
+            f"is {spec.weight}, the adversaries' share of the loss",
+            "choose 0 < weight < 1, e.g. weight = 0.5",
+        )
+    check_seed(spec.seed, f"{where}.seed")
+    from jgsmc.metrics import Metrics
+
+    metrics = tuple(f for f in Metrics._fields if f != "diverged")
+    return spec._replace(objective=choice(spec.objective, f"{where}.objective", metrics))
 
 
 def _baselines(t: dict) -> BaselineSpec:
