@@ -11,6 +11,13 @@ written to ``--out`` (JSON) and printed as the doc's table rows. Wall times
 include compilation and are of one shared machine: read them as ratios within
 one run.
 
+``--minmax`` compares instead mean-risk, CVaR and min-max tuning
+(``tuning.minmax``) on configs/tune.toml and configs/tune-4link.toml
+(``--configs``): each tuned for ``--tune-steps`` steps, then scored by a fresh
+search from ``--score-seed`` (``--starts`` x ``--steps``, the same for all
+three) on the per-arm tuning loss, and by the held-out mean of the test set;
+the wall time is the tuning's, compilation included.
+
 ``--cost`` times instead, alternated, ``jgsmc tune configs/tune.toml`` and a
 64-start, 100-step search of the same config (the issue's cost target).
 """
@@ -166,6 +173,64 @@ def cost(args) -> dict:
     return {"times": times, "median": med, "ratio": med["worst"] / med["tune"]}
 
 
+MINMAX_CONFIGS = {"tune": "tune.toml", "4link": "tune-4link.toml"}
+
+
+def minmax_study(args) -> list:
+    """Rows of docs/worst-case.md's min-max table: per config and risk, the found
+    worst case, the held-out mean and the tuning's wall time."""
+    import via_app
+
+    from tuning.minmax import found_worst, tune_minmax
+    from tuning.problem import AdversarySpec, datasets, objective, solve
+
+    rows = []
+    for name in args.configs:
+        cfg = via_app.load(ROOT / "configs" / MINMAX_CONFIGS[name])
+        settings = via_app.settings(cfg, check=True)
+        settings = settings._replace(optim=settings.optim._replace(steps=args.tune_steps))
+        problem = via_app.problem(cfg, settings)
+        adversary = AdversarySpec(
+            arms=args.arms, every=args.every, starts=args.adv_starts, steps=args.adv_steps
+        )
+        mean_loss = settings.loss._replace(risk="mean")
+        evaluate = objective(problem, mean_loss, settings.optim)[1]
+        _, test = datasets(problem, settings.data)
+        lam = settings.loss.effort_weight
+        score = AdversarySpec(starts=args.starts, steps=args.steps, seed=args.score_seed)
+        tuned = {}
+        for risk in ("mean", "cvar", "worst"):  # all three tuned before any scoring search
+            s = settings._replace(loss=settings.loss._replace(risk=risk), adversary=adversary)
+            start = time.perf_counter()
+            if risk == "worst":
+                result = tune_minmax(problem, s.loss, s.optim, s.data, adversary)
+            else:
+                result = solve(problem, s)
+            tuned[risk] = (result, time.perf_counter() - start)
+            print(f"{name} {risk}: tuned in {tuned[risk][1]:.0f} s", flush=True)
+        for risk, (result, wall) in tuned.items():
+            theta = result.best_theta
+            wc = jax.device_get(found_worst(problem, mean_loss, settings.optim, theta, score))
+            held = float(evaluate(jax.numpy.asarray(theta), test, lam)[0])
+            row = {
+                "config": MINMAX_CONFIGS[name],
+                "risk": risk,
+                "found_worst": float(wc.value),
+                "held_out_mean": held,
+                "wall": wall,
+                "theta": np.asarray(theta).tolist(),
+                "rounds": getattr(result, "rounds", None),
+            }
+            rows.append(row)
+            print(
+                f"| {row['config']} | {risk} | {row['found_worst']:.4g} | "
+                f"{held:.4g} | {wall:.0f} s |",
+                flush=True,
+            )
+            args.out.write_text(json.dumps(rows, indent=1))
+    return rows
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--problems", nargs="+", choices=list(PROBLEMS), default=["tune"])
@@ -176,9 +241,20 @@ def main() -> None:
     p.add_argument("--mc", type=int, default=10_000, help="Monte-Carlo arms (0: none)")
     p.add_argument("--cost", action="store_true", help="the cost target instead")
     p.add_argument("--repeats", type=int, default=1)
+    p.add_argument("--minmax", action="store_true", help="the min-max tuning study instead")
+    p.add_argument("--configs", nargs="+", choices=list(MINMAX_CONFIGS), default=["tune", "4link"])
+    p.add_argument("--tune-steps", type=int, default=40, help="--minmax: each tuning's steps")
+    p.add_argument("--arms", type=int, default=4, help="--minmax: adversarial arms kept")
+    p.add_argument("--every", type=int, default=10, help="--minmax: steps between refreshes")
+    p.add_argument("--adv-starts", type=int, default=8, help="--minmax: each refresh's starts")
+    p.add_argument("--adv-steps", type=int, default=10, help="--minmax: each refresh's steps")
+    p.add_argument("--score-seed", type=int, default=1, help="--minmax: the scoring search's")
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args()
     jax.config.update("jax_enable_x64", True)
+    if args.minmax:
+        minmax_study(args)
+        return
     result = cost(args) if args.cost else [problem(name, args) for name in args.problems]
     args.out.write_text(json.dumps(result, indent=1))
 

@@ -64,6 +64,11 @@ class Objective(NamedTuple):
         value is the robustness X - metric: negative is a violation, and the
         worst arm is the one with the lowest value.
 
+    of: None, or a function ``Metrics -> value`` (hashable, the same object for
+        every search that should share a compiled program) in place of the
+        field: e.g. a tuning loss per arm (``tuning.minmax``); ``metric`` then
+        only names it, and higher is worse.
+
     Without a threshold, the worst arm has the highest value, or the lowest for
     the metrics where higher is better (``jgsmc.montecarlo.HIGHER_IS_BETTER``,
     e.g. the Eq. 16 margin).
@@ -72,14 +77,18 @@ class Objective(NamedTuple):
     metric: str = "max_window"
     joint: int | None = None
     threshold: float | None = None
+    of: object = None
 
     @property
     def lower_is_worse(self) -> bool:
-        return self.threshold is not None or self.metric in HIGHER_IS_BETTER
+        higher_better = self.of is None and self.metric in HIGHER_IS_BETTER
+        return self.threshold is not None or higher_better
 
 
 def check_objective(objective: Objective) -> None:
     """Raise ValueError (one line, the fix) for an unknown metric or a bad joint."""
+    if objective.of is not None:
+        return
     if objective.metric not in Metrics._fields or objective.metric == "diverged":
         names = ", ".join(f for f in Metrics._fields if f != "diverged")
         raise invalid("objective.metric", f"unknown metric {objective.metric!r}", f"use {names}")
@@ -89,6 +98,9 @@ def check_objective(objective: Objective) -> None:
 
 def objective_value(objective: Objective, metrics: Metrics) -> Array:
     """The objective's value (its own units) of one rollout's metrics."""
+    if objective.of is not None:
+        x = objective.of(metrics)
+        return x if objective.threshold is None else objective.threshold - x
     x = getattr(metrics, objective.metric)
     if objective.metric in PER_JOINT:
         worst = jnp.min if objective.metric in HIGHER_IS_BETTER else jnp.max

@@ -49,7 +49,7 @@ import optax
 
 from jgsmc.sim import Checkpoint, SaveAt
 from jgsmc.worstcase import Objective, arm, badness, box, search
-from tuning.loss import LossSpec, make_loss, remat_segment
+from tuning.loss import LossSpec, effort_term, make_loss, remat_segment, tracking_term
 from tuning.optimize import OptimSpec, make_optimizer
 from tuning.params import constrain, unconstrain
 from tuning.problem import AdversarySpec, Problem, datasets, objective, varying
@@ -89,6 +89,29 @@ def search_sim(problem: Problem, loss: LossSpec, optim: OptimSpec):
 
 
 @functools.cache
+def adversary_objective(name: str, loss: LossSpec, horizon: float) -> Objective:
+    """What the adversary maximises: a ``Metrics`` field, or 'loss', the per-arm
+    tuning loss's terms that are functions of the arm's rollout (tracking, effort
+    at ``loss.effort_weight``, chattering, torque over the limit). The sigma and
+    loop-rate penalties are left out: they keep the gains inside the boundary
+    layer and RK4's limit, and are no measure of how the arm is tracked.
+    Cached: the same object each time, so the search compiles once."""
+    if name != "loss":
+        return Objective(name)
+
+    def per_arm(m):
+        out = tracking_term(m, loss, horizon) + loss.effort_weight * effort_term(m, loss)
+        if loss.chattering_weight:
+            out = out + loss.chattering_weight * jnp.sum(m.chattering, axis=-1)
+        if loss.torque_weight:
+            over = jax.nn.relu(m.peak_tau - loss.torque_limit)
+            out = out + loss.torque_weight * jnp.sum(over**2, axis=-1)
+        return out
+
+    return Objective("loss", of=per_arm)
+
+
+@functools.cache
 def search_optimizer(learning_rate: float) -> optax.GradientTransformation:
     """The search's Adam, one object per step size: the search jits with its
     optimiser static, so a new object per call would compile a new program."""
@@ -102,7 +125,7 @@ class Adversary:
     def __init__(self, problem: Problem, loss: LossSpec, optim: OptimSpec, spec: AdversarySpec):
         self.problem, self.spec = problem, spec
         self.sim = search_sim(problem, loss, optim)
-        self.objective = Objective(spec.objective)
+        self.objective = adversary_objective(spec.objective, loss, self.sim.horizon)
         self.box = box(problem.sampler)
         self.opt = search_optimizer(spec.learning_rate)
         self.key = jax.random.key(spec.seed)

@@ -72,9 +72,10 @@ class AdversarySpec(NamedTuple):
     every: gain steps between refreshes; starts, steps: each refresh's search
     (the kept arms are the first starts, the rest drawn from the sampler);
     learning_rate: the search's Adam step in unit coordinates of the box;
-    weight: the adversaries' share w of the loss (0 < w < 1); objective: the
-    ``Metrics`` field the search maximises (per-joint fields: the worst joint);
-    seed: the fresh starts' draws."""
+    weight: the adversaries' share w of the loss (0 < w < 1); objective: what
+    the search maximises, 'loss' (the per-arm tuning loss's tracking, effort,
+    chattering and torque terms) or a ``Metrics`` field (per-joint fields: the
+    worst joint); seed: the fresh starts' draws."""
 
     arms: int = 4
     every: int = 10
@@ -82,7 +83,7 @@ class AdversarySpec(NamedTuple):
     steps: int = 10
     learning_rate: float = 0.05
     weight: float = 0.5
-    objective: str = "rms_window"
+    objective: str = "loss"
     seed: int = 0
 
 

@@ -364,7 +364,7 @@ def _adversary(t: dict, settings: TuningSettings) -> AdversarySpec:
     check_seed(spec.seed, f"{where}.seed")
     from jgsmc.metrics import Metrics
 
-    metrics = tuple(f for f in Metrics._fields if f != "diverged")
+    metrics = ("loss",) + tuple(f for f in Metrics._fields if f != "diverged")
     return spec._replace(objective=choice(spec.objective, f"{where}.objective", metrics))
 
 
