@@ -9,6 +9,7 @@ defaults and meanings are shown, commented, in configs/tune.toml.
 
 from __future__ import annotations
 
+from jgsmc.app.adversary import parse_adversary
 from jgsmc.app.bounds import check_seed
 from jgsmc.app.errors import ConfigError, config_errors
 from jgsmc.app.fields import Field, check_keys, choice, integer, number, table
@@ -18,7 +19,6 @@ from tuning.loss import EFFORT, RISKS, TRACKING, LossSpec, remat_segment
 from tuning.optimize import MODES, OPTIMIZERS, SCHEDULES, OptimSpec
 from tuning.params import TRANSFORMS
 from tuning.problem import (
-    AdversarySpec,
     BaselineSpec,
     DataSpec,
     ParetoSpec,
@@ -113,7 +113,7 @@ def parse_tuning(cfg) -> TuningSettings:
         pareto=_pareto(table(t, "pareto", "tuning", required=False), names),
     )
     adversary = table(t, "adversary", "tuning", required=False)
-    settings = settings._replace(adversary=_adversary(adversary, settings))
+    settings = settings._replace(adversary=parse_adversary(adversary, settings))
     _remat(settings.optim.remat, steps, settings.loss)
     if settings.optim.remat_stages and cfg.simulation.solver.method != "rk4-loop":
         raise ConfigError(
@@ -324,48 +324,6 @@ def _data(t: dict) -> DataSpec:
             "give the validation arms their own seed",
         )
     return spec
-
-
-def _adversary(t: dict, settings: TuningSettings) -> AdversarySpec:
-    """``[tuning.adversary]``: min-max tuning's search (``tuning.minmax``), read only
-    with ``risk = "worst"``."""
-    where, worst = "tuning.adversary", settings.loss.risk == "worst"
-    if t and not worst:
-        raise ConfigError(
-            where,
-            f'is set but [tuning.loss] risk is "{settings.loss.risk}"',
-            'set risk = "worst" (min-max tuning), or remove the table',
-        )
-    if worst and settings.optim.mode != "reverse":
-        raise ConfigError(
-            "tuning.optimizer.mode",
-            'is "forward"; min-max tuning (risk = "worst") takes reverse-mode gradients',
-            'set mode = "reverse"',
-        )
-    kinds = dict.fromkeys(("arms", "every", "starts", "steps", "seed"), int)
-    kinds |= {"learning_rate": _POS, "weight": Field(False, bound="> 0")}
-    spec = AdversarySpec(**_read(t, AdversarySpec()._asdict(), where, kinds))
-    for key in ("arms", "every", "steps"):
-        if getattr(spec, key) < 1:
-            raise ConfigError(f"{where}.{key}", "must be >= 1", f"set {key} = 1 or more")
-    if spec.starts <= spec.arms:
-        raise ConfigError(
-            f"{where}.starts",
-            f"is {spec.starts}, not more than arms = {spec.arms}: the kept arms take "
-            "that many starts, and no fresh start would be left",
-            f"set starts = {spec.arms + 4} or more, or fewer arms",
-        )
-    if not spec.weight < 1:
-        raise ConfigError(
-            f"{where}.weight",
-            f"is {spec.weight}, the adversaries' share of the loss",
-            "choose 0 < weight < 1, e.g. weight = 0.5",
-        )
-    check_seed(spec.seed, f"{where}.seed")
-    from jgsmc.metrics import Metrics
-
-    metrics = ("loss",) + tuple(f for f in Metrics._fields if f != "diverged")
-    return spec._replace(objective=choice(spec.objective, f"{where}.objective", metrics))
 
 
 def _baselines(t: dict) -> BaselineSpec:
