@@ -20,6 +20,7 @@ from jgsmc.app.errors import ConfigError
 from jgsmc.controllers import LAWS
 from jgsmc.distributions import CHAIN_FIELDS, FIELDS, KINDS
 from tuning.loss import LossSpec
+from tuning.problem import AdversarySpec
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "config.md"
@@ -94,6 +95,7 @@ def accepted_keys() -> set[str]:
     keys |= {f"tuning.data.{k}" for k in T.DataSpec._fields}
     keys |= {f"tuning.baselines.{k}" for k in T.BaselineSpec._fields}
     keys |= {f"tuning.pareto.{k}" for k in T.ParetoSpec._fields}
+    keys |= {f"tuning.adversary.{k}" for k in AdversarySpec._fields}
     keys.add("tuning.bounds.<gain>")
     return keys
 
