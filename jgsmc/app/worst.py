@@ -344,7 +344,7 @@ def write_controller(study: Study, spec, work: Path) -> None:
     nominal, arrays = tracking_arrays(study, spec, wc.scenario)
     record = {
         "controller": spec.label,
-        "objective": obj._asdict(),
+        "objective": {k: v for k, v in obj._asdict().items() if k != "of"},
         "value": float(wc.value),
         "nominal": nominal,
         "arm": arm_values(b, wc.u),
