@@ -64,6 +64,11 @@ class Objective(NamedTuple):
         value is the robustness X - metric: negative is a violation, and the
         worst arm is the one with the lowest value.
 
+    of: None, or a function ``Metrics -> value`` (hashable, the same object for
+        every search that should share a compiled program) in place of the
+        field: e.g. a tuning loss per arm (``tuning.minmax``); ``metric`` then
+        only names it, and higher is worse.
+
     Without a threshold, the worst arm has the highest value, or the lowest for
     the metrics where higher is better (``jgsmc.montecarlo.HIGHER_IS_BETTER``,
     e.g. the Eq. 16 margin).
@@ -72,14 +77,18 @@ class Objective(NamedTuple):
     metric: str = "max_window"
     joint: int | None = None
     threshold: float | None = None
+    of: object = None
 
     @property
     def lower_is_worse(self) -> bool:
-        return self.threshold is not None or self.metric in HIGHER_IS_BETTER
+        higher_better = self.of is None and self.metric in HIGHER_IS_BETTER
+        return self.threshold is not None or higher_better
 
 
 def check_objective(objective: Objective) -> None:
     """Raise ValueError (one line, the fix) for an unknown metric or a bad joint."""
+    if objective.of is not None:
+        return
     if objective.metric not in Metrics._fields or objective.metric == "diverged":
         names = ", ".join(f for f in Metrics._fields if f != "diverged")
         raise invalid("objective.metric", f"unknown metric {objective.metric!r}", f"use {names}")
@@ -89,6 +98,9 @@ def check_objective(objective: Objective) -> None:
 
 def objective_value(objective: Objective, metrics: Metrics) -> Array:
     """The objective's value (its own units) of one rollout's metrics."""
+    if objective.of is not None:
+        x = objective.of(metrics)
+        return x if objective.threshold is None else objective.threshold - x
     x = getattr(metrics, objective.metric)
     if objective.metric in PER_JOINT:
         worst = jnp.min if objective.metric in HIGHER_IS_BETTER else jnp.max
@@ -221,6 +233,9 @@ class WorstCase(NamedTuple):
         value-and-gradient counts one; the last row is a forward pass).
     diverged: (starts,) the start met an arm whose rollout diverged (it stays at
         its last finite point: a diverged arm is a failure to report, not a value).
+    points: (starts, d) every start's last iterate, in unit coordinates (its value
+        is ``trace[-1]``): the local worst arms a min-max tuner keeps
+        (``tuning.minmax``) and warm-starts the next search from.
     """
 
     scenario: Scenario
@@ -229,6 +244,7 @@ class WorstCase(NamedTuple):
     trace: Array
     rollouts: Array
     diverged: Array
+    points: Array
 
 
 class _Static(NamedTuple):
@@ -269,6 +285,7 @@ def search(
     optimizer: optax.GradientTransformation | None = None,
     k_sigma: float | None = None,
     max_corners: int = 16,
+    init=None,
 ) -> WorstCase:
     """Projected gradient ascent of ``objective`` over the sampler's box, from many starts.
 
@@ -284,6 +301,10 @@ def search(
         optimizer: an optax transformation (default ``optax.adam(learning_rate)``).
         k_sigma: the bound of normal fields (``box``).
         max_corners: the box's corners are starts when there are at most this many.
+        init: None, or (m, d) unit coordinates (m <= starts) taken as the first
+            m starts in place of as many of the usual ones (a warm start from a
+            previous search's ``points``); clipped onto the box. The number of
+            starts, and so the compiled program, stays the same.
 
     Returns:
         A ``WorstCase``.
@@ -292,6 +313,11 @@ def search(
     b = box(sampler, k_sigma)
     key = key if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else jax.random.wrap_key_data(key)
     u0 = start_points(sampler, b, key, starts, max_corners)
+    if init is not None:
+        init = jnp.clip(jnp.asarray(init, u0.dtype).reshape(-1, u0.shape[1]), 0.0, 1.0)
+        if init.shape[0] > starts:
+            raise invalid("init", f"has {init.shape[0]} points", f"give at most {starts}")
+        u0 = u0.at[: init.shape[0]].set(init)
     opt = _adam(float(learning_rate)) if optimizer is None else optimizer
     static = _Static(plant, law, sim, objective, b.fields, b.shapes, steps)
     return _search(static, opt, gains, sampler.base, b.low, b.high, u0)
@@ -335,7 +361,8 @@ def _search(static: _Static, opt, gains, base, low, high, u0) -> WorstCase:
     u_best = jax.lax.stop_gradient(points[k, i])
     value = f(gains, base, u_best)[1][0]
     rollouts = n * jnp.arange(1, static.steps + 2)
-    return WorstCase(arm(base, b, u_best), value, u_best, trace, rollouts, met | bad_last)
+    diverged = met | bad_last
+    return WorstCase(arm(base, b, u_best), value, u_best, trace, rollouts, diverged, u_last)
 
 
 def best_so_far(objective: Objective, trace: np.ndarray) -> np.ndarray:

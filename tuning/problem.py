@@ -74,6 +74,27 @@ class ParetoSpec(NamedTuple):
     steps: int = 0  # 0: the optimizer's steps
 
 
+class AdversarySpec(NamedTuple):
+    """``[tuning.adversary]``, read with ``[tuning.loss] risk = "worst"`` (min-max
+    tuning, ``tuning.minmax``). arms: adversarial arms kept in the training set;
+    every: gain steps between refreshes; starts, steps: each refresh's search
+    (the kept arms are the first starts, the rest drawn from the sampler);
+    learning_rate: the search's Adam step in unit coordinates of the box;
+    weight: the adversaries' share w of the loss (0 < w < 1); objective: what
+    the search maximises, 'loss' (the per-arm tuning loss's tracking, effort,
+    chattering and torque terms) or a ``Metrics`` field (per-joint fields: the
+    worst joint); seed: the fresh starts' draws."""
+
+    arms: int = 4
+    every: int = 10
+    starts: int = 8
+    steps: int = 10
+    learning_rate: float = 0.05
+    weight: float = 0.5
+    objective: str = "loss"
+    seed: int = 0
+
+
 class TuningSettings(NamedTuple):
     """What a config's ``[tuning]`` section says. optim: the optimiser
     (``make_optimizer``); loop: how long to run and when to test; checkpoint:
@@ -94,6 +115,7 @@ class TuningSettings(NamedTuple):
     pareto: ParetoSpec
     loop: LoopSpec = LoopSpec()
     checkpoint: Checkpoint = EACH_STEP
+    adversary: AdversarySpec = AdversarySpec()
 
 
 class Problem(NamedTuple):
@@ -241,6 +263,7 @@ def snapshot_settings(settings: TuningSettings) -> dict:
 
 
 __all__ = [
+    "AdversarySpec",
     "BaselineSpec",
     "DataSpec",
     "ParetoSpec",

@@ -9,6 +9,7 @@ defaults and meanings are shown, commented, in configs/tune.toml.
 
 from __future__ import annotations
 
+from jgsmc.config.adversary import parse_adversary
 from jgsmc.config.errors import ConfigError, config_errors
 from jgsmc.config.fields import Field, check_keys, choice, integer, number, table
 from jgsmc.config.limits import check_seed, check_steps
@@ -56,6 +57,7 @@ def parse_tuning(cfg) -> TuningSettings:
         "distributions",
         "baselines",
         "pareto",
+        "adversary",
     )
     check_keys(t, keys, "tuning")
     names = cfg.controller_names
@@ -109,6 +111,8 @@ def parse_tuning(cfg) -> TuningSettings:
         pareto=_pareto(table(t, "pareto", "tuning", required=False), names),
         loop=loop,
     )
+    adversary = table(t, "adversary", "tuning", required=False)
+    settings = settings._replace(adversary=parse_adversary(adversary, settings))
     segment = _remat(remat["remat"], steps, settings.loss)
     if remat["remat_stages"] and cfg.simulation.solver.method != "rk4-loop":
         raise ConfigError(
@@ -144,7 +148,7 @@ def _loss(t: dict, horizon: float) -> LossSpec:
     kinds = {
         "tracking": TRACKING,
         "effort": EFFORT,
-        "risk": RISKS,
+        "risk": RISKS + ("worst",),
         "t_window": _NONNEG,
         "effort_weight": _NONNEG,
         "chattering_weight": _NONNEG,
