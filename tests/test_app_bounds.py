@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from jgsmc.app import bounds, cli, progress
-from jgsmc.app.montecarlo import chunk_path
+from jgsmc.app.mc_chunks import chunk_path
 from jgsmc.config import limits
 from jgsmc.config.errors import ConfigError
 

@@ -105,7 +105,7 @@ def test_tuning_and_montecarlo_decide_measurement_noise_alike():
     from pathlib import Path
 
     from jgsmc import config as C
-    from jgsmc.app.montecarlo import load_study
+    from jgsmc.config.montecarlo import load_study
 
     doc = C.read_toml(Path(__file__).resolve().parents[1] / "configs/tune.toml")
     doc["tuning"]["distributions"] = dict(NOISE)

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from jgsmc import config as C
-from jgsmc.app import montecarlo as M
+from jgsmc.config import montecarlo as M
 from jgsmc.config import schema as S
 from jgsmc.config import tuning as T
 from jgsmc.config.errors import ConfigError

@@ -204,7 +204,7 @@ def _objective(t: dict, n: int):
 
 
 def _metric_names() -> tuple[str, ...]:
-    from jgsmc.app.montecarlo import _metric_names as names
+    from jgsmc.config.montecarlo import metric_names as names
 
     return names()
 
@@ -212,8 +212,8 @@ def _metric_names() -> tuple[str, ...]:
 def load_study(cfg) -> Study:
     """Validate ``cfg.sections['worst']`` and build everything a run needs."""
     from jgsmc import config as C
-    from jgsmc.app.montecarlo import _select
     from jgsmc.config.distributions import parse_distributions
+    from jgsmc.config.montecarlo import select_controllers
     from jgsmc.worstcase import box
     from jgsmc.worstcase_baselines import METHODS, installed
 
@@ -250,7 +250,7 @@ def load_study(cfg) -> Study:
     return Study(
         cfg=cfg,
         plant=C.build_plant(cfg),
-        controllers=_select(C.build_controllers(cfg), t.get("controllers")),
+        controllers=select_controllers(C.build_controllers(cfg), t.get("controllers")),
         sampler=sampler,
         objective=_objective(t, cfg.n_joints),
         starts=integer(t.get("starts", 64), "worst.starts", 1),
