@@ -8,11 +8,11 @@ their verdict must not depend on the machine's speed or load. This runs them
 cores, and prints the count of runs and of failures for each, with every failed
 test's name. Exit status 0 only if no run failed. Not part of the test suite.
 
-A series is one pytest process given the files ``--runs`` times over
+A pytest process is given the files ``--per-process`` times over
 (``--keep-duplicates``): every fault still lands in a fresh ``jgsmc``
-subprocess, while the in-process resumed and reference runs, and the XLA
-cache shared by the subprocesses, are compiled once per series instead of
-once per run (``--process-per-run`` starts pytest afresh for each run). What
+subprocess, while the in-process resumed and reference runs are compiled once
+per pytest process instead of once per run, and the subprocesses share one
+XLA cache per series (``--per-process 1`` starts pytest afresh for each run). What
 the tests check is where a fault lands, not how long a compile takes.
 
     python benchmarks/fault_loop.py                      # 20 idle + 20 loaded runs
@@ -81,21 +81,22 @@ def busy(count: int):
             p.wait()
 
 
-def series(label: str, runs: int, tests: list[str], process_per_run: bool) -> int:
-    """``runs`` runs, one line each; returns the count of failed runs."""
+def series(label: str, runs: int, tests: list[str], per_process: int) -> int:
+    """``runs`` runs, ``per_process`` to a pytest process, one line each; returns
+    the count of failed runs."""
     cache = tempfile.mkdtemp(prefix="jgsmc-fault-loop-cache-")
-    start = time.perf_counter()
+    start, failed = time.perf_counter(), []
     try:
-        if process_per_run:
-            failed = [per_run(pytest_once(tests, 1, cache), 1)[0] for _ in range(runs)]
-        else:
-            failed = per_run(pytest_once(tests, runs, cache), runs)
+        while len(failed) < runs:
+            n = min(per_process, runs - len(failed))
+            for names in per_run(pytest_once(tests, n, cache), n):
+                failed.append(names)
+                print(f"{label} run {len(failed)}/{runs}: " + ("ok" if not names else "FAILED"))
+                for name in names:
+                    print(f"  {name}")
+            sys.stdout.flush()
     finally:
         shutil.rmtree(cache, ignore_errors=True)
-    for i, names in enumerate(failed):
-        print(f"{label} run {i + 1}/{runs}: " + ("ok" if not names else "FAILED"))
-        for name in names:
-            print(f"  {name}")
     bad = sum(bool(f) for f in failed)
     wall = time.perf_counter() - start
     print(f"{label}: {runs} runs, {bad} failed ({wall / 60:.1f} min)")
@@ -108,23 +109,23 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=20, help="runs idle, and again under load")
     parser.add_argument("--busy", type=int, default=2, help="busy processes for the loaded runs")
     parser.add_argument(
-        "--process-per-run", action="store_true", help="a fresh pytest process for each run"
+        "--per-process", type=int, default=5, help="runs to a pytest process (1: a fresh one each)"
     )
     parser.add_argument(
         "--series", choices=("both", "idle", "loaded"), default="both", help="which series to run"
     )
     parser.add_argument("tests", nargs="*", default=list(TESTS), help="test files")
     args = parser.parse_args()
-    if args.runs < 1 or args.busy < 0:
-        parser.error("--runs must be >= 1 and --busy >= 0")
+    if args.runs < 1 or args.busy < 0 or args.per_process < 1:
+        parser.error("--runs and --per-process must be >= 1, --busy >= 0")
     bad = runs = 0
     if args.series != "loaded":
-        bad += series("idle", args.runs, args.tests, args.process_per_run)
+        bad += series("idle", args.runs, args.tests, args.per_process)
         runs += args.runs
     if args.series != "idle":
         with busy(args.busy):
             label = f"loaded ({args.busy} busy processes)"
-            bad += series(label, args.runs, args.tests, args.process_per_run)
+            bad += series(label, args.runs, args.tests, args.per_process)
         runs += args.runs
     print(f"total: {runs} runs, {bad} failed")
     return 1 if bad else 0
