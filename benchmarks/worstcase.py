@@ -6,7 +6,8 @@ Per problem (a shipped config, its controller and uncertainty set, an
 objective): ``jgsmc.worstcase.search`` from ``--starts`` starts for
 ``--steps`` steps; the Monte-Carlo worst of ``--mc`` arms (the issue's 10 000,
 or what the machine allows); and Monte-Carlo, CMA-ES and PSY-TaLiRo at the
-search's budget of rollouts from ``--seeds`` seeds each. Every number is
+search's budget of rollouts from ``--seeds`` seeds each (``--mc-only``: the
+Monte-Carlo worst alone). Every number is
 written to ``--out`` (JSON) and printed as the doc's table rows. Wall times
 include compilation and are of one shared machine: read them as ratios within
 one run.
@@ -77,6 +78,27 @@ def arm_metrics(law, scenario, sim) -> dict:
     return {k: np.asarray(v).tolist() for k, v in m._asdict().items()}
 
 
+def monte_carlo(law, sampler, sim, obj, k_sigma, name: str, args) -> dict:
+    """{'mc_big': ...}: the worst of ``args.mc`` sampled arms, from ``args.seed``."""
+    from jgsmc.worstcase_baselines import baselines
+
+    (mc,), wall = timed(
+        lambda: baselines(
+            *law,
+            sampler,
+            sim,
+            obj,
+            budget=args.mc,
+            seeds=[args.seed],
+            methods=("monte-carlo",),
+            batch=500,
+            k_sigma=k_sigma,
+        )["monte-carlo"]
+    )
+    print(f"{name}: Monte-Carlo worst of {args.mc}: {mc.value:.6g}, {wall:.0f} s", flush=True)
+    return {"mc_big": {"n": args.mc, "value": mc.value, "wall": wall, "diverged": mc.diverged}}
+
+
 def problem(name: str, args) -> dict:
     from jgsmc.worstcase import Objective, arm_values, best_so_far, box, search
     from jgsmc.worstcase_baselines import METHODS, baselines, installed
@@ -85,6 +107,9 @@ def problem(name: str, args) -> dict:
     _, _, _, metric, k_sigma = PROBLEMS[name]
     obj = Objective(metric)
     law = (plant, spec.controller, spec.gains)
+    if args.mc_only:
+        out = {"problem": name, "config": PROBLEMS[name][0], "objective": metric}
+        return out | monte_carlo(law, sampler, sim, obj, k_sigma, name, args)
     key = jax.random.key(args.seed)
     wc, wall = timed(
         lambda: search(*law, sampler, sim, obj, key, args.starts, args.steps, k_sigma=k_sigma)
@@ -112,21 +137,7 @@ def problem(name: str, args) -> dict:
     }
     print(f"{name}: search {out['search']['value']:.6g} at {budget} rollouts, {wall:.0f} s")
     if args.mc:
-        (mc,), wall = timed(
-            lambda: baselines(
-                *law,
-                sampler,
-                sim,
-                obj,
-                budget=args.mc,
-                seeds=[args.seed],
-                methods=("monte-carlo",),
-                batch=500,
-                k_sigma=k_sigma,
-            )["monte-carlo"]
-        )
-        out["mc_big"] = {"n": args.mc, "value": mc.value, "wall": wall, "diverged": mc.diverged}
-        print(f"{name}: Monte-Carlo worst of {args.mc}: {mc.value:.6g}, {wall:.0f} s")
+        out |= monte_carlo(law, sampler, sim, obj, k_sigma, name, args)
     methods = tuple(m for m in METHODS if installed(m)) if args.seeds else ()
     out["baselines"] = {}
     for m in methods:
@@ -244,6 +255,7 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mc", type=int, default=10_000, help="Monte-Carlo arms (0: none)")
+    p.add_argument("--mc-only", action="store_true", help="only the Monte-Carlo worst of --mc")
     p.add_argument("--cost", action="store_true", help="the cost target instead")
     p.add_argument("--repeats", type=int, default=1)
     p.add_argument("--minmax", action="store_true", help="the min-max tuning study instead")
