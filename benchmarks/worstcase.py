@@ -268,6 +268,8 @@ def main() -> None:
     p.add_argument("--score-seed", type=int, default=1, help="--minmax: the scoring search's")
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args()
+    if args.mc_only and args.mc < 1:
+        p.error("--mc-only needs --mc >= 1 (the Monte-Carlo arms to draw)")
     jax.config.update("jax_enable_x64", True)
     if args.minmax:
         minmax_study(args)
